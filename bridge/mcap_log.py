@@ -1,0 +1,429 @@
+"""MCAP logger for one bench node: raw CAN frames, decoded signals, events, truth and attachments.
+
+One :class:`McapLogger` writes one MCAP file (JSON messages with ``jsonschema`` schemas, so
+Foxglove Studio plots every field directly). The container format is written by the ``mcap``
+package's :class:`mcap.writer.Writer`; this module only adds the topic layout, the JSON schemas
+(generated from the DBC), thread safety and crash safety.
+
+Topics
+------
+``/can/frames``
+    One message per frame. ``log_time`` is the frame time in integer nanoseconds. Fields:
+    ``t_ns`` (int, same as log_time), ``id``, ``extended``, ``fd``, ``brs``, ``esi``, ``remote``,
+    ``error`` (bools), ``dlc`` (int), ``data`` (**lower-case hex**, two digits a byte, no
+    separators), ``channel`` (int, str or null, as python-can gives it), ``direction``
+    (``"rx"``/``"tx"``) and, when known, ``e2e`` (the E2E verdict string).
+``/can/decoded/<MessageName>``
+    One scalar ``number`` field per DBC signal, values in the DBC's physical units.
+``/events``
+    ``{"kind": str, ...}`` from :meth:`McapLogger.log_event`.
+any topic given to :meth:`McapLogger.log_record`
+    numeric fields (number or array of numbers), schema made on first use.
+
+Crash safety
+------------
+The writer groups messages into chunks and only writes a chunk when it is full. With
+``flush_interval`` set (default 0.5 s) a background thread closes the open chunk and flushes the
+file object whenever data older than ``flush_interval`` is buffered, so a writer killed by
+SIGKILL loses at most the last ~``flush_interval`` seconds (the bytes are in the kernel's page
+cache; no ``fsync``, so a power cut can lose more). A killed file has no summary or footer: read it
+with :func:`bridge.logs.read_mcap_tolerant`.
+
+Closing
+-------
+:meth:`McapLogger.close` is idempotent and also registered with :mod:`atexit`. Nodes should use the
+logger as a context manager and call :meth:`close` from their signal handlers / ``finally``.
+"""
+
+from __future__ import annotations
+
+import atexit
+import json
+import threading
+import time
+from collections.abc import Callable, Mapping
+from pathlib import Path
+from types import TracebackType
+from typing import IO, Any
+
+import can
+from mcap.writer import CompressionType, Writer
+
+FRAMES_TOPIC = "/can/frames"
+DECODED_PREFIX = "/can/decoded/"
+EVENTS_TOPIC = "/events"
+PROFILE = "suspension-bench"
+
+#: ``decoder(msg) -> (message name or None, {signal: physical value}, E2E verdict string)``
+Decoder = Callable[[can.Message], tuple[str | None, dict[str, float], str]]
+
+FRAME_SCHEMA: dict[str, Any] = {
+    "title": "suspension_bench.CanFrame",
+    "description": "One CAN / CAN FD frame as python-can sees it; data is lower-case hex.",
+    "type": "object",
+    "properties": {
+        "t_ns": {"type": "integer", "description": "frame time [ns], equal to log_time"},
+        "id": {"type": "integer", "description": "arbitration id"},
+        "extended": {"type": "boolean"},
+        "fd": {"type": "boolean"},
+        "brs": {"type": "boolean", "description": "bit rate switch (FD)"},
+        "esi": {"type": "boolean", "description": "error state indicator (FD)"},
+        "remote": {"type": "boolean"},
+        "error": {"type": "boolean"},
+        "dlc": {"type": "integer"},
+        "data": {"type": "string", "description": "payload, lower-case hex, 2 digits a byte"},
+        "channel": {"type": ["integer", "string", "null"]},
+        "direction": {"type": "string", "enum": ["rx", "tx"]},
+        "e2e": {"type": "string", "description": "E2E verdict, when checked"},
+    },
+    "required": ["t_ns", "id", "extended", "fd", "remote", "error", "dlc", "data", "direction"],
+}
+
+EVENT_SCHEMA: dict[str, Any] = {
+    "title": "suspension_bench.Event",
+    "description": "A phase change, fault or configuration event.",
+    "type": "object",
+    "properties": {"kind": {"type": "string"}},
+    "required": ["kind"],
+    "additionalProperties": True,
+}
+
+
+def seconds_to_ns(t: float) -> int:
+    """Convert a python-can timestamp [s] to integer nanoseconds, exact to 0.5 ns.
+
+    The integer part is split off first so that large epoch times keep their sub-us digits
+    (``t * 1e9`` alone rounds to 256 ns near 1.7e9 s).
+    """
+    whole = int(t // 1)
+    return whole * 1_000_000_000 + round((t - whole) * 1e9)
+
+
+def frame_to_record(msg: can.Message, direction: str, verdict: str = "") -> dict[str, Any]:
+    """The ``/can/frames`` JSON record of ``msg`` (see the module docstring)."""
+    rec: dict[str, Any] = {
+        "t_ns": seconds_to_ns(msg.timestamp),
+        "id": msg.arbitration_id,
+        "extended": msg.is_extended_id,
+        "fd": msg.is_fd,
+        "brs": msg.bitrate_switch,
+        "esi": msg.error_state_indicator,
+        "remote": msg.is_remote_frame,
+        "error": msg.is_error_frame,
+        "dlc": msg.dlc,
+        "data": bytes(msg.data).hex(),
+        "channel": msg.channel,
+        "direction": direction,
+    }
+    if verdict:
+        rec["e2e"] = verdict
+    return rec
+
+
+def record_to_frame(rec: Mapping[str, Any]) -> can.Message:
+    """Rebuild the :class:`can.Message` of a ``/can/frames`` record (inverse of
+    :func:`frame_to_record`; the timestamp is ``t_ns / 1e9``, correctly rounded)."""
+    return can.Message(
+        timestamp=rec["t_ns"] / 1_000_000_000,
+        arbitration_id=rec["id"],
+        is_extended_id=rec["extended"],
+        is_remote_frame=rec["remote"],
+        is_error_frame=rec["error"],
+        is_fd=rec["fd"],
+        bitrate_switch=rec.get("brs", False),
+        error_state_indicator=rec.get("esi", False),
+        dlc=rec["dlc"],
+        data=bytes.fromhex(rec["data"]),
+        channel=rec.get("channel"),
+        is_rx=rec["direction"] == "rx",
+        check=False,
+    )
+
+
+def _describe_signal(sig: Any) -> str:
+    parts = []
+    if sig.unit:
+        parts.append(f"unit {sig.unit}")
+    if sig.minimum is not None or sig.maximum is not None:
+        parts.append(f"range [{sig.minimum}, {sig.maximum}]")
+    if sig.comment:
+        parts.append(str(sig.comment))
+    return "; ".join(parts) or sig.name
+
+
+def dbc_message_schema(message: Any) -> dict[str, Any]:
+    """JSON schema of ``/can/decoded/<name>`` for a cantools ``Message``: one number a signal,
+    with unit and min/max in each field's description."""
+    return {
+        "title": f"suspension_bench.decoded.{message.name}",
+        "description": f"{message.name} (0x{message.frame_id:X}) decoded through the DBC",
+        "type": "object",
+        "properties": {
+            s.name: {"type": "number", "description": _describe_signal(s)} for s in message.signals
+        },
+    }
+
+
+def _numeric_schema(title: str, fields: Mapping[str, Any]) -> dict[str, Any]:
+    props: dict[str, Any] = {}
+    for name, value in fields.items():
+        if isinstance(value, list | tuple):
+            props[name] = {"type": "array", "items": {"type": "number"}}
+        else:
+            props[name] = {"type": "number"}
+    return {"title": title, "type": "object", "properties": props}
+
+
+def cantools_decoder(db: Any) -> Decoder:
+    """A :data:`Decoder` over a plain cantools ``Database`` (no E2E: verdict ``""``)."""
+
+    def decode(msg: can.Message) -> tuple[str | None, dict[str, float], str]:
+        if msg.is_error_frame or msg.is_remote_frame:
+            return None, {}, ""
+        try:
+            message = db.get_message_by_frame_id(msg.arbitration_id)
+        except KeyError:
+            return None, {}, ""
+        try:
+            values = message.decode(bytes(msg.data), decode_choices=False)
+        except Exception:  # cantools raises several types on bad length/mux
+            return message.name, {}, "undecodable"
+        return message.name, {k: float(v) for k, v in values.items()}, ""
+
+    return decode
+
+
+class McapLogger(can.Listener):
+    """Write one node's CAN traffic and bench data to an MCAP file.
+
+    Parameters
+    ----------
+    path
+        Output file (overwritten).
+    db
+        Optional cantools ``Database``: frames are decoded to ``/can/decoded/<name>`` and the
+        schemas come from it.
+    decoder
+        Optional :data:`Decoder` (e.g. the bridge codec); wins over ``db`` for decoding, ``db``
+        still provides schemas where it knows the message.
+    flush_interval
+        Seconds [s] of data the file may hold back; ``None`` turns crash safety off (chunks are
+        written only when full or at close).
+    chunk_size
+        Chunk size [bytes] before a chunk is closed regardless of time.
+    compression
+        ``"zstd"``, ``"lz4"`` or ``"none"``.
+    """
+
+    def __init__(
+        self,
+        path: str | Path | IO[bytes],
+        db: Any = None,
+        decoder: Decoder | None = None,
+        *,
+        flush_interval: float | None = 0.5,
+        chunk_size: int = 256 * 1024,
+        compression: str = "zstd",
+    ) -> None:
+        comp = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4}.get(
+            compression, CompressionType.NONE
+        )
+        if compression not in ("zstd", "lz4", "none"):
+            raise ValueError(f"compression {compression!r}: expected 'zstd', 'lz4' or 'none'")
+        if flush_interval is not None and not flush_interval > 0:
+            raise ValueError(f"flush_interval {flush_interval!r}: expected > 0 s or None")
+        if isinstance(path, str | Path):
+            self._file: IO[bytes] = Path(path).open("wb")  # noqa: SIM115 (closed in close())
+            self._owns_file = True
+        else:
+            self._file = path
+            self._owns_file = False
+        self._writer = Writer(self._file, chunk_size=chunk_size, compression=comp)
+        self._writer.start(profile=PROFILE, library="suspension-bench bridge.mcap_log")
+        self._lock = threading.Lock()
+        self._closed = False
+        self._db = db
+        self._decoder = decoder if decoder is not None else (
+            cantools_decoder(db) if db is not None else None
+        )
+        self._channels: dict[str, int] = {}
+        self._frames_ch = self._channel(FRAMES_TOPIC, FRAME_SCHEMA)
+        self._events_ch = self._channel(EVENTS_TOPIC, EVENT_SCHEMA)
+        self._dirty_since: float | None = None
+        self.frames = 0
+        self._flush_interval = flush_interval
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        if flush_interval is not None:
+            self._thread = threading.Thread(
+                target=self._flush_loop, name="mcap-flush", daemon=True
+            )
+            self._thread.start()
+        atexit.register(self.close)
+
+    # -- plumbing -------------------------------------------------------------------------
+    def _channel(self, topic: str, schema: Mapping[str, Any]) -> int:
+        ch = self._channels.get(topic)
+        if ch is None:
+            sid = self._writer.register_schema(
+                name=str(schema.get("title", topic)),
+                encoding="jsonschema",
+                data=json.dumps(schema).encode(),
+            )
+            ch = self._writer.register_channel(topic=topic, message_encoding="json", schema_id=sid)
+            self._channels[topic] = ch
+        return ch
+
+    def _write(self, channel: int, t_ns: int, rec: Mapping[str, Any]) -> None:
+        """Add one message; the caller holds the lock."""
+        self._writer.add_message(
+            channel_id=channel,
+            log_time=t_ns,
+            publish_time=t_ns,
+            data=json.dumps(rec, separators=(",", ":")).encode(),
+        )
+        if self._dirty_since is None:
+            self._dirty_since = time.monotonic()
+
+    def _flush_loop(self) -> None:
+        assert self._flush_interval is not None
+        tick = self._flush_interval / 4
+        while not self._stop.wait(tick):
+            with self._lock:
+                if self._closed:
+                    return
+                since = self._dirty_since
+                if since is not None and time.monotonic() - since >= self._flush_interval * 0.75:
+                    self._writer.flush()
+                    self._dirty_since = None
+
+    def flush(self) -> None:
+        """Write the open chunk and flush the file now."""
+        with self._lock:
+            if not self._closed:
+                self._writer.flush()
+                self._dirty_since = None
+
+    # -- frames ---------------------------------------------------------------------------
+    def log_frame(self, msg: can.Message, direction: str, verdict: str | None = None) -> None:
+        """Log one frame (``direction`` ``"rx"`` or ``"tx"``) and, with a decoder, its signals.
+
+        ``verdict`` overrides the decoder's E2E verdict.
+        """
+        name: str | None = None
+        signals: dict[str, float] = {}
+        v = ""
+        if self._decoder is not None:
+            name, signals, v = self._decoder(msg)
+        if verdict is not None:
+            v = verdict
+        rec = frame_to_record(msg, direction, v)
+        with self._lock:
+            if self._closed:
+                return
+            self._write(self._frames_ch, rec["t_ns"], rec)
+            self.frames += 1
+            if name is not None and signals:
+                ch = self._decoded_channel(name, signals)
+                self._write(ch, rec["t_ns"], signals)
+
+    def _decoded_channel(self, name: str, signals: Mapping[str, float]) -> int:
+        topic = DECODED_PREFIX + name
+        if topic in self._channels:
+            return self._channels[topic]
+        schema: dict[str, Any] | None = None
+        if self._db is not None:
+            try:
+                schema = dbc_message_schema(self._db.get_message_by_name(name))
+            except KeyError:
+                schema = None
+        if schema is None:
+            schema = _numeric_schema(f"suspension_bench.decoded.{name}", signals)
+        return self._channel(topic, schema)
+
+    def on_message_received(self, msg: can.Message) -> None:
+        """python-can :class:`can.Listener` hook: log a received frame."""
+        self.log_frame(msg, "rx")
+
+    def log_tx(self, msg: can.Message) -> None:
+        """Log a frame this node sent."""
+        self.log_frame(msg, "tx")
+
+    # -- other data -----------------------------------------------------------------------
+    def log_event(self, kind: str, t_ns: int | None = None, **fields: Any) -> None:
+        """Log an event (phase change, fault, config) on ``/events``; fields must be JSON-able."""
+        t = time.time_ns() if t_ns is None else int(t_ns)
+        rec = {"kind": kind, **fields}
+        with self._lock:
+            if not self._closed:
+                self._write(self._events_ch, t, rec)
+
+    def log_record(self, topic: str, fields: Mapping[str, float | list[float]], t_ns: int) -> None:
+        """Log numeric ``fields`` on ``topic`` at ``t_ns`` [ns]; the schema is made on first use."""
+        if not topic.startswith("/") or topic in (FRAMES_TOPIC, EVENTS_TOPIC):
+            raise ValueError(f"topic {topic!r}: expected '/name' not used by the CAN log")
+        rec = {k: (list(v) if isinstance(v, list | tuple) else float(v)) for k, v in fields.items()}
+        with self._lock:
+            if self._closed:
+                return
+            ch = self._channels.get(topic)
+            if ch is None:
+                ch = self._channel(topic, _numeric_schema(f"suspension_bench{topic}", rec))
+            self._write(ch, int(t_ns), rec)
+
+    def attach(self, name: str, data: bytes, media_type: str) -> None:
+        """Store a file (the DBC, a config, an identified model) as an MCAP attachment."""
+        now = time.time_ns()
+        with self._lock:
+            if not self._closed:
+                self._writer.add_attachment(now, now, name, media_type, bytes(data))
+                self._file.flush()
+
+    def metadata(self, name: str, data: Mapping[str, str]) -> None:
+        """Store a string-to-string metadata record."""
+        with self._lock:
+            if not self._closed:
+                self._writer.add_metadata(name, {str(k): str(v) for k, v in data.items()})
+                self._file.flush()
+
+    # -- lifetime -------------------------------------------------------------------------
+    @property
+    def closed(self) -> bool:
+        return self._closed
+
+    def close(self) -> None:
+        """Finish the file (summary, footer) and close it; safe to call more than once."""
+        with self._lock:
+            if self._closed:
+                return
+            self._closed = True
+            self._stop.set()
+            try:
+                self._writer.finish()
+                self._file.flush()
+            finally:
+                if self._owns_file:
+                    self._file.close()
+        atexit.unregister(self.close)
+        if self._thread is not None and self._thread is not threading.current_thread():
+            self._thread.join(timeout=1.0)
+
+    def stop(self) -> None:
+        """python-can listener name for :meth:`close`."""
+        self.close()
+
+    def file_size(self) -> int:
+        """Bytes written so far (what python-can's rotating loggers ask)."""
+        with self._lock:
+            return self._file.tell() if not self._closed else 0
+
+    def __enter__(self) -> McapLogger:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
