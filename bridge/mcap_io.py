@@ -15,6 +15,7 @@ record parsing is the ``mcap`` package's.
 from __future__ import annotations
 
 import json
+import struct
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -28,12 +29,19 @@ from mcap.stream_reader import StreamReader, breakup_chunk
 from bridge.mcap_log import FRAMES_TOPIC, McapLogger, record_to_frame
 
 
-class _CountingReader:
-    """A read-only byte stream that counts the bytes handed out (the scan's offset)."""
+class CountingReader:
+    """A read-only byte stream that counts the bytes handed out (a scan's offset)."""
 
     def __init__(self, raw: IO[bytes]) -> None:
         self._raw = raw
         self.count = 0
+
+    def close(self) -> None:
+        self._raw.close()
+
+    @property
+    def closed(self) -> bool:
+        return self._raw.closed
 
     def read(self, n: int = -1) -> bytes:
         data = self._raw.read(n)
@@ -65,7 +73,7 @@ def scan_mcap(stream: IO[bytes], scan: McapScan) -> Iterator[tuple[Channel, Mess
     Fills ``scan`` as it goes; never raises on a truncated or damaged file (the error text and
     offset are in ``scan``).
     """
-    counting = _CountingReader(stream)
+    counting = CountingReader(stream)
     reader = StreamReader(counting, emit_chunks=True, validate_crcs=True)  # type: ignore[arg-type]
     records = reader.records
     while True:
@@ -79,9 +87,9 @@ def scan_mcap(stream: IO[bytes], scan: McapScan) -> Iterator[tuple[Channel, Mess
             scan.offset = counting.count
             return
         except Exception as exc:  # the mcap package raises struct/EndOfFile/CRC/zstd errors
-            scan.error = f"{type(exc).__name__}: {exc}".rstrip(": ") or type(exc).__name__
-            if type(exc).__name__ == "EndOfFile":
-                scan.error = "file ends inside a record (truncated)"
+            scan.error = f"{type(exc).__name__}: {exc}"
+            if type(exc).__name__ == "EndOfFile" or isinstance(exc, struct.error):
+                scan.error = f"file ends inside a record (truncated): {exc}"
             return
         for rec in inner:
             if isinstance(rec, Schema):

@@ -1,0 +1,291 @@
+"""One frame iterator over every CAN log format the bench meets, strict or tolerant.
+
+The parsers are python-can's (``.log`` candump, ``.asc``, ``.blf``, ``.trc``, ``.csv``) and
+:mod:`bridge.mcap_io` (``.mcap``); the format is chosen by the file extension. Hand-written here
+is only the tolerant layer: line counting for text formats, a top-level object walk that finds
+where a BLF file is cut, and the :class:`LogReadReport`.
+
+What each format keeps (python-can 4.6.1 writers, checked by ``tests/unit/test_logs.py``):
+
+========  =====================================================================================
+format    keeps
+========  =====================================================================================
+.mcap     everything: id, extended, remote, error, fd, brs, esi, dlc, data, channel (int/str),
+          direction, timestamp to 1 ns
+.blf      everything except channel names (an int channel is kept); timestamps to 1 ns
+.asc      FD, brs, esi, remote, error, dlc; channel int; times relative to the first frame, 1 us
+.log      candump: FD, brs, esi, remote, error; channel becomes ``"canN"``; remote dlc lost; 1 us
+.trc      classic data frames only (FD, remote and error frames are dropped by the writer)
+.csv      id, extended, remote, error, dlc, data, timestamp; no FD flags, no channel
+========  =====================================================================================
+"""
+
+from __future__ import annotations
+
+import struct
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import IO, Any
+
+import can
+from can.io.asc import ASCReader, ASCWriter
+from can.io.blf import BLFReader, BLFWriter
+from can.io.canutils import CanutilsLogReader, CanutilsLogWriter
+from can.io.csv import CSVReader, CSVWriter
+from can.io.trc import TRCReader, TRCWriter
+
+from bridge.mcap_io import CountingReader, McapCanWriter, McapScan, iter_mcap_frames, scan_mcap
+
+READERS: dict[str, Any] = {
+    ".mcap": None,  # bridge.mcap_io
+    ".log": CanutilsLogReader,
+    ".asc": ASCReader,
+    ".blf": BLFReader,
+    ".trc": TRCReader,
+    ".csv": CSVReader,
+}
+WRITERS: dict[str, Any] = {
+    ".mcap": McapCanWriter,
+    ".log": CanutilsLogWriter,
+    ".asc": ASCWriter,
+    ".blf": BLFWriter,
+    ".trc": TRCWriter,
+    ".csv": CSVWriter,
+}
+#: Which frame kinds each writer keeps (see the module table).
+KEEPS: dict[str, frozenset[str]] = {
+    ".mcap": frozenset({"fd", "remote", "error"}),
+    ".blf": frozenset({"fd", "remote", "error"}),
+    ".asc": frozenset({"fd", "remote", "error"}),
+    ".log": frozenset({"fd", "remote", "error"}),
+    ".trc": frozenset(),
+    ".csv": frozenset({"remote", "error"}),
+}
+
+
+def log_format(path: str | Path, *, write: bool = False) -> str:
+    """The format key (lower-case extension) of ``path``; ``ValueError`` if unsupported."""
+    ext = Path(path).suffix.lower()
+    table = WRITERS if write else READERS
+    if ext not in table:
+        what = "write" if write else "read"
+        raise ValueError(
+            f"{path}: cannot {what} log format {ext or '(no extension)'!r}; "
+            f"supported: {', '.join(sorted(table))}"
+        )
+    return ext
+
+
+@dataclass
+class LogReadReport:
+    """Outcome of reading one log.
+
+    ``stopped_at`` is a byte offset (``unit == "byte"``: mcap, blf) or a 1-based line number
+    (``unit == "line"``: text formats) of the first damage; ``None`` when ``complete``.
+    """
+
+    path: str
+    format: str
+    frames: int = 0
+    complete: bool = True
+    error: str | None = None
+    stopped_at: int | None = None
+    unit: str = "byte"
+
+    def __str__(self) -> str:
+        if self.complete:
+            return f"{self.path}: {self.frames} frames, complete"
+        return (
+            f"{self.path}: {self.frames} frames read, stopped at {self.unit} {self.stopped_at}: "
+            f"{self.error}"
+        )
+
+
+class _LineCounter:
+    """Text file wrapper that counts the lines a python-can reader has taken.
+
+    With ``hold_partial`` a last line without its newline (a cut file) is kept from the reader
+    and noted in ``partial``.
+    """
+
+    def __init__(self, f: IO[str], hold_partial: bool) -> None:
+        self._f = f
+        self._hold = hold_partial
+        self.line = 0
+        self.partial = False
+        self.last = ""
+
+    def __iter__(self) -> _LineCounter:
+        return self
+
+    def __next__(self) -> str:
+        text = next(self._f)
+        self.line += 1
+        if self._hold and not text.endswith("\n"):
+            self.partial = True
+            raise StopIteration
+        if text.strip():
+            self.last = text.strip()
+        return text
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._f, name)
+
+
+def _blf_cut(path: Path) -> int | None:
+    """Offset of the first top-level BLF object that runs past the end of the file, or None."""
+    size = path.stat().st_size
+    with path.open("rb") as f:
+        head = f.read(8)
+        if len(head) < 8 or head[:4] != b"LOGG":
+            return 0
+        pos = struct.unpack_from("<I", head, 4)[0]
+        while pos < size:
+            f.seek(pos)
+            obj = f.read(16)
+            if len(obj) < 16 or obj[:4] != b"LOBJ":
+                return pos
+            obj_size = struct.unpack_from("<I", obj, 8)[0]
+            if obj_size < 16 or pos + obj_size > size:
+                return pos
+            pos += obj_size + obj_size % 4
+    return None
+
+
+def iter_frames(
+    path: str | Path, *, tolerant: bool = False, report: LogReadReport | None = None
+) -> Iterator[can.Message]:
+    """Yield every frame of the log at ``path`` as python-can reads it.
+
+    Parameters
+    ----------
+    path
+        A ``.mcap``, ``.log`` (candump), ``.asc``, ``.blf``, ``.trc`` or ``.csv`` file.
+    tolerant
+        Stop quietly at the first damage instead of raising ``ValueError``.
+    report
+        Filled with the frame count and where reading stopped.
+
+    Raises
+    ------
+    FileNotFoundError, ValueError
+        Missing file, unknown extension, or (strict mode) a damaged/truncated file.
+    """
+    p = Path(path)
+    fmt = log_format(p)
+    if not p.is_file():
+        raise FileNotFoundError(f"{p}: no such log file")
+    rep = report if report is not None else LogReadReport(str(p), fmt)
+    rep.path, rep.format, rep.frames = str(p), fmt, 0
+    rep.unit = "byte" if fmt in (".mcap", ".blf") else "line"
+    counter: _LineCounter | None = None
+    blf: CountingReader | None = None
+    try:
+        if fmt == ".mcap":
+            scan = McapScan()
+            with p.open("rb") as f:
+                for msg in iter_mcap_frames(f, scan):
+                    rep.frames += 1
+                    yield msg
+            if not scan.complete:
+                rep.complete, rep.error, rep.stopped_at = False, scan.error, scan.offset
+        elif fmt == ".blf":
+            cut = _blf_cut(p)
+            rep.stopped_at = cut
+            blf = CountingReader(p.open("rb"))
+            with BLFReader(blf) as reader:  # type: ignore[arg-type]
+                for msg in reader:
+                    rep.frames += 1
+                    yield msg
+            if cut is not None:
+                rep.complete = False
+                rep.error = "BLF object runs past the end of the file (truncated or damaged)"
+        else:
+            with p.open("r", encoding="utf-8", errors="replace") as f:
+                counter = _LineCounter(f, hold_partial=fmt in (".log", ".csv"))
+                with READERS[fmt](counter) as reader:
+                    for msg in reader:
+                        rep.frames += 1
+                        yield msg
+            if counter.partial:
+                rep.complete, rep.stopped_at = False, counter.line
+                rep.error = "last line has no newline (file cut short); its frame is not read"
+            elif fmt == ".asc" and counter.last.lower() != "end triggerblock":
+                rep.complete, rep.stopped_at = False, counter.line
+                rep.error = "no 'End TriggerBlock' line (file cut short)"
+    except (ValueError, IndexError, KeyError, struct.error, EOFError, OSError) as exc:
+        if isinstance(exc, FileNotFoundError):
+            raise
+        rep.complete = False
+        rep.error = f"{type(exc).__name__}: {exc}"
+        if counter is not None:
+            rep.stopped_at = counter.line
+        elif rep.stopped_at is None:
+            rep.stopped_at = 0
+    except Exception as exc:  # python-can's BLFParseError and friends
+        rep.complete = False
+        rep.error = f"{type(exc).__name__}: {exc}"
+        if counter is not None:
+            rep.stopped_at = counter.line
+        elif blf is not None:
+            rep.stopped_at = rep.stopped_at if rep.stopped_at is not None else blf.count
+    if not rep.complete and not tolerant:
+        raise ValueError(str(rep))
+
+
+def read_frames(
+    path: str | Path, *, tolerant: bool = False
+) -> tuple[list[can.Message], LogReadReport]:
+    """All frames of ``path`` and the :class:`LogReadReport` (see :func:`iter_frames`)."""
+    rep = LogReadReport(str(path), Path(path).suffix.lower())
+    frames = list(iter_frames(path, tolerant=tolerant, report=rep))
+    return frames, rep
+
+
+def read_mcap_tolerant(
+    path: str | Path, report: LogReadReport | None = None
+) -> Iterator[tuple[str, int, bytes]]:
+    """Yield ``(topic, log_time_ns, json_bytes)`` of every readable message of an MCAP file,
+    in file order, also from a file whose writer was killed; ``report`` says where it stopped
+    (``frames`` counts every message here, not only CAN frames)."""
+    p = Path(path)
+    if not p.is_file():
+        raise FileNotFoundError(f"{p}: no such MCAP file")
+    rep = report if report is not None else LogReadReport(str(p), ".mcap")
+    scan = McapScan()
+    with p.open("rb") as f:
+        for ch, msg in scan_mcap(f, scan):
+            rep.frames += 1
+            yield ch.topic, msg.log_time, msg.data
+    rep.complete = scan.complete
+    if not scan.complete:
+        rep.error, rep.stopped_at = scan.error, scan.offset
+
+
+def write_frames(path: str | Path, frames: Iterable[can.Message]) -> int:
+    """Write ``frames`` to ``path`` in the format of its extension; returns the count written.
+
+    The writer drops what its format cannot hold (see the module table); the file is closed
+    on every exit path.
+    """
+    fmt = log_format(path, write=True)
+    n = 0
+    with WRITERS[fmt](str(path)) as writer:
+        for msg in frames:
+            writer.on_message_received(msg)
+            n += 1
+    return n
+
+
+def unsupported(fmt: str, msg: can.Message) -> str | None:
+    """Why format ``fmt`` cannot hold ``msg`` (``"fd"``, ``"remote"``, ``"error"``), or None."""
+    keeps = KEEPS[fmt]
+    for kind, flag in (
+        ("fd", msg.is_fd),
+        ("remote", msg.is_remote_frame),
+        ("error", msg.is_error_frame),
+    ):
+        if flag and kind not in keeps:
+            return kind
+    return None
