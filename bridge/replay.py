@@ -1,0 +1,164 @@
+"""Replay a CAN log onto a bus with its original timing.
+
+The pacing loop (:func:`pace`) takes a clock, a sleep and a send callable, so tests drive it on a
+simulated clock and the bench on :func:`time.perf_counter`. It sleeps until ~``spin_s`` before a
+frame is due, then spins on the clock, which puts frames within a few tens of microseconds of the
+schedule on an idle host (OS sleeps alone overshoot by 50 us to 1 ms). Hand-written because
+python-can's :class:`can.MessageSync` sleeps only (no spin) and reports no timing error.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import time
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from dataclasses import dataclass, field
+
+import can
+
+from bridge.logs import iter_frames
+
+
+@dataclass
+class ReplayStats:
+    """Timing of one replay: ``errors_s`` are send time minus schedule [s], one per frame sent."""
+
+    sent: int = 0
+    skipped: int = 0
+    failed: int = 0
+    duration_s: float = 0.0
+    errors_s: list[float] = field(default_factory=list)
+
+    def _q(self, q: float) -> float:
+        if not self.errors_s:
+            return math.nan
+        xs = sorted(self.errors_s)
+        return xs[min(len(xs) - 1, max(0, math.ceil(q * len(xs)) - 1))]
+
+    @property
+    def median_us(self) -> float:
+        return self._q(0.5) * 1e6
+
+    @property
+    def p99_us(self) -> float:
+        return self._q(0.99) * 1e6
+
+    @property
+    def max_us(self) -> float:
+        return max(self.errors_s) * 1e6 if self.errors_s else math.nan
+
+    def summary(self) -> dict[str, float]:
+        """JSON-able numbers: counts, duration [s] and timing error [us]."""
+        return {
+            "sent": self.sent,
+            "skipped": self.skipped,
+            "failed": self.failed,
+            "duration_s": self.duration_s,
+            "median_us": self.median_us,
+            "p99_us": self.p99_us,
+            "max_us": self.max_us,
+        }
+
+
+def parse_ids(text: str | None) -> frozenset[int] | None:
+    """``"0x100,0x101,256"`` -> ids; ``None``/empty -> no filter. ValueError names the bad item."""
+    if not text:
+        return None
+    ids = set()
+    for item in text.split(","):
+        item = item.strip()
+        try:
+            ids.add(int(item, 0))
+        except ValueError:
+            raise ValueError(f"--ids item {item!r}: expected an integer like 0x100") from None
+    return frozenset(ids)
+
+
+def schedule(
+    frames: Sequence[can.Message],
+    *,
+    speed: float = 1.0,
+    ids: frozenset[int] | None = None,
+    repeat: int = 1,
+) -> Iterator[tuple[float, can.Message]]:
+    """``(offset [s] from start, frame)`` pairs; error frames are left out (no bus sends them).
+
+    ``repeat=0`` repeats forever; each pass starts one mean frame gap after the last frame.
+    """
+    if not speed > 0:
+        raise ValueError(f"speed {speed!r}: expected > 0")
+    chosen = [
+        m for m in frames if not m.is_error_frame and (ids is None or m.arbitration_id in ids)
+    ]
+    if not chosen:
+        return
+    t0 = chosen[0].timestamp
+    span = max(0.0, chosen[-1].timestamp - t0)
+    period = span + (span / (len(chosen) - 1) if len(chosen) > 1 else 1e-3)
+    n = 0
+    while repeat == 0 or n < repeat:
+        base = n * period
+        for m in chosen:
+            yield (base + max(0.0, m.timestamp - t0)) / speed, m
+        n += 1
+
+
+def pace(
+    plan: Iterable[tuple[float, can.Message]],
+    send: Callable[[can.Message], None],
+    *,
+    clock: Callable[[], float] = time.perf_counter,
+    sleep: Callable[[float], None] = time.sleep,
+    spin_s: float = 200e-6,
+    max_speed: bool = False,
+) -> ReplayStats:
+    """Send each frame of ``plan`` when its offset [s] is due on ``clock``.
+
+    Sleeps until ``spin_s`` before the due time, then spins. With ``max_speed`` frames go out
+    back to back (errors are then not recorded). ``can.CanError`` from ``send`` counts as failed.
+    """
+    stats = ReplayStats()
+    start = clock()
+    for offset, msg in plan:
+        due = start + offset
+        if not max_speed:
+            while True:
+                left = due - clock()
+                if left <= 0:
+                    break
+                if left > spin_s:
+                    sleep(left - spin_s)
+            stats.errors_s.append(clock() - due)
+        try:
+            send(msg)
+            stats.sent += 1
+        except can.CanError:
+            stats.failed += 1
+    stats.duration_s = clock() - start
+    return stats
+
+
+def _fresh(msg: can.Message) -> can.Message:
+    out = copy.copy(msg)
+    out.channel = None
+    out.is_rx = False
+    return out
+
+
+def replay(
+    path: str,
+    bus: can.BusABC,
+    *,
+    speed: float = 1.0,
+    repeat: int = 1,
+    ids: frozenset[int] | None = None,
+    max_speed: bool = False,
+) -> ReplayStats:
+    """Replay the log at ``path`` onto ``bus`` (see :func:`schedule` and :func:`pace`)."""
+    frames = list(iter_frames(path))
+    skipped = sum(1 for m in frames if m.is_error_frame)
+    plan = ((t, _fresh(m)) for t, m in schedule(frames, speed=speed, ids=ids, repeat=repeat))
+    stats = pace(plan, bus.send, max_speed=max_speed)
+    stats.skipped = skipped * max(repeat, 1)
+    return stats
