@@ -91,10 +91,14 @@ class StateSpace:
 
 
 def corner_matrix(p: FullCarParams) -> FloatArray:
-    """Map body velocities ``[zs', theta', phi']`` to corner vertical velocities, shape (4, 3)."""
-    w = p.w
+    """Map body velocities ``[zs', theta', phi']`` to corner vertical velocities, shape (4, 3).
+
+    Rows ``[1, -X_i, Y_i]`` with the left wheels at ``Y = w_left`` and the right at
+    ``Y = -w_right`` (both ``w`` for the symmetric car, ``cg_y = 0``).
+    """
+    wl, wr = p.w_left, p.w_right
     return np.array(
-        [[1.0, -p.a, w], [1.0, -p.a, -w], [1.0, p.b, w], [1.0, p.b, -w]], dtype=float
+        [[1.0, -p.a, wl], [1.0, -p.a, -wr], [1.0, p.b, wl], [1.0, p.b, -wr]], dtype=float
     )
 
 

@@ -36,6 +36,10 @@ class FullCarParams:
         Rattle space (suspension deflection limit), m.
     ex, ey, ez : float
         IMU position relative to the CG: forward, left, up, m.
+    cg_y : float
+        Lateral offset of the CG to the left of the track's centre line, m (default 0: the
+        symmetric car of the paper). The left wheels are then ``w - cg_y`` to the left of the
+        CG and the right wheels ``w + cg_y`` to its right (see :attr:`w_left`, :attr:`w_right`).
     """
 
     ms: float = 2160.0
@@ -55,6 +59,7 @@ class FullCarParams:
     ex: float = 0.0
     ey: float = 0.0
     ez: float = 0.0
+    cg_y: float = 0.0
 
     def __post_init__(self) -> None:
         check_params(self)
@@ -65,15 +70,37 @@ class FullCarParams:
         return 0.5 * self.track
 
     @property
+    def w_left(self) -> float:
+        """Lateral arm of the left wheels from the CG, m (``w - cg_y``)."""
+        return 0.5 * self.track - self.cg_y
+
+    @property
+    def w_right(self) -> float:
+        """Lateral arm of the right wheels from the CG, m (``w + cg_y``)."""
+        return 0.5 * self.track + self.cg_y
+
+    @property
     def wheelbase(self) -> float:
         """Wheelbase ``a + b``, m."""
         return self.a + self.b
 
     def static_wheel_loads(self, g: float = 9.81) -> tuple[float, float, float, float]:
-        """Static tyre loads FL, FR, RL, RR, N (the denominators of the paper's eta_i)."""
-        front = g * (self.b * self.ms / (2.0 * self.wheelbase) + self.mf)
-        rear = g * (self.a * self.ms / (2.0 * self.wheelbase) + self.mr)
-        return (front, front, rear, rear)
+        """Static tyre loads FL, FR, RL, RR, N (the denominators of the paper's eta_i).
+
+        ``g*(b*ms/(2(a+b)) + mf)`` front and ``g*(a*ms/(2(a+b)) + mr)`` rear for the symmetric
+        car; with a lateral CG offset the axle's sprung load splits ``w_right : w_left``
+        (moment balance about the CG), left getting ``w_right / track`` of it.
+        """
+        front_axle = g * self.b * self.ms / self.wheelbase
+        rear_axle = g * self.a * self.ms / self.wheelbase
+        left = self.w_right / self.track
+        right = self.w_left / self.track
+        return (
+            front_axle * left + g * self.mf,
+            front_axle * right + g * self.mf,
+            rear_axle * left + g * self.mr,
+            rear_axle * right + g * self.mr,
+        )
 
     def replace(self, **changes: float) -> FullCarParams:
         """A copy with some fields changed (checked again)."""
@@ -111,4 +138,8 @@ def check_params(p: FullCarParams, source: str = "") -> None:
     if p.a + p.b <= 0:
         raise ValueError(
             f"vehicle parameters a={p.a!r}, b={p.b!r}{where}: expected a + b > 0 (the wheelbase)"
+        )
+    if not abs(p.cg_y) < 0.5 * p.track:
+        raise ValueError(
+            f"vehicle parameter 'cg_y'={p.cg_y!r}{where}: expected |cg_y| < track/2 = {0.5 * p.track!r}"
         )
