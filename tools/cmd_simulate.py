@@ -1,0 +1,158 @@
+"""``bench simulate``: run the vehicle offline over a road and print the metrics.
+
+Offline, no bus, deterministic. Passive by default; ``--controller lqg|preview-lqg`` hands over to
+``tools.offline.run_controlled`` (the closed-loop runner), which reuses :func:`build_road` and
+:func:`build_vehicle` from here.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import sys
+from typing import Any
+
+from rich.console import Console
+from rich.table import Table
+
+from sim.metrics import PAPER_PASSIVE, trace_metrics
+from sim.plant import Plant
+from sim.roads import ISO_CLASSES, Road, make_road, road_defaults
+from sim.vehicle import VehicleParams, resolve_vehicle
+from tools.errors import BenchError
+
+ROADS = ("bumpy", *(f"iso-{c}" for c in ISO_CLASSES))
+CONTROLLERS = ("passive", "lqg", "preview-lqg")
+ISO_NOTE = (
+    "paper's ISO road: class C, but its passive values sit ~20% below Gd(n0) = 256e-6 m^3 "
+    "(the class's geometric mean, used here); they match Gd(n0) ~ 160e-6"
+)
+
+
+def add_subparser(subparsers: Any) -> None:
+    p = subparsers.add_parser(
+        "simulate", help="run the vehicle offline over a road and print the metrics",
+        description="Offline, deterministic simulation over the bumpy road or an ISO 8608 road.",
+    )
+    p.add_argument("--road", default="bumpy", choices=ROADS,
+                   help="road (default bumpy; iso-A .. iso-H are ISO 8608 classes)")
+    p.add_argument("--speed", type=float, default=None, metavar="M/S",
+                   help="vehicle speed (default 20 for bumpy, 10 for iso-*)")
+    p.add_argument("--duration", type=float, default=None, metavar="S",
+                   help="run length and metric window (default 4.3 for bumpy, 10 for iso-*)")
+    p.add_argument("--vehicle", default=None, metavar="FILE",
+                   help="vehicle TOML file or built-in name (default paper_sedan)")
+    p.add_argument("--imu-noise", default=None, choices=("realistic", "paper"),
+                   help="IMU noise profile (default: the vehicle file's)")
+    p.add_argument("--seed", type=int, default=0, help="seed of road and IMU noise (default 0)")
+    p.add_argument("--rate", type=float, default=500.0, metavar="HZ",
+                   help="plant rate (default 500)")
+    p.add_argument("--json", default=None, metavar="FILE|-",
+                   help="write the result as one JSON object to FILE (- for stdout)")
+    p.add_argument("--controller", default="passive", choices=CONTROLLERS,
+                   help="passive (default) or a closed-loop controller")
+    p.add_argument("--method", default="grey-box", choices=("grey-box", "black-box"),
+                   help="identification method for the controllers (default grey-box)")
+    p.add_argument("--cg-shift", type=float, default=0.0, metavar="FRACTION",
+                   help="true CG moved FRACTION*a forward and FRACTION*w left (default 0)")
+    p.set_defaults(func=run)
+
+
+def build_vehicle(spec: str | None, imu_noise: str | None = None) -> VehicleParams:
+    """The vehicle from ``--vehicle`` (file or built-in name) with an optional noise override."""
+    return resolve_vehicle(spec).with_noise(imu_noise)
+
+
+def build_road(name: str, speed: float | None, duration: float | None,
+               vehicle: VehicleParams, rate: float, seed: int) -> Road:
+    """The road for a run; ``None`` speed/duration take the road's defaults.
+
+    The wheelbase (rear-wheel delay) is the vehicle file's ``a + b``.
+    """
+    return make_road(name, speed, duration, vehicle.params.wheelbase, rate, seed)
+
+
+def run_passive(args: argparse.Namespace, vehicle: VehicleParams,
+                road: Road) -> dict[str, float | list[float]]:
+    """The passive plant over the road; metrics from its true motion."""
+    plant = Plant(vehicle, rate_hz=args.rate, imu_noise=args.imu_noise, seed=args.seed,
+                  cg_shift=args.cg_shift)
+    trace = plant.run(road.v)
+    return trace_metrics(trace, plant.params, plant.rate_hz)
+
+
+def run(args: argparse.Namespace) -> int:
+    if not args.rate > 0:
+        raise BenchError(f"--rate {args.rate!r}: expected > 0 Hz")
+    vehicle = build_vehicle(args.vehicle, args.imu_noise)
+    speed0, duration0 = road_defaults(args.road)
+    speed = speed0 if args.speed is None else args.speed
+    duration = duration0 if args.duration is None else args.duration
+    road = build_road(args.road, speed, duration, vehicle, args.rate, args.seed)
+    if args.controller == "passive":
+        metrics = run_passive(args, vehicle, road)
+    else:
+        try:
+            offline = importlib.import_module("tools.offline")
+        except ModuleNotFoundError as exc:
+            if exc.name not in ("tools.offline",):
+                raise
+            raise BenchError(f"controller {args.controller} is not available yet") from None
+        metrics = offline.run_controlled(args, vehicle, road)
+    result = {
+        "road": args.road, "speed_mps": speed, "duration_s": duration,
+        "vehicle": vehicle.name, "controller": args.controller, "metrics": metrics,
+    }
+    if args.json == "-":
+        print(json.dumps(result))
+        return 0
+    if args.json:
+        with open(args.json, "w", encoding="utf-8") as fh:
+            json.dump(result, fh, indent=2)
+            fh.write("\n")
+    print_table(result)
+    return 0
+
+
+def _rows(metrics: dict[str, Any]) -> list[tuple[str, str, float]]:
+    out = []
+    for name, value in metrics.items():
+        if isinstance(value, list):
+            label = "mu" if name == "peak_mu" else "eta" if name == "rms_eta" else "F"
+            for i, v in enumerate(value):
+                out.append((name, f"{name.split('_')[0]} {label}{i + 1}", float(v)))
+        else:
+            out.append((name, name, float(value)))
+    return out
+
+
+def print_table(result: dict[str, Any]) -> None:
+    """The metrics as a rich table, beside the paper's passive values for the paper roads."""
+    paper = PAPER_PASSIVE.get(result["road"])
+    comparable = (
+        paper is not None and result["vehicle"] == "paper_sedan"
+        and result["speed_mps"] == (20.0 if result["road"] == "bumpy" else 10.0)
+    )
+    title = (f"{result['controller']} {result['vehicle']} on {result['road']} at "
+             f"{result['speed_mps']:g} m/s, {result['duration_s']:g} s")
+    table = Table(title=title)
+    table.add_column("measure")
+    table.add_column("value", justify="right")
+    if comparable:
+        table.add_column("paper passive", justify="right")
+        table.add_column("ratio", justify="right")
+    counters: dict[str, int] = {}
+    for name, label, value in _rows(result["metrics"]):
+        row = [label, f"{value:.4g}"]
+        if comparable and paper is not None:
+            ref = paper.get(name)
+            i = counters.get(name, 0)
+            counters[name] = i + 1
+            r = ref[i] if isinstance(ref, list) else ref
+            row += ["" if r is None else f"{r:.3f}", "" if not r else f"{value / r:.3f}"]
+        table.add_row(*row)
+    console = Console(file=sys.stdout)
+    console.print(table)
+    if comparable and result["road"] == "iso-C":
+        console.print(ISO_NOTE)
