@@ -18,7 +18,8 @@ CHILD = r"""
 import sys, time
 import can
 from bridge.mcap_log import McapLogger
-log = McapLogger(sys.argv[1], flush_interval=0.5)
+# a chunk far larger than 2 s of data: only the timed flush writes anything before the kill
+log = McapLogger(sys.argv[1], flush_interval=0.5, chunk_size=8 * 1024 * 1024)
 log.log_event("phase", phase="start")
 print("ready", flush=True)
 seq = 0
