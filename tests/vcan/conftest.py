@@ -1,0 +1,47 @@
+"""Fixtures of the SocketCAN suite (``make test-vcan`` runs it under ``scripts/vcan-run``).
+
+Every test here is marked ``vcan`` and skipped, with the reason, where ``/sys/class/net/vcan0``
+does not exist (for example in ``make test``'s host-local namespace on a kernel without CAN).
+Buses are python-can ``socketcan`` buses opened directly; ``bridge.bus.open_bus`` will take over
+when it exists.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable, Iterator
+
+import can
+import pytest
+from vcan_helpers import have_iface
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    if have_iface("vcan0"):
+        return
+    mode = os.environ.get("VCAN_RUN_MODE")
+    where = f" (inside vcan-run mode {mode})" if mode else ": run it with make test-vcan"
+    skip = pytest.mark.skip(reason=f"no SocketCAN vcan0 here{where}")
+    for item in items:
+        if "vcan" in item.keywords:
+            item.add_marker(skip)
+
+
+OpenBus = Callable[..., can.BusABC]
+
+
+@pytest.fixture
+def open_bus() -> Iterator[OpenBus]:
+    """Factory ``open_bus(channel="vcan0", **kwargs)`` of socketcan buses, all shut down after."""
+    opened: list[can.BusABC] = []
+
+    def _open(channel: str = "vcan0", **kwargs: object) -> can.BusABC:
+        if not have_iface(channel):
+            pytest.skip(f"interface {channel} does not exist here")
+        bus = can.Bus(interface="socketcan", channel=channel, **kwargs)
+        opened.append(bus)
+        return bus
+
+    yield _open
+    for bus in opened:
+        bus.shutdown()

@@ -1,0 +1,61 @@
+"""One peer of the two-process vcan test (run as a script by test_two_process.py).
+
+It opens a socketcan bus, prints ``ready``, waits for a line on stdin, then sends ``--count``
+frames with ID ``--send-id`` paced at ``--rate`` Hz (a 4-byte little-endian counter as data)
+while it receives frames with ID ``--recv-id``; at the end it prints one JSON line: the counters
+it received, in order, and how long its sending took.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import threading
+import time
+
+import can
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--channel", default="vcan0")
+    ap.add_argument("--send-id", type=lambda s: int(s, 0), required=True)
+    ap.add_argument("--recv-id", type=lambda s: int(s, 0), required=True)
+    ap.add_argument("--count", type=int, required=True)
+    ap.add_argument("--rate", type=float, required=True)
+    ap.add_argument("--grace", type=float, default=10.0, help="s to wait for the last frames")
+    a = ap.parse_args()
+    bus = can.Bus(interface="socketcan", channel=a.channel)
+    try:
+        print("ready", flush=True)
+        sys.stdin.readline()
+        sent: dict[str, float] = {}
+
+        def send() -> None:
+            t0 = time.monotonic()
+            for i in range(a.count):
+                delay = t0 + i / a.rate - time.monotonic()
+                if delay > 0:
+                    time.sleep(delay)
+                bus.send(can.Message(arbitration_id=a.send_id, is_extended_id=False,
+                                     data=i.to_bytes(4, "little")))
+            sent["duration"] = time.monotonic() - t0
+
+        sender = threading.Thread(target=send)
+        sender.start()
+        got: list[int] = []
+        deadline = time.monotonic() + a.count / a.rate + a.grace
+        while len(got) < a.count and time.monotonic() < deadline:
+            msg = bus.recv(timeout=0.1)
+            if msg is not None and msg.arbitration_id == a.recv_id and not msg.is_extended_id:
+                got.append(int.from_bytes(msg.data, "little"))
+        sender.join()
+        print(json.dumps({"received": got, "send_duration": sent.get("duration")}), flush=True)
+    finally:
+        bus.shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
