@@ -72,7 +72,9 @@ def _bench_bus(message: Message) -> str:
     if isinstance(value, int):
         value = _BENCH_BUS_CHOICES[value]
     if value not in _BENCH_BUS_CHOICES:
-        raise ValueError(f"DBC message {message.name}: BenchBus {value!r} is not one of {_BENCH_BUS_CHOICES}")
+        raise ValueError(
+            f"DBC message {message.name}: BenchBus {value!r} is not one of {_BENCH_BUS_CHOICES}"
+        )
     return str(value)
 
 
@@ -83,11 +85,13 @@ def _check_e2e_layout(message: Message) -> None:
             sig = message.get_signal_by_name(sig_name)
         except KeyError:
             raise ValueError(
-                f"DBC message {message.name}: no {sig_name} signal; every frame needs CRC 0|8 and Counter 8|4"
+                f"DBC message {message.name}: no {sig_name} signal;"
+                " every frame needs CRC 0|8 and Counter 8|4"
             ) from None
         if (sig.start, sig.length, sig.byte_order) != (start, length, "little_endian"):
             raise ValueError(
-                f"DBC message {message.name}: {sig_name} is {sig.start}|{sig.length} {sig.byte_order};"
+                f"DBC message {message.name}: {sig_name} is {sig.start}|{sig.length}"
+                f" {sig.byte_order};"
                 f" expected {start}|{length} little endian"
             )
 
