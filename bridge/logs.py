@@ -122,7 +122,7 @@ class _LineCounter:
     def __next__(self) -> str:
         text = next(self._f)
         self.line += 1
-        if self._hold and not text.endswith("\n"):
+        if self._hold and not text.endswith("\n") and text.strip().lower() != "end triggerblock":
             self.partial = True
             raise StopIteration
         if text.strip():
@@ -203,7 +203,7 @@ def iter_frames(
                 rep.error = "BLF object runs past the end of the file (truncated or damaged)"
         else:
             with p.open("r", encoding="utf-8", errors="replace") as f:
-                counter = _LineCounter(f, hold_partial=fmt in (".log", ".csv"))
+                counter = _LineCounter(f, hold_partial=fmt in (".log", ".csv", ".asc"))
                 with READERS[fmt](counter) as reader:
                     for msg in reader:
                         rep.frames += 1

@@ -76,7 +76,8 @@ def test_logger_topics_schemas_and_decoded_scalars(tmp_path: Path, db) -> None:
             sigs = [s.name for s in db.get_message_by_name(name).signals]
             assert sorted(schema["properties"]) == sorted(sigs)
             assert all(p["type"] == "number" for p in schema["properties"].values())
-        accel_schema = json.loads(summary.schemas[topics[DECODED_PREFIX + "WheelAccel"].schema_id].data)
+        accel_ch = topics[DECODED_PREFIX + "WheelAccel"]
+        accel_schema = json.loads(summary.schemas[accel_ch.schema_id].data)
         assert "m/s^2" in accel_schema["properties"]["AccelFL"]["description"]
         assert "-30" in accel_schema["properties"]["AccelFL"]["description"]
         decoded = []
@@ -131,9 +132,8 @@ def test_close_idempotent_and_on_exception(tmp_path: Path) -> None:
 def test_bad_arguments(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="compression"):
         McapLogger(tmp_path / "a.mcap", compression="brotli")
-    with pytest.raises(ValueError, match="topic"):
-        with McapLogger(tmp_path / "b.mcap") as log:
-            log.log_record("/can/frames", {"a": 1.0}, 0)
+    with pytest.raises(ValueError, match="topic"), McapLogger(tmp_path / "b.mcap") as log:
+        log.log_record("/can/frames", {"a": 1.0}, 0)
 
 
 def test_python_can_entry_points_round_trip(tmp_path: Path) -> None:
