@@ -1,0 +1,281 @@
+"""Opening a CAN bus the python-can way, with the bench's defaults and one-line errors.
+
+:func:`open_bus` honours python-can's configuration (arguments, then the ``CAN_INTERFACE`` /
+``CAN_CHANNEL`` / ``CAN_BITRATE`` environment variables, then the config file, all through
+``can.util.load_config``). With no interface configured anywhere it picks
+
+- ``socketcan`` on ``vcan0`` when ``/sys/class/net/vcan0`` exists, else
+- ``udp_multicast`` on the IPv4 group 239.74.163.2, port 43113, with ``hop_limit=0`` so frames
+  never leave the host (see ``docs/bridge-codec.md``; run it under ``scripts/hostlocal`` here).
+
+A udp_multicast bus hands a node its own frames back. :class:`NodeBus` is a thin wrapper that
+drops them (see its docstring for the rule).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+from collections import deque
+from collections.abc import Iterable
+from pathlib import Path
+from typing import Any
+
+import can
+
+from bridge.errors import BusOpenError
+
+UDP_GROUP_IPV4 = "239.74.163.2"
+UDP_PORT = 43113
+VCAN_SYSFS = Path("/sys/class/net/vcan0")
+VCAN_FIX = "sudo modprobe vcan && sudo ip link add dev vcan0 type vcan && sudo ip link set up vcan0"
+
+
+def default_interface() -> tuple[str, str]:
+    """(interface, channel) used when nothing is configured: vcan0 if present, else UDP."""
+    if VCAN_SYSFS.exists():
+        return "socketcan", "vcan0"
+    return "udp_multicast", UDP_GROUP_IPV4
+
+
+def _configured_interface() -> str | None:
+    """Interface named by the environment or a python-can config file, if any."""
+    for source in (can.util.load_environment_config(), can.util.load_file_config()):
+        value = source.get("interface") or source.get("bustype")
+        if value:
+            return str(value)
+    return None
+
+
+def _fix_for(interface: str | None, channel: object, exc: BaseException) -> tuple[str, str]:
+    """(reason, fix) for a failed open, from the interface and the exception."""
+    text = str(exc) or type(exc).__name__
+    errno = getattr(exc, "errno", None)
+    low = text.lower()
+    if interface not in can.VALID_INTERFACES:
+        return text, f"use one of python-can's interfaces {sorted(can.VALID_INTERFACES)}"
+    if interface == "udp_multicast":
+        if "msgpack" in low:
+            return text, "pip install 'python-can[multicast]'"
+        if errno == 19 or "no such device" in low:
+            return text, (
+                "no multicast route: run under scripts/hostlocal (it adds 224.0.0.0/4 on lo in a"
+                " private namespace), or add a multicast route on your machine"
+            )
+        if ":" in str(channel):
+            return text, f"use an IPv4 group such as {UDP_GROUP_IPV4} (IPv6 groups fail on lo)"
+        return text, "check the multicast group (-c) and port, and that no firewall blocks it"
+    if interface == "socketcan":
+        if errno == 97 or "address family not supported" in low:
+            return text, (
+                "this kernel has no SocketCAN (CONFIG_CAN): use -i udp_multicast, or run under"
+                " scripts/vcan-run"
+            )
+        if errno == 19 or "no such device" in low:
+            return text, f"create the interface: {VCAN_FIX}"
+        if errno == 100 or "network is down" in low:
+            return text, f"bring it up: sudo ip link set up {channel}"
+        return text, f"check that {channel} exists and is up (ip link show {channel})"
+    return text, "check the interface and channel (-i/-c, CAN_INTERFACE/CAN_CHANNEL, can.conf)"
+
+
+def open_bus(
+    interface: str | None = None,
+    channel: Any = None,
+    bitrate: int | None = None,
+    fd: bool = False,
+    **kwargs: Any,
+) -> can.BusABC:
+    """Open a python-can bus with the bench's defaults.
+
+    Parameters
+    ----------
+    interface, channel, bitrate : optional
+        As for ``can.Bus``; None means "from the python-can configuration, else the default"
+        (:func:`default_interface`).
+    fd : bool
+        Open for CAN FD frames.
+    **kwargs
+        Passed to ``can.Bus`` (e.g. ``port``, ``hop_limit``, ``data_bitrate``).
+
+    Raises
+    ------
+    BusOpenError
+        One line naming interface, channel, reason and fix.
+    """
+    given: dict[str, Any] = {k: v for k, v in kwargs.items() if v is not None}
+    if interface is not None:
+        given["interface"] = interface
+    if channel is not None:
+        given["channel"] = channel
+    if bitrate is not None:
+        given["bitrate"] = bitrate
+    if interface is None and _configured_interface() is None:
+        default_iface, default_channel = default_interface()
+        given["interface"] = default_iface
+        if channel is None:
+            given["channel"] = default_channel
+    try:
+        config = dict(can.util.load_config(config=given))
+    except (can.CanInterfaceNotImplementedError, ValueError, TypeError) as exc:
+        iface = given.get("interface")
+        reason, fix = _fix_for(str(iface) if iface else None, given.get("channel"), exc)
+        raise BusOpenError(iface, given.get("channel"), reason, fix) from None
+    iface = config.get("interface")
+    if iface == "udp_multicast":
+        if config.get("channel") is None:
+            config["channel"] = UDP_GROUP_IPV4
+        config.setdefault("hop_limit", 0)
+    config["fd"] = bool(fd or config.get("fd", False))
+    try:
+        return can.Bus(**config)
+    except (can.CanError, OSError, RuntimeError, ImportError, ValueError, TypeError) as exc:
+        reason, fix = _fix_for(iface, config.get("channel"), exc)
+        raise BusOpenError(iface, config.get("channel"), reason, fix) from None
+
+
+def add_bus_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add ``-i/--interface``, ``-c/--channel``, ``-b/--bitrate`` and ``--fd`` to ``parser``."""
+    group = parser.add_argument_group("CAN bus (python-can; default vcan0, else udp_multicast)")
+    group.add_argument(
+        "-i", "--interface", help="python-can interface, e.g. socketcan, udp_multicast"
+    )
+    group.add_argument("-c", "--channel", help="channel, e.g. vcan0 or a multicast group")
+    group.add_argument("-b", "--bitrate", type=int, help="nominal bitrate in bit/s")
+    group.add_argument("--fd", action="store_true", help="CAN FD (the 64-byte frame profile)")
+
+
+def bus_from_args(args: argparse.Namespace, **kwargs: Any) -> can.BusABC:
+    """Open the bus named by :func:`add_bus_arguments` options."""
+    return open_bus(
+        getattr(args, "interface", None),
+        getattr(args, "channel", None),
+        getattr(args, "bitrate", None),
+        fd=bool(getattr(args, "fd", False)),
+        **kwargs,
+    )
+
+
+def bus_echoes_own_frames(bus: can.BusABC) -> bool:
+    """True for buses that hand a node its own sent frames back (udp_multicast)."""
+    try:
+        from can.interfaces.udp_multicast import UdpMulticastBus
+    except ImportError:  # pragma: no cover - python-can without the interface
+        return False
+    return isinstance(bus, UdpMulticastBus) or bool(getattr(bus, "receive_own_messages", False))
+
+
+def _key(msg: can.Message) -> int:
+    return msg.arbitration_id | (0x8000_0000 if msg.is_extended_id else 0)
+
+
+class NodeBus:
+    """A bus as one node sees it: its own frames are not received back.
+
+    Rule: a frame whose ID only this node sends (``own_ids``, e.g. from the DBC senders) is
+    always dropped; on a bus that echoes (:func:`bus_echoes_own_frames`), a frame equal in ID and
+    data to one this node sent within ``echo_ttl`` seconds is dropped once (the echo of it).
+    Two nodes sending the same ID (POST_* from CONTROLLER or RIG) therefore still hear each
+    other: their frames differ in data (E2E counter and CRC) unless they are identical in every
+    bit, in which case dropping one copy loses nothing.
+
+    This is a thin layer: ``send`` and ``recv(timeout)`` go straight to the wrapped bus.
+
+    Parameters
+    ----------
+    bus : can.BusABC
+    own_ids : iterable of int
+        Arbitration IDs only this node sends (extended IDs with bit 31 set).
+    echoes : bool or None
+        Whether the bus echoes own frames; None to detect.
+    echo_window : int
+        At most this many sent frames are remembered.
+    echo_ttl : float
+        Seconds an unmatched sent frame is remembered.
+    """
+
+    def __init__(
+        self,
+        bus: can.BusABC,
+        own_ids: Iterable[int] = (),
+        *,
+        echoes: bool | None = None,
+        echo_window: int = 256,
+        echo_ttl: float = 1.0,
+    ) -> None:
+        self.bus = bus
+        self.own_ids = frozenset(own_ids)
+        self.echoes = bus_echoes_own_frames(bus) if echoes is None else echoes
+        self.echo_ttl = echo_ttl
+        self._sent: deque[tuple[float, int, bytes]] = deque(maxlen=echo_window)
+        self.dropped_own = 0
+
+    @classmethod
+    def for_node(cls, bus: can.BusABC, codec: Any, **kwargs: Any) -> NodeBus:
+        """Wrap ``bus`` for ``codec.node``: own IDs are those whose only DBC sender is the node."""
+        node = codec.node
+        own = [
+            s.frame_id | (0x8000_0000 if s.is_extended_id else 0)
+            for s in codec.specs.values()
+            if node is not None and tuple(s.senders) == (node,)
+        ]
+        return cls(bus, own, **kwargs)
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        """Send ``msg`` (remembered for echo filtering when needed)."""
+        self.bus.send(msg, timeout)
+        key = _key(msg)
+        if self.echoes and key not in self.own_ids:
+            self._sent.append((time.monotonic(), key, bytes(msg.data)))
+
+    def _is_own(self, msg: can.Message) -> bool:
+        key = _key(msg)
+        if key in self.own_ids:
+            return True
+        if not self._sent:
+            return False
+        now = time.monotonic()
+        while self._sent and now - self._sent[0][0] > self.echo_ttl:
+            self._sent.popleft()
+        data = bytes(msg.data)
+        for i, (_, k, d) in enumerate(self._sent):
+            if k == key and d == data:
+                del self._sent[i]
+                return True
+        return False
+
+    def recv(self, timeout: float | None = None) -> can.Message | None:
+        """Next frame not sent by this node, or None after ``timeout`` seconds."""
+        deadline = None if timeout is None else time.monotonic() + timeout
+        remaining = timeout
+        while True:
+            msg = self.bus.recv(remaining)
+            if msg is None:
+                return None
+            if not self._is_own(msg):
+                return msg
+            self.dropped_own += 1
+            if deadline is not None:
+                remaining = max(0.0, deadline - time.monotonic())
+
+    def shutdown(self) -> None:
+        """Shut the wrapped bus down."""
+        self.bus.shutdown()
+
+    def __enter__(self) -> NodeBus:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.shutdown()
+
+
+def environment_summary() -> str:
+    """One line saying which bus :func:`open_bus` would open with no arguments (for logs)."""
+    configured = _configured_interface()
+    if configured:
+        return (
+            f"configured interface {configured} (CAN_INTERFACE={os.environ.get('CAN_INTERFACE')})"
+        )
+    iface, chan = default_interface()
+    return f"default interface {iface} channel {chan}"
