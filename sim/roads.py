@@ -14,9 +14,10 @@ ISO 8608 road: displacement PSD ``Gd(n) = Gd(n0) (n / n0)^-2``, ``n0 = 0.1`` cyc
 class's geometric-mean ``Gd(n0)`` (A 16e-6, B 64e-6, C 256e-6, D 1024e-6 m^3, x4 per class to
 H). Each track is a seeded sum of sinusoids ``sum_i sqrt(2 Gd(n_i) dn) cos(2 pi n_i x + phi_i)``
 with uniform random phases over the spatial band (default 0.011-2.83 cycle/m), ``dn`` = 1 / the
-track length (its natural resolution); the variance of each term is ``Gd dn`` (the errata: without
-the 2 the road has half the PSD). Left and right are independent; each rear wheel sees its front
-wheel's track ``tau`` later. Written here: the few lines are the definition itself.
+track length (its natural resolution), evaluated by inverse FFT; the variance of each term is
+``Gd dn`` (the errata: without the 2 the road has half the PSD). Left and right are
+independent; each rear wheel sees its front wheel's track ``tau`` later. Written here: the few
+lines are the definition itself.
 """
 
 from __future__ import annotations
@@ -141,28 +142,36 @@ def bumpy_road(
     return _from_heights("bumpy", speed, rate_hz, z)
 
 
-def iso_track(x: FloatArray, gd_n0: float, length: float, rng: np.random.Generator,
-              band: tuple[float, float] = ISO_BAND, waviness: float = 2.0) -> FloatArray:
-    """One random track evaluated at positions ``x`` (m), sum of sinusoids (see module doc).
+def iso_track(n_points: int, dx: float, offsets: FloatArray, gd_n0: float,
+              rng: np.random.Generator, band: tuple[float, float] = ISO_BAND,
+              waviness: float = 2.0) -> FloatArray:
+    """One random track, sampled every ``dx`` m, seen from several offsets along it.
 
-    ``dn = 1/length``; frequencies ``n_i`` at the centres of the ``dn`` bins covering ``band``.
+    The track is ``z(x) = sum_i sqrt(2 Gd(n_i) dn) cos(2 pi n_i x + phi_i)`` with ``n_i = i dn``
+    over ``band`` and ``dn = 1 / (N dx)``, ``N >= n_points`` a power of two. Column ``c`` of the
+    result is ``z(j dx - offsets[c])``, ``j = 0 .. n_points-1``, evaluated exactly by one inverse
+    FFT per offset (a delay is a phase factor ``exp(-2 pi i n offset)``).
+
+    Returns
+    -------
+    ndarray, shape (n_points, len(offsets)), m
     """
     lo, hi = band
     if not 0 < lo < hi:
         raise ValueError(f"ISO road band {band!r} cycle/m: expected 0 < low < high")
-    dn = 1.0 / length
-    m = max(1, math.ceil((hi - lo) / dn))
-    n = lo + (np.arange(m) + 0.5) * (hi - lo) / m
-    dn = (hi - lo) / m
+    n_fft = 1 << max(4, int(n_points - 1).bit_length())
+    dn = 1.0 / (n_fft * dx)
+    k = np.arange(max(1, math.ceil(lo / dn)), math.floor(hi / dn) + 1)
+    if k.size == 0:
+        raise ValueError(f"ISO road band {band!r} cycle/m: narrower than the resolution {dn:g}")
+    n = (k * dn).astype(float)
     amp = np.sqrt(2.0 * iso_psd(n, gd_n0, waviness) * dn)
-    phase = rng.uniform(0.0, 2.0 * np.pi, m)
-    out = np.empty(x.shape)
-    step = max(1, 4_000_000 // m)
-    flat = x.reshape(-1)
-    res = out.reshape(-1)
-    for i in range(0, flat.size, step):
-        arg = 2.0 * np.pi * np.outer(flat[i:i + step], n) + phase
-        res[i:i + step] = np.cos(arg) @ amp
+    coef = amp * np.exp(1j * rng.uniform(0.0, 2.0 * np.pi, k.size))
+    out = np.empty((n_points, len(offsets)))
+    for c, off in enumerate(np.asarray(offsets, dtype=float)):
+        spec = np.zeros(n_fft, dtype=complex)
+        np.add.at(spec, k % n_fft, coef * np.exp(-2j * np.pi * n * off))
+        out[:, c] = (np.fft.ifft(spec) * n_fft).real[:n_points]
     return out
 
 
@@ -180,20 +189,18 @@ def iso_road(
     """An ISO 8608 random road of a class A-H (or an explicit ``gd_n0``, m^3).
 
     Left and right tracks are independent draws from ``numpy.random.default_rng(seed)``; the
-    rear wheels see their track ``(a + b) / speed`` after the front. The track starts under
-    the rear axle at ``t = 0`` (so its length is ``speed * duration + wheelbase``).
+    rear wheels see their track ``(a + b) / speed`` after the front (exactly, by a phase
+    shift; the track is periodic over its FFT length, so the rear's start is the track's end).
     """
     n_ticks = _check(speed, duration, rate_hz)
     gd = iso_gd_n0(road_class) if gd_n0 is None else float(gd_n0)
     if not (math.isfinite(gd) and gd > 0):
         raise ValueError(f"ISO road Gd(n0)={gd_n0!r} m^3: expected > 0")
     rng = np.random.default_rng(seed)
-    t = np.arange(n_ticks + 1) / rate_hz
-    length = speed * t[-1] + wheelbase
-    x_rear = speed * t
-    x = np.stack([x_rear + wheelbase, x_rear], axis=1)  # front, rear positions on the track
-    left = iso_track(x, gd, length, rng, band, waviness)
-    right = iso_track(x, gd, length, rng, band, waviness)
+    dx = speed / rate_hz
+    offsets = np.array([0.0, wheelbase])  # front; rear (the same track, wheelbase behind)
+    left = iso_track(n_ticks + 1, dx, offsets, gd, rng, band, waviness)
+    right = iso_track(n_ticks + 1, dx, offsets, gd, rng, band, waviness)
     z = np.stack([left[:, 0], right[:, 0], left[:, 1], right[:, 1]], axis=1)
     return _from_heights(f"iso-{road_class.upper()}" if gd_n0 is None else "iso", speed,
                          rate_hz, z)

@@ -71,7 +71,9 @@ class VehicleParams:
                 f"{', '.join(NOISE_PROFILES)}"
             )
         if len(self.imu_bias) != 6:
-            raise ValueError(f"vehicle {self.name!r}: imu_bias={self.imu_bias!r}: expected 6 values")
+            raise ValueError(
+                f"vehicle {self.name!r}: imu_bias={self.imu_bias!r}: expected 6 values"
+            )
 
     def with_cg_shift(self, fraction: float) -> VehicleParams:
         """The true vehicle when its CG sits ``fraction*a`` forward and ``fraction*w`` left.

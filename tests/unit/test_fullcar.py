@@ -91,6 +91,7 @@ def test_warp_integrates_road_warp_uncontrollable_unobservable() -> None:
         assert _rank(np.vstack([M, C])) == (14 if deficient else 15)
         assert _rank(np.hstack([M, B])) == 15  # the road does move it
     Az, Bz, V = fullcar.warp_free(A, B, P)
+    assert Bz.shape == (14, 8) and V.shape == (15, 14)
     assert Az.shape == (14, 14) and np.all(np.linalg.eigvals(Az).real < -0.1)
 
 
@@ -166,5 +167,8 @@ def test_zoh_is_exact_expm() -> None:
     A, B = fullcar.continuous_model(P)
     Ad, Bd = fullcar.discretize_zoh(A, B, 0.002)
     np.testing.assert_allclose(Ad, scipy.linalg.expm(A * 0.002), atol=1e-12)
+    # Bd = A^-1 (Ad - I) B on the part A can invert: check Ad Bd consistency by a half step.
+    Ah, Bh = fullcar.discretize_zoh(A, B, 0.001)
+    np.testing.assert_allclose(Bd, Ah @ Bh + Bh, atol=1e-12)
     with pytest.raises(ValueError, match="dt"):
         fullcar.discretize_zoh(A, B, 0.0)

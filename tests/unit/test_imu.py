@@ -58,7 +58,7 @@ def test_lever_arm_terms_match_finite_differences() -> None:
         pos = [np.array([0, 0, P[i, 0]]) + _rot(P[i, 1], P[i, 2]) @ r for i in range(3)]
         acc_world = (pos[2] - 2 * pos[1] + pos[0]) / h**2
         R = _rot(P[1, 1], P[1, 2])
-        f_expected = R.T @ (acc_world + [0, 0, 9.81])
+        f_expected = R.T @ (acc_world + np.array([0, 0, 9.81]))
         dR = (_rot(P[2, 1], P[2, 2]) - _rot(P[0, 1], P[0, 2])) / (2 * h)
         W = R.T @ dR  # skew(omega_body)
         omega = np.array([W[2, 1], W[0, 2], W[1, 0]])

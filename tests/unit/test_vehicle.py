@@ -98,7 +98,7 @@ def test_every_required_key_is_required(tmp_path: Path) -> None:
 
 
 def test_missing_file_and_unknown_builtin(tmp_path: Path) -> None:
-    with pytest.raises(FileNotFoundError, match="nope.toml"):
+    with pytest.raises(FileNotFoundError, match=r"nope\.toml"):
         load_vehicle(tmp_path / "nope.toml")
     with pytest.raises(ValueError, match="no such built-in"):
         builtin_vehicle("tractor")
