@@ -11,8 +11,10 @@ from __future__ import annotations
 
 import copy
 import math
+import os
 import time
 from collections.abc import Callable, Iterable, Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 
 import can
@@ -139,6 +141,29 @@ def pace(
     return stats
 
 
+@contextmanager
+def realtime(enabled: bool = True, priority: int = 10) -> Iterator[bool]:
+    """Run the block under ``SCHED_FIFO`` (Linux, root or CAP_SYS_NICE); yields whether it took.
+
+    On a loaded host this is what brings p99 from milliseconds to tens of microseconds: the
+    spin phase can no longer be preempted by ordinary processes. The kernel's RT throttling
+    (95 % by default) keeps a runaway loop from locking the machine. The old policy is restored.
+    """
+    if not enabled or not hasattr(os, "sched_setscheduler"):
+        yield False
+        return
+    old_policy, old_param = os.sched_getscheduler(0), os.sched_getparam(0)
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except OSError:
+        yield False
+        return
+    try:
+        yield True
+    finally:
+        os.sched_setscheduler(0, old_policy, old_param)
+
+
 def _fresh(msg: can.Message) -> can.Message:
     out = copy.copy(msg)
     out.channel = None
@@ -154,11 +179,14 @@ def replay(
     repeat: int = 1,
     ids: frozenset[int] | None = None,
     max_speed: bool = False,
+    rt: bool = False,
 ) -> ReplayStats:
-    """Replay the log at ``path`` onto ``bus`` (see :func:`schedule` and :func:`pace`)."""
+    """Replay the log at ``path`` onto ``bus`` (see :func:`schedule` and :func:`pace`);
+    ``rt`` asks for SCHED_FIFO during the replay (see :func:`realtime`)."""
     frames = list(iter_frames(path))
     skipped = sum(1 for m in frames if m.is_error_frame)
     plan = ((t, _fresh(m)) for t, m in schedule(frames, speed=speed, ids=ids, repeat=repeat))
-    stats = pace(plan, bus.send, max_speed=max_speed)
+    with realtime(rt):
+        stats = pace(plan, bus.send, max_speed=max_speed)
     stats.skipped = skipped * max(repeat, 1)
     return stats

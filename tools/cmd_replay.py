@@ -54,6 +54,11 @@ def add_subparser(subparsers: Any) -> None:
     p.add_argument("--loop", action="store_true", help="repeat until interrupted")
     p.add_argument("--ids", default=None, help="only these ids, e.g. 0x100,0x101")
     p.add_argument("--max-speed", action="store_true", help="send back to back, no timing")
+    p.add_argument(
+        "--realtime",
+        action="store_true",
+        help="pace under SCHED_FIFO (needs root/CAP_SYS_NICE; ignored where refused)",
+    )
     p.set_defaults(func=run)
 
 
@@ -70,6 +75,7 @@ def run(args: argparse.Namespace) -> int:
             repeat=0 if args.loop else 1,
             ids=ids,
             max_speed=args.max_speed,
+            rt=args.realtime,
         )
     finally:
         bus.shutdown()

@@ -201,7 +201,9 @@ def test_decode_cli(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
 
     dbc = tmp_path / "tiny.dbc"
     dbc.write_text(TINY_DBC)
-    msg = cantools.database.load_file(str(dbc)).get_message_by_name("WheelAccel")
+    db = cantools.database.load_file(str(dbc))
+    assert isinstance(db, cantools.database.can.Database)
+    msg = db.get_message_by_name("WheelAccel")
     frames = [can.Message(timestamp=1.0 + k, arbitration_id=256, is_extended_id=False,
                           data=msg.encode({"AccelFL": 0.1 * k, "AccelFR": -1.0}))
               for k in range(3)] + [can.Message(timestamp=9.0, arbitration_id=0x555, data=b"")]

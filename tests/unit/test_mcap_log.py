@@ -38,7 +38,9 @@ BO_ 512 Command: 3 CTRL
 def db(tmp_path: Path) -> cantools.database.Database:
     p = tmp_path / "tiny.dbc"
     p.write_text(TINY_DBC)
-    return cantools.database.load_file(str(p))
+    db = cantools.database.load_file(str(p))
+    assert isinstance(db, cantools.database.can.Database)
+    return db
 
 
 def _frame(db: cantools.database.Database, name: str, t: float, **sig: float) -> can.Message:
