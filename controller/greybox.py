@@ -5,7 +5,8 @@ unknown. The fit is a weighted nonlinear least squares (``scipy.optimize.least_s
 trust-region reflective) on the real and imaginary parts of the complex residuals
 ``(H_model - H_measured) / sigma`` over the excited bins only, with ``sigma^2`` the FRF
 estimate's variance (inverse-variance weights). Positive parameters are fitted as logarithms,
-the IMU lever arm (``ex``, ``ey``) linearly in metres. The model FRF is the exact ZOH discretisation
+the IMU lever arm (``ex``, ``ey``) and the lateral CG offset ``cg_y`` (a CG off the track's centre
+line makes the left and right arms differ; 0 for a symmetric car) linearly in metres. The model FRF is the exact ZOH discretisation
 at the sample rate of the 14-state warp-free model (the static warp mode is invisible to the
 IMU anyway), so the one-sample structure of the bench is the model's.
 
@@ -30,7 +31,6 @@ from numpy.typing import NDArray
 from fullcar import (
     FullCarParams,
     continuous_model,
-    discretize_zoh,
     imu_output,
     warp_free,
 )
@@ -41,9 +41,10 @@ ComplexArray = NDArray[np.complex128]
 #: The fitted parameters, in order (FullCarParams field names; ``track`` is 2 w).
 FIT_NAMES: tuple[str, ...] = (
     "ms", "mf", "mr", "kf", "kr", "kt", "cf", "cr", "a", "b", "track", "Iy", "Ix", "ex", "ey",
+    "cg_y",
 )  # fmt: skip
 #: Fitted linearly (metres), all others as logarithms.
-LINEAR_NAMES: tuple[str, ...] = ("ex", "ey")
+LINEAR_NAMES: tuple[str, ...] = ("ex", "ey", "cg_y")
 
 
 class FrfLike(Protocol):
@@ -106,13 +107,15 @@ def model_frf(p: FullCarParams, freqs_hz: FloatArray, dt: float, rates: bool = T
     A, B = continuous_model(p)
     C, D = imu_output(p, rates=rates)
     Az, Bz, V = warp_free(A, B, p)
-    Ad, Bd = discretize_zoh(Az, Bz, dt)
-    lam, W = np.linalg.eig(Ad)
+    # Modal form of the exact ZOH: Ad = W e^{L dt} W^-1, Bd = W diag((e^{l dt} - 1) / l) W^-1 Bz
+    # (the warp-free model has no eigenvalue at 0).
+    lam_c, W = np.linalg.eig(Az)
+    lam = np.exp(lam_c * dt)
     CW = (C @ V) @ W
-    WiB = np.linalg.solve(W, Bd.astype(complex))
+    WiB = ((lam - 1.0) / lam_c)[:, None] * np.linalg.solve(W, Bz.astype(complex))
     z = np.exp(2j * np.pi * np.asarray(freqs_hz, dtype=float) * dt)
     G = 1.0 / (z[:, None] - lam[None, :])  # (nf, n)
-    return np.einsum("pn,fn,nm->fpm", CW, G, WiB) + D[None, :, :]
+    return np.matmul(CW[None, :, :] * G[:, None, :], WiB) + D[None, :, :]
 
 
 def _pack(p: FullCarParams) -> FloatArray:
