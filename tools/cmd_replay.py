@@ -5,51 +5,14 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-import can
-
+from bridge.bus import add_bus_arguments, bus_from_args
 from bridge.replay import parse_ids, replay
-from tools.errors import BenchError
-
-DEFAULT_INTERFACE = "udp_multicast"
-DEFAULT_CHANNEL = "239.74.163.2"
-
-
-def _add_bus_arguments(parser: argparse.ArgumentParser) -> None:
-    try:
-        from bridge.bus import add_bus_arguments  # type: ignore[import-not-found,unused-ignore]
-    except ImportError:
-        parser.add_argument("-i", "--interface", default=DEFAULT_INTERFACE)
-        parser.add_argument("-c", "--channel", default=DEFAULT_CHANNEL)
-        parser.add_argument("-b", "--bitrate", type=int, default=None)
-        parser.add_argument("--fd", action="store_true", help="open the bus in CAN FD mode")
-    else:
-        add_bus_arguments(parser)
-
-
-def _open_bus(args: argparse.Namespace) -> can.BusABC:
-    try:
-        from bridge.bus import bus_from_args  # type: ignore[import-not-found,unused-ignore]
-    except ImportError:
-        kwargs: dict[str, Any] = {"interface": args.interface, "channel": args.channel}
-        if args.interface == "udp_multicast":
-            kwargs["hop_limit"] = 0
-            kwargs["fd"] = bool(args.fd)
-        elif args.fd:
-            kwargs["fd"] = True
-        if args.bitrate:
-            kwargs["bitrate"] = args.bitrate
-        try:
-            return can.Bus(**kwargs)
-        except (can.CanError, OSError, ValueError) as exc:
-            raise BenchError(f"cannot open bus {kwargs}: {exc}") from exc
-    bus: can.BusABC = bus_from_args(args)
-    return bus
 
 
 def add_subparser(subparsers: Any) -> None:
     p = subparsers.add_parser("replay", help="send a CAN log onto a bus with its original timing")
     p.add_argument("log", help="log file (.mcap .log .asc .blf .trc .csv)")
-    _add_bus_arguments(p)
+    add_bus_arguments(p)
     p.add_argument("--speed", type=float, default=1.0, help="time scale (2 = twice as fast)")
     p.add_argument("--loop", action="store_true", help="repeat until interrupted")
     p.add_argument("--ids", default=None, help="only these ids, e.g. 0x100,0x101")
@@ -66,7 +29,7 @@ def run(args: argparse.Namespace) -> int:
     ids = parse_ids(args.ids)
     if not args.speed > 0:
         raise ValueError(f"--speed {args.speed}: expected > 0")
-    bus = _open_bus(args)
+    bus = bus_from_args(args)
     try:
         stats = replay(
             args.log,
