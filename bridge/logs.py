@@ -8,16 +8,20 @@ where a BLF file is cut, and the :class:`LogReadReport`.
 What each format keeps (python-can 4.6.1 writers, checked by ``tests/unit/test_logs.py``):
 
 ========  =====================================================================================
-format    keeps
+format    keeps (loses)
 ========  =====================================================================================
-.mcap     everything: id, extended, remote, error, fd, brs, esi, dlc, data, channel (int/str),
-          direction, timestamp to 1 ns
-.blf      everything except channel names (an int channel is kept); timestamps to 1 ns
-.asc      FD, brs, esi, remote, error, dlc; channel int; times relative to the first frame, 1 us
-.log      candump: FD, brs, esi, remote, error; channel becomes ``"canN"``; remote dlc lost; 1 us
-.trc      classic data frames only (FD, remote and error frames are dropped by the writer)
-.csv      id, extended, remote, error, dlc, data, timestamp; no FD flags, no channel
+.mcap     everything, timestamps bit-exact
+.blf      id, flags, FD/brs/esi, dlc, data, int channel, direction, ns (FD flag and direction
+          of error frames)
+.asc      as .blf at 1 us, times relative to the first frame
+.log      candump: FD/brs/esi, remote, error, 1 us (channel becomes ``"canN"``, none for error
+          frames; remote dlc; FD flag/direction of error frames)
+.trc      classic data frames and direction (FD, remote, error frames dropped; channel + 1)
+.csv      id, extended, remote, error, dlc, data, timestamp (FD flags, channel, direction)
 ========  =====================================================================================
+
+Malformed frames (classic dlc > 8, FD remote, 11-bit id > 0x7FF) survive only .mcap and .blf.
+See ``docs/bridge-logging.md``.
 """
 
 from __future__ import annotations
