@@ -97,6 +97,8 @@ def test_two_processes_exchange_frames_without_loss_at_1khz() -> None:
             bus.send(
                 codec.encode("ACT_FL", {"Force": 1.0, "Mode": 1, "ReplySeq": d.signals["Seq"]})
             )
+        while bus.recv(0.2) is not None:  # drain: the last own echoes may still be in flight
+            pass
         out, _ = child.communicate(timeout=20)
     finally:
         if child.poll() is None:
