@@ -77,7 +77,7 @@ def truth(
     pose: ArrayLike,
     rates: ArrayLike,
     accels: ArrayLike,
-    r: Sequence[float] = (0.0, 0.0, 0.0),
+    r: ArrayLike = (0.0, 0.0, 0.0),
     g: float = G,
 ) -> FloatArray:
     """Noise-free IMU channels from the body motion.

@@ -1,0 +1,69 @@
+"""``bench simulate``: the JSON contract, the table, and one-line errors with exit code 2."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+from pathlib import Path
+
+import pytest
+
+from sim.metrics import METRIC_NAMES
+from tools.cli import main
+
+
+def _json(capsys: pytest.CaptureFixture[str], *argv: str) -> dict:
+    assert main(["simulate", *argv, "--json", "-"]) == 0
+    return json.loads(capsys.readouterr().out)
+
+
+def test_json_bumpy_defaults(capsys: pytest.CaptureFixture[str]) -> None:
+    out = _json(capsys)
+    assert {k: out[k] for k in ("road", "speed_mps", "duration_s", "vehicle", "controller")} == {
+        "road": "bumpy", "speed_mps": 20.0, "duration_s": 4.3, "vehicle": "paper_sedan",
+        "controller": "passive"}
+    assert set(out["metrics"]) == set(METRIC_NAMES)
+    assert len(out["metrics"]["rms_eta"]) == 4 and len(out["metrics"]["peak_mu"]) == 4
+
+
+def test_json_iso_defaults_deterministic_and_seeded(capsys: pytest.CaptureFixture[str]) -> None:
+    a = _json(capsys, "--road", "iso-C")
+    assert (a["speed_mps"], a["duration_s"]) == (10.0, 10.0)
+    assert _json(capsys, "--road", "iso-C") == a
+    b = _json(capsys, "--road", "iso-C", "--seed", "1")
+    assert b["metrics"]["rms_zddot_m"] != a["metrics"]["rms_zddot_m"]
+    c = _json(capsys, "--road", "iso-A", "--speed", "15", "--duration", "2", "--vehicle", "suv")
+    assert (c["vehicle"], c["speed_mps"], c["duration_s"]) == ("suv", 15.0, 2.0)
+
+
+def test_table_and_json_file(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    path = tmp_path / "out.json"
+    assert main(["simulate", "--json", str(path), "--imu-noise", "paper", "--rate", "1000"]) == 0
+    text = capsys.readouterr().out
+    assert "paper passive" in text and "rms_zddot_m" in text
+    assert json.loads(path.read_text())["metrics"]["peak_mu"][3] == pytest.approx(0.78, abs=0.03)
+
+
+def test_bad_vehicle_file_one_line_exit_2(capsys: pytest.CaptureFixture[str],
+                                          tmp_path: Path) -> None:
+    bad = tmp_path / "bad.toml"
+    text = (Path(__file__).resolve().parents[2] / "sim/vehicles/paper_sedan.toml").read_text()
+    bad.write_text(text.replace("kf = 96861.0", "kf = -5.0"))
+    assert main(["simulate", "--vehicle", str(bad)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "'kf'" in err and "-5.0" in err and str(bad) in err
+    assert main(["simulate", "--vehicle", str(tmp_path / "none.toml")]) == 2
+    assert "not found" in capsys.readouterr().err
+
+
+def test_controllers_need_tools_offline(capsys: pytest.CaptureFixture[str]) -> None:
+    if importlib.util.find_spec("tools.offline") is not None:
+        pytest.skip("tools.offline exists: the controllers are tested with it")
+    assert main(["simulate", "--controller", "lqg"]) == 2
+    assert "controller lqg is not available yet" in capsys.readouterr().err
+
+
+def test_cg_shift_option(capsys: pytest.CaptureFixture[str]) -> None:
+    a = _json(capsys)
+    b = _json(capsys, "--cg-shift", "0.1")
+    assert b["metrics"]["rms_zddot_m"] != a["metrics"]["rms_zddot_m"]
