@@ -67,7 +67,8 @@ def test_metric_definitions_on_synthetic_motion() -> None:
     np.testing.assert_allclose(m["rms_eta"], 0.1)
     np.testing.assert_allclose(m["peak_mu"], [0.25, 0.5, 0.0, 1.0])
     np.testing.assert_allclose(m["peak_force_n"], [0, 0, 700, 0])
-    assert 0.0 < float(m["iso2631_wk_rms"]) < float(m["rms_zddot_m"]) * 1.1
+    wk, rms = np.mean(m["iso2631_wk_rms"]), np.mean(m["rms_zddot_m"])
+    assert 0.0 < wk < rms * 1.1
 
 
 @pytest.fixture(scope="module")
