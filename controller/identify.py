@@ -18,6 +18,7 @@ from typing import Any
 
 import control
 import numpy as np
+import scipy.linalg
 from numpy.typing import NDArray
 
 from controller.design import DesignModel, blackbox_design_model, physical_design_model
@@ -80,9 +81,12 @@ class IdentifiedModel:
 
 
 def _hsv(model: DesignModel) -> FloatArray:
-    sys = control.ss(model.A, np.hstack([model.Bq, model.Bf]), model.C,
-                     np.hstack([model.Dq, model.Df]), model.dt)
-    return np.asarray(control.hsvd(sys), dtype=float)
+    """Hankel singular values of the discrete model (scipy's discrete Lyapunov solver)."""
+    B = np.hstack([model.Bq, model.Bf])
+    Wc = scipy.linalg.solve_discrete_lyapunov(model.A, B @ B.T)
+    Wo = scipy.linalg.solve_discrete_lyapunov(model.A.T, model.C.T @ model.C)
+    ev = np.linalg.eigvals(Wc @ Wo)
+    return np.sort(np.sqrt(np.abs(ev.real)))[::-1]
 
 
 def identify(frf: Any, method: str, nominal: FullCarParams, rate_hz: float) -> IdentifiedModel:

@@ -1,0 +1,65 @@
+"""LQR: the output cost with its cross term, stability on the identified and the true model."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from controller.design import design_lqg, physical_design_model
+from controller.lqr import dlqr_gain, output_cost
+from fullcar import FullCarParams, continuous_model, discretize_zoh
+
+DT = 1 / 500
+NOISE_VAR = np.array([0.0093, 1.38e-3, 1.38e-3]) ** 2
+
+
+def test_output_cost_equals_the_weighted_outputs() -> None:
+    rng = np.random.default_rng(0)
+    Cz, Dz = rng.normal(size=(5, 6)), rng.normal(size=(5, 2))
+    W, Rf = rng.uniform(0.1, 2, 5), rng.uniform(0.1, 2, 2)
+    Q, R, N = output_cost(Cz, Dz, W, Rf)
+    x, u = rng.normal(size=6), rng.normal(size=2)
+    z = Cz @ x + Dz @ u
+    assert np.isclose(z @ (W * z) + u @ (Rf * u), x @ Q @ x + 2 * x @ N @ u + u @ R @ u)
+
+
+def test_no_stabilising_solution_on_all_15_states() -> None:
+    A, B = continuous_model(FullCarParams())
+    Ad, Bd = discretize_zoh(A, B, DT)
+    with pytest.raises(ValueError):
+        dlqr_gain(Ad, Bd[:, 4:], np.eye(15), np.eye(4) * 1e-6)
+
+
+def lqg_closed_loop(true: FullCarParams, design: FullCarParams) -> np.ndarray:
+    """Eigenvalues of plant (true) + LQG (designed on `design`), one-sample delay included."""
+    mt, md = physical_design_model(true, DT), physical_design_model(design, DT)
+    lqg, _ = design_lqg(md, NOISE_VAR)
+    kf, K = lqg.kf, lqg.K
+    n, m = mt.n_states, md.n_states
+    # States: true x_k, estimator prior xh_k|k-1, force F_k (one tick of delay).
+    # xh_k|k = (I - M C) xh + M (C x + Df F - Df F) ; xh_k+1|k = A xh_k|k + Bf F ; F_k+1 = -K xh_k+1|k
+    Mx = kf.M @ mt.C
+    Xh = kf.A @ (np.eye(m) - kf.M @ kf.C)
+    Ff = kf.A @ kf.M @ (mt.Df - kf.Df) + kf.Bf
+    big = np.zeros((n + m + 4, n + m + 4))
+    big[:n, :n], big[:n, n + m:] = mt.A, mt.Bf
+    big[n:n + m, :n], big[n:n + m, n:n + m], big[n:n + m, n + m:] = kf.A @ Mx, Xh, Ff
+    big[n + m:] = -K @ big[n:n + m]
+    return np.linalg.eigvals(big)
+
+
+def test_stable_on_the_true_model() -> None:
+    assert np.max(np.abs(lqg_closed_loop(FullCarParams(), FullCarParams()))) < 1
+
+
+def test_design_on_an_identified_model_is_stable_on_the_true_one() -> None:
+    true = FullCarParams(a=1.3, b=1.38, cg_y=0.07, ex=-0.22, ey=-0.07)
+    identified = true.replace(ms=2175.0, kf=96500.0, cr=2300.0, Iy=4170.0, ex=-0.219)
+    assert np.max(np.abs(lqg_closed_loop(identified, identified))) < 1
+    assert np.max(np.abs(lqg_closed_loop(true, identified))) < 1
+
+
+def test_design_meets_its_peak_mu_target() -> None:
+    _, report = design_lqg(physical_design_model(FullCarParams(), DT), NOISE_VAR)
+    assert report.peak_mu <= 0.9
+    assert report.spectral_radius < 1
