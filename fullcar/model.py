@@ -17,9 +17,9 @@ Equations, with corner matrix ``T`` (4x3, rows ``[1, -X_i, Y_i]``) and body velo
     x_{4+i}' = zw_i' - q_i                                 tyre deflection rate
 
 State order (the paper's): ``x1..x4`` suspension deflections FL FR RL RR (m), ``x5..x8`` tyre
-deflections (m), ``x9..x11`` heave, pitch and roll rates (m/s, rad/s), ``x12..x15`` wheel vertical
-velocities (m/s). Inputs ``u = [q1..q4, F1..F4]``: road vertical velocities (m/s) and actuator forces
-(N, positive pushing body and wheel apart).
+deflections (m), ``x9..x11`` heave, pitch and roll rates (m/s, rad/s), ``x12..x15`` wheel
+vertical velocities (m/s). Inputs ``u = [q1..q4, F1..F4]``: road vertical velocities (m/s) and
+actuator forces (N, positive pushing body and wheel apart).
 
 The model has one eigenvalue exactly 0: ``d/dt(x1-x2-x3+x4+x5-x6-x7+x8) = -(q1-q2-q3+q4)``, the
 road's warp integrated. That mode is uncontrollable from F and unobservable from the body motion;

@@ -129,8 +129,11 @@ def check_params(p: FullCarParams, source: str = "") -> None:
     where = f" in {source}" if source else ""
     for f in fields(p):
         value = getattr(p, f.name)
-        if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value):
-            raise ValueError(f"vehicle parameter {f.name!r}={value!r}{where}: expected a finite number")
+        numeric = isinstance(value, (int, float)) and not isinstance(value, bool)
+        if not numeric or not math.isfinite(value):
+            raise ValueError(
+                f"vehicle parameter {f.name!r}={value!r}{where}: expected a finite number"
+            )
     for name in POSITIVE:
         value = getattr(p, name)
         if value <= 0:
@@ -141,5 +144,6 @@ def check_params(p: FullCarParams, source: str = "") -> None:
         )
     if not abs(p.cg_y) < 0.5 * p.track:
         raise ValueError(
-            f"vehicle parameter 'cg_y'={p.cg_y!r}{where}: expected |cg_y| < track/2 = {0.5 * p.track!r}"
+            f"vehicle parameter 'cg_y'={p.cg_y!r}{where}: expected |cg_y| < track/2 "
+            f"= {0.5 * p.track!r}"
         )
