@@ -126,8 +126,8 @@ def run_controlled(args: argparse.Namespace, vehicle: VehicleParams, road: Road)
     Parameters
     ----------
     args : argparse.Namespace
-        ``rate``, ``seed``, ``imu_noise``, ``cg_shift``, ``method``, ``controller`` (and optional
-        ``force_limit``).
+        ``rate``, ``seed``, ``imu_noise``, ``cg_shift``, ``method``, ``controller``; optional
+        ``force_limit`` (N, default 5000) and ``campaign_periods`` (multisine periods, default 6).
     vehicle : VehicleParams
         The vehicle file (nominal; the plant applies the CG shift to make the truth).
     road : Road
@@ -145,7 +145,10 @@ def run_controlled(args: argparse.Namespace, vehicle: VehicleParams, road: Road)
     plant = Plant(vehicle, rate_hz=rate, imu_noise=noise, seed=seed, cg_shift=cg_shift)
     config = SessionConfig(rate_hz=rate, method=method, nominal=vehicle.params,
                            force_limit=limit)
-    session = ControllerSession(config, multisine_plan(rate, seed=seed))
+    periods = getattr(args, "campaign_periods", None)
+    plan = (multisine_plan(rate, seed=seed) if periods is None
+            else multisine_plan(rate, seed=seed, n_periods=int(periods)))
+    session = ControllerSession(config, plan)
     campaign_ticks = run_campaign(session, plant)
     t_ident = time.perf_counter()
 
