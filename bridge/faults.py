@@ -11,23 +11,7 @@ time-ordered heap that every ``send``/``recv``/:meth:`FaultyBus.poll` call flush
 transmit leaves on the node's next bus call (the tick loop calls often enough; call ``poll()``
 when idle). Python-can has no fault injector; everything here is hand-written.
 
-Spec syntax (``FaultSpec.parse``), comma-separated ``key=value``:
-
-============  ====================================================================================
-drop=P        drop the frame with probability P (``0.05`` or ``5%``)
-dup=P         deliver it twice
-corrupt=P     flip one random bit of its data (a CRC-8 catches every single-bit error)
-stale=P       replace its data by the previous frame's data of the same ID (a repeated counter)
-dlc=P         truncate it by one byte (CAN FD: to the next shorter valid length)
-unknown=P     after it, inject a frame with the unused ID ``unknown_id`` (default 0x7FF)
-reorder=P     hold it back until the next affected frame has passed (at most ``hold``, 20 ms)
-delay=D       delay every affected frame by D (``2ms``, ``500us``, ``0.1s``)
-jitter=D      add a uniform random delay in [0, D]
-burst=L@T     drop everything for L at the start of every period T after the bus opened
-ids=A-B|C     only frames with these IDs (ranges and single IDs, hex or decimal)
-direction=X   ``tx``, ``rx`` or ``both`` (default)
-seed=N        seed of every random draw (default 0)
-============  ====================================================================================
+Spec syntax: :data:`SYNTAX` and the table in ``docs/faults.md`` (``FaultSpec.parse``).
 """
 
 from __future__ import annotations
