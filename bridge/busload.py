@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import can
 
-DEFAULT_BITRATE = 500_000
+DEFAULT_BITRATE = 1_000_000  # classic CAN at 500 Hz needs it: see docs/bridge-codec.md
 DEFAULT_DATA_BITRATE = 2_000_000
 _TAIL_BITS = 1 + 1 + 1 + 7 + 3  # CRC delimiter, ACK slot, ACK delimiter, EOF, intermission
 _FD_LENGTHS = (0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64)

@@ -168,3 +168,84 @@ def test_udp_multicast_default_bus_and_echo_filter() -> None:
     finally:
         a.shutdown()
         b.shutdown()
+
+
+# ---------------------------------------------------------------- bus load and monitor
+
+
+def test_crc15_and_stuffing_rules() -> None:
+    from bridge.busload import crc15, stuff_positions
+
+    bits = [int(b) for byte in b"123456789" for b in f"{byte:08b}"]
+    assert crc15(bits) == 0x059E  # CRC-15/CAN check value
+    assert stuff_positions([0] * 5) == [4]
+    assert stuff_positions([0] * 10) == [4, 9]
+    assert stuff_positions([0, 0, 0, 0, 0, 1, 1, 1, 1]) == [4, 8]  # stuff bit starts the next run
+    assert stuff_positions([0, 1] * 20) == []
+
+
+def test_frame_bits_are_between_the_bounds() -> None:
+    from bridge.busload import frame_bits, worst_case_classic_bits
+
+    codec = Codec()
+    for i, name in enumerate(codec.message_names(periodic=True)):
+        values = {s: 0.0 for s in codec.spec(name).signal_names}
+        msg = codec.encode(name, values)
+        bits = frame_bits(msg).nominal
+        assert 47 + 64 <= bits <= worst_case_classic_bits(8), (name, i)
+    alternating = can.Message(arbitration_id=0x555, is_extended_id=False, data=b"\x55" * 8)
+    assert (
+        frame_bits(alternating).nominal
+        < frame_bits(can.Message(arbitration_id=0x000, is_extended_id=False, data=bytes(8))).nominal
+    )
+    fd = Codec(fd=True).encode(
+        "PLANT_FD", dict.fromkeys(Codec(fd=True).spec("PLANT_FD").signal_names, 0)
+    )
+    fb = frame_bits(fd)
+    assert fd.is_fd and fd.bitrate_switch and 29 <= fb.nominal <= 40 and 512 + 30 < fb.data < 700
+    assert fb.time_s(1e6, 4e6) < fb.time_s(1e6, 1e6)
+
+
+def test_monitor_state_and_table_without_a_bus() -> None:
+    from rich.console import Console
+
+    from tools.cmd_monitor import MonitorState, build_table
+
+    tx = Codec(node="PLANT")
+    state = MonitorState(Codec(), bitrate=1_000_000, window_s=1.0)
+    t0 = 5000.0
+    state.codec.start(t0)
+    for i in range(500):
+        m = tx.encode("IMU_X", {"Seq": i % 256, "AccelX": 1.5, "RollRate": 0.25})
+        m.timestamp = t0 + i * 0.002
+        if i == 100:
+            m.data[3] ^= 1  # one CRC error
+        if i == 200:
+            continue  # one frame lost
+        state.feed(m)
+    now = t0 + 1.0
+    rows = {r["name"]: r for r in state.rows(now)}
+    imu = rows["IMU_X"]
+    assert imu["rate_hz"] == pytest.approx(498, abs=2)
+    assert imu["crc_errors"] == 1 and imu["lost"] == 2 and imu["counter_errors"] == 2
+    assert imu["values"] == {"Seq": 499 % 256, "AccelX": 1.5, "RollRate": pytest.approx(0.25)}
+    assert not imu["timed_out"] and rows["IMU_Y"]["frames"] == 0
+    assert 0.05 < state.load(now) < 0.07  # ~500 frames of ~120 bits at 1 Mbit/s
+    assert rows["IMU_X"]["timed_out"] is False
+    later = {r["name"]: r for r in state.rows(now + 0.1)}
+    assert later["IMU_X"]["timed_out"] and later["IMU_X"]["timeouts"] == 1
+    console = Console(width=200, record=True)
+    console.print(build_table(state, now))
+    text = console.export_text()
+    assert "IMU_X" in text and "AccelX=1.5" in text and "never seen" in text and "bus load" in text
+
+
+def test_monitor_command_stops_after_duration() -> None:
+    from tools.cli import main
+
+    t0 = time.monotonic()
+    assert (
+        main(["monitor", "-i", "virtual", "-c", "monitor_test", "--once", "--duration", "0.2"]) == 0
+    )
+    assert time.monotonic() - t0 < 5.0
+    assert main(["monitor", "-i", "no_such_iface", "--once"]) == 2

@@ -1,0 +1,203 @@
+"""``bench monitor``: a live table of the bus, one row per DBC message.
+
+Rows show the receive rate against the DBC cycle time, the last decoded values, E2E errors
+(CRC, counter jumps/repeats, frames lost), timeouts, and the bus load at the configured bitrate
+(see :mod:`bridge.busload`). :class:`MonitorState` builds everything from frames without a bus,
+so it is tested directly; :func:`run` only feeds it from the bus and redraws.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from collections import deque
+from typing import Any
+
+import can
+from rich.console import Console
+from rich.live import Live
+from rich.table import Table
+
+from bridge.bus import add_bus_arguments, bus_from_args
+from bridge.busload import DEFAULT_BITRATE, DEFAULT_DATA_BITRATE, BusLoadMeter
+from bridge.codec import Codec
+from bridge.errors import BridgeError
+from tools.errors import BenchError
+
+HIDDEN_SIGNALS = ("CRC", "Counter")
+
+
+class MonitorState:
+    """What the monitor knows: per-message arrival times and the codec's statistics.
+
+    Parameters
+    ----------
+    codec : Codec
+        Decodes and counts (a passive codec: ``node=None``).
+    bitrate, data_bitrate : float
+        For the bus load (bit/s).
+    window_s : float
+        Window for rates and load (s).
+    """
+
+    def __init__(
+        self,
+        codec: Codec,
+        bitrate: float = DEFAULT_BITRATE,
+        data_bitrate: float = DEFAULT_DATA_BITRATE,
+        window_s: float = 1.0,
+    ) -> None:
+        self.codec = codec
+        self.window_s = window_s
+        self.meter = BusLoadMeter(bitrate, data_bitrate, window_s)
+        self.arrivals: dict[str, deque[float]] = {n: deque() for n in codec.message_names()}
+        self.frames = 0
+
+    def feed(self, msg: can.Message) -> None:
+        """Account for one received frame."""
+        self.frames += 1
+        self.meter.add(msg)
+        decoded = self.codec.decode(msg)
+        if decoded.name is not None:
+            self.arrivals[decoded.name].append(msg.timestamp)
+
+    def rate_hz(self, name: str, now: float) -> float:
+        """Frames of ``name`` per second over the last window."""
+        q = self.arrivals[name]
+        while q and q[0] <= now - self.window_s:
+            q.popleft()
+        return len(q) / self.window_s
+
+    def rows(self, now: float) -> list[dict[str, Any]]:
+        """One dict per message: name, id, rate, expected rate, values, errors, timeout flag."""
+        late = set(self.codec.timeouts(now))
+        out = []
+        for name in self.codec.message_names():
+            st = self.codec.stats.messages[name]
+            cycle = self.codec.cycle_time_s(name)
+            values = {k: v for k, v in st.last_signals.items() if k not in HIDDEN_SIGNALS}
+            out.append(
+                {
+                    "name": name,
+                    "id": self.codec.frame_id(name),
+                    "rate_hz": self.rate_hz(name, now),
+                    "expected_hz": 1.0 / cycle if cycle else None,
+                    "frames": st.frames,
+                    "values": values,
+                    "crc_errors": st.crc_error,
+                    "counter_errors": st.counter_jump + st.repeated,
+                    "lost": st.lost,
+                    "other_errors": st.wrong_length + st.decode_error,
+                    "timed_out": name in late,
+                    "timeouts": st.timeouts,
+                }
+            )
+        return out
+
+    def load(self, now: float) -> float:
+        """Bus load (fraction) over the last window."""
+        return self.meter.load(now)
+
+
+def _fmt_values(values: dict[str, Any], limit: int = 6) -> str:
+    parts = [f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in values.items()]
+    more = len(parts) - limit
+    return " ".join(parts[:limit]) + (f" (+{more})" if more > 0 else "")
+
+
+def build_table(state: MonitorState, now: float) -> Table:
+    """The rich table for ``state`` at time ``now`` (s, the clock of ``msg.timestamp``)."""
+    load = state.load(now)
+    unknown = sum(state.codec.stats.unknown_ids.values())
+    title = (
+        f"bus load {100 * load:.1f}% at {state.meter.bitrate / 1e3:g} kbit/s"
+        + (f" / {state.meter.data_bitrate / 1e6:g} Mbit/s" if state.codec.fd else "")
+        + f"  frames {state.frames}  unknown ids {unknown}"
+    )
+    table = Table(title=title, expand=False)
+    for col, justify in (
+        ("message", "left"),
+        ("id", "right"),
+        ("Hz", "right"),
+        ("DBC Hz", "right"),
+        ("last values", "left"),
+        ("CRC err", "right"),
+        ("cnt err", "right"),
+        ("lost", "right"),
+        ("timeout", "right"),
+    ):
+        table.add_column(col, justify=justify)  # type: ignore[arg-type]
+    for row in state.rows(now):
+        timeout = ("[bold red]NOW[/] " if row["timed_out"] else "") + str(row["timeouts"])
+        table.add_row(
+            row["name"],
+            f"0x{row['id']:03X}",
+            f"{row['rate_hz']:.0f}",
+            f"{row['expected_hz']:.0f}" if row["expected_hz"] else "event",
+            _fmt_values(row["values"]) if row["frames"] else "[dim]never seen[/]",
+            str(row["crc_errors"]),
+            str(row["counter_errors"]),
+            str(row["lost"]),
+            timeout,
+        )
+    return table
+
+
+def add_subparser(subparsers: Any) -> None:
+    p = subparsers.add_parser("monitor", help="live table of the bench's CAN traffic")
+    add_bus_arguments(p)
+    p.add_argument("--data-bitrate", type=int, default=None, help="CAN FD data bitrate (bit/s)")
+    p.add_argument("--duration", type=float, default=None, help="stop after S seconds")
+    p.add_argument("--once", action="store_true", help="listen (1 s or --duration), print once")
+    p.add_argument("--dbc", default=None, help="DBC file (default dbc/suspension.dbc)")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace, console: Console | None = None) -> int:
+    """Monitor until Ctrl-C or ``--duration``; returns 0."""
+    duration = args.duration
+    if duration is not None and not duration > 0:
+        raise ValueError(f"--duration {duration}: expected seconds > 0")
+    if args.once and duration is None:
+        duration = 1.0
+    codec = Codec(args.dbc, fd=args.fd)
+    state = MonitorState(
+        codec,
+        bitrate=args.bitrate or DEFAULT_BITRATE,
+        data_bitrate=args.data_bitrate or DEFAULT_DATA_BITRATE,
+    )
+    console = console or Console()
+    try:
+        bus = bus_from_args(args)
+    except BridgeError as exc:
+        raise BenchError(str(exc)) from None
+    start = time.monotonic()
+    codec.start(time.time())
+    try:
+        if args.once:
+            _listen(bus, state, start, duration, None)
+            console.print(build_table(state, time.time()))
+        else:
+            with Live(
+                build_table(state, time.time()), console=console, refresh_per_second=4
+            ) as live:
+                _listen(bus, state, start, duration, live)
+    except KeyboardInterrupt:
+        console.print("[dim]monitor: interrupted[/]")
+    finally:
+        bus.shutdown()
+    return 0
+
+
+def _listen(
+    bus: can.BusABC, state: MonitorState, start: float, duration: float | None, live: Live | None
+) -> None:
+    next_draw = 0.0
+    while duration is None or time.monotonic() - start < duration:
+        msg = bus.recv(0.05)
+        if msg is not None:
+            state.feed(msg)
+        now = time.monotonic()
+        if live is not None and now >= next_draw:
+            live.update(build_table(state, time.time()))
+            next_draw = now + 0.25
