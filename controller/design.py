@@ -42,7 +42,7 @@ from fullcar import (
 FloatArray = NDArray[np.float64]
 
 #: Force weight of the black-box route, per (kN)^2 (cost otherwise in (m/s^2)^2, (rad/s^2)^2).
-BLACKBOX_FORCE_WEIGHT = 0.05
+BLACKBOX_FORCE_WEIGHT = 0.1
 #: Road-velocity standard deviation per sample the observer assumes, m/s (see docs/control.md).
 ROAD_VELOCITY_STD = 0.3
 

@@ -5,10 +5,11 @@ unknown. The fit is a weighted nonlinear least squares (``scipy.optimize.least_s
 trust-region reflective) on the real and imaginary parts of the complex residuals
 ``(H_model - H_measured) / sigma`` over the excited bins only, with ``sigma^2`` the FRF
 estimate's variance (inverse-variance weights). Positive parameters are fitted as logarithms,
-the IMU lever arm (``ex``, ``ey``) and the lateral CG offset ``cg_y`` (a CG off the track's centre
-line makes the left and right arms differ; 0 for a symmetric car) linearly in metres. The model FRF is the exact ZOH discretisation
-at the sample rate of the 14-state warp-free model (the static warp mode is invisible to the
-IMU anyway), so the one-sample structure of the bench is the model's.
+the IMU lever arm (``ex``, ``ey``) and the lateral CG offset ``cg_y`` (a CG off the track's
+centre line makes the left and right arms differ; 0 for a symmetric car) linearly in metres.
+The model FRF is the exact ZOH discretisation at the sample rate of the 14-state warp-free model
+(the static warp mode is invisible to the IMU anyway), so the one-sample structure of the bench
+is the model's.
 
 Standard errors come from the Jacobian at the solution, ``cov = s^2 (J^T J)^-1`` with ``s^2`` the
 residual variance per degree of freedom, mapped back to physical units (delta method for the
@@ -91,7 +92,8 @@ class GreyBoxResult:
         return {n: [float(getattr(self.params, n)), float(self.stderr[n])] for n in FIT_NAMES}
 
 
-def model_frf(p: FullCarParams, freqs_hz: FloatArray, dt: float, rates: bool = True) -> ComplexArray:
+def model_frf(p: FullCarParams, freqs_hz: FloatArray, dt: float,
+              rates: bool = True) -> ComplexArray:
     """The ZOH-discrete IMU FRF of the warp-free model, shape (nf, 3, 8).
 
     Parameters

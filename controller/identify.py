@@ -26,6 +26,9 @@ from controller.greybox import FIT_NAMES, GreyBoxResult, fit_greybox
 from fullcar import FullCarParams
 
 FloatArray = NDArray[np.float64]
+#: States kept by the black-box route's balanced truncation (the paper's 14, the minimal order of
+#: the full car from [q, F] to the IMU).
+BLACKBOX_ORDER = 14
 
 
 @dataclass(frozen=True)
@@ -110,7 +113,7 @@ def identify(frf: Any, method: str, nominal: FullCarParams, rate_hz: float) -> I
         blackbox = importlib.import_module("controller.blackbox")
         reduction = importlib.import_module("controller.reduction")
         full, report = blackbox.fit_common_poles(frf)
-        reduced, hsv = reduction.balanced_truncation(full)
+        reduced, hsv = reduction.balanced_truncation(full, order=BLACKBOX_ORDER)
         model = blackbox_design_model(reduced.A, reduced.B, reduced.C, reduced.D, dt,
                                       nominal.wheelbase, rates=rates)
         return IdentifiedModel(model, method, np.asarray(hsv, dtype=float), fit_report=report)

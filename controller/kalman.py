@@ -72,7 +72,7 @@ class SteadyStateKalman:
 
     def error_poles(self) -> NDArray[np.complex128]:
         """Eigenvalues of the estimation error dynamics ``A - L C``."""
-        return np.linalg.eigvals(self.A - self.L @ self.C)
+        return np.asarray(np.linalg.eigvals(self.A - self.L @ self.C), dtype=complex)
 
 
 def design_kalman(

@@ -79,9 +79,9 @@ def dlqr_gain(A: FloatArray, B: FloatArray, Q: FloatArray, R: FloatArray,
     """
     try:
         if N is None:
-            K, S, E = control.dlqr(A, B, Q, R)
+            K, S, _ = control.dlqr(A, B, Q, R)
         else:
-            K, S, E = control.dlqr(A, B, Q, R, N)
+            K, S, _ = control.dlqr(A, B, Q, R, N)
     except Exception as exc:  # slycot / scipy raise various types
         raise ValueError(f"LQR design failed ({exc}): is the model stabilisable "
                          "(warp-free coordinates)?") from exc

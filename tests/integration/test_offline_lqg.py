@@ -1,4 +1,4 @@
-"""End to end, offline: campaign, grey-box identification, LQG, road test beside passive and oracle."""
+"""End to end, offline: campaign, grey-box fit, LQG, road test beside passive and oracle."""
 
 from __future__ import annotations
 

@@ -37,7 +37,8 @@ def lqg_closed_loop(true: FullCarParams, design: FullCarParams) -> np.ndarray:
     kf, K = lqg.kf, lqg.K
     n, m = mt.n_states, md.n_states
     # States: true x_k, estimator prior xh_k|k-1, force F_k (one tick of delay).
-    # xh_k|k = (I - M C) xh + M (C x + Df F - Df F) ; xh_k+1|k = A xh_k|k + Bf F ; F_k+1 = -K xh_k+1|k
+    # xh_k|k = (I - M C) xh + M (C x + (Df_true - Df) F); xh_k+1|k = A xh_k|k + Bf F;
+    # F_k+1 = -K xh_k+1|k
     Mx = kf.M @ mt.C
     Xh = kf.A @ (np.eye(m) - kf.M @ kf.C)
     Ff = kf.A @ kf.M @ (mt.Df - kf.Df) + kf.Bf
