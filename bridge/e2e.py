@@ -62,14 +62,12 @@ def crc8_j1850(data: bytes | bytearray | memoryview, register: int = INIT) -> in
         The CRC, 0..255, after the final XOR.
     """
     crc = register
-    n = len(data)
     t2 = TABLE2
-    i = 0
-    while i + 1 < n:
-        crc = t2[((crc ^ data[i]) << 8) | data[i + 1]]
-        i += 2
-    if i < n:
-        crc = TABLE[crc ^ data[i]]
+    it = iter(data)
+    for a, b in zip(it, it, strict=False):  # two bytes per look-up
+        crc = t2[((crc ^ a) << 8) | b]
+    if len(data) % 2:
+        crc = TABLE[crc ^ data[-1]]
     return crc ^ XOR_OUT
 
 
