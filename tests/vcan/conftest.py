@@ -2,8 +2,8 @@
 
 Every test here is marked ``vcan`` and skipped, with the reason, where ``/sys/class/net/vcan0``
 does not exist (for example in ``make test``'s host-local namespace on a kernel without CAN).
-Buses are python-can ``socketcan`` buses opened directly; ``bridge.bus.open_bus`` will take over
-when it exists.
+Buses are python-can ``socketcan`` buses opened through the project's ``bridge.bus.open_bus``
+(which names interface, channel, reason and fix when an open fails).
 """
 
 from __future__ import annotations
@@ -14,6 +14,8 @@ from collections.abc import Callable, Iterator
 import can
 import pytest
 from vcan_helpers import have_iface
+
+from bridge.bus import open_bus as bridge_open_bus
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
@@ -38,7 +40,7 @@ def open_bus() -> Iterator[OpenBus]:
     def _open(channel: str = "vcan0", **kwargs: object) -> can.BusABC:
         if not have_iface(channel):
             pytest.skip(f"interface {channel} does not exist here")
-        bus = can.Bus(interface="socketcan", channel=channel, **kwargs)
+        bus = bridge_open_bus(interface="socketcan", channel=channel, **kwargs)
         opened.append(bus)
         return bus
 

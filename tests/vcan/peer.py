@@ -21,6 +21,8 @@ import time
 
 import can
 
+from bridge.bus import open_bus
+
 SO_RCVBUFFORCE = getattr(socket, "SO_RCVBUFFORCE", 33)  # Linux value; Python 3.11 lacks the name
 
 def main() -> int:
@@ -32,7 +34,7 @@ def main() -> int:
     ap.add_argument("--rate", type=float, required=True)
     ap.add_argument("--grace", type=float, default=30.0, help="s to wait for the last frames")
     a = ap.parse_args()
-    bus = can.Bus(interface="socketcan", channel=a.channel)
+    bus = open_bus(interface="socketcan", channel=a.channel)
     try:
         sock = bus.socket  # type: ignore[attr-defined]
         try:

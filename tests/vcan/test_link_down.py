@@ -74,3 +74,14 @@ def test_link_down_gives_clear_error_then_recovers(open_bus: OpenBus) -> None:
         tx.send(up)
     back = rx.recv(timeout=1.0)
     assert back is not None and back.arbitration_id == 0x56 and bytes(back.data) == b"up"
+
+
+def test_opening_a_missing_interface_names_it_and_the_fix() -> None:
+    from bridge.bus import open_bus
+    from bridge.errors import BusOpenError
+
+    with pytest.raises(BusOpenError) as info:
+        open_bus(interface="socketcan", channel="vcan9")
+    text = str(info.value)
+    assert "vcan9" in text and "\n" not in text
+    assert "ip link add" in text  # the fix: create the interface
