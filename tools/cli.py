@@ -5,7 +5,8 @@ One module per subcommand under ``tools/`` named ``cmd_<name>.py``, each exposin
 Subcommands are discovered, so adding one never edits this file.
 
 Errors a user can fix (bad files, bad values) are raised as :class:`ValueError`,
-:class:`FileNotFoundError` or :class:`tools.errors.BenchError` and printed as one line with
+:class:`FileNotFoundError`, :class:`tools.errors.BenchError` or
+:class:`bridge.errors.BridgeError` and printed as one line with
 exit code 2, never as a traceback.
 """
 
@@ -18,6 +19,7 @@ import sys
 from collections.abc import Sequence
 
 import tools
+from bridge.errors import BridgeError
 from tools.errors import BenchError
 
 EXIT_USAGE = 2
@@ -46,7 +48,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_USAGE
     try:
         rc = args.func(args)
-    except (BenchError, ValueError, FileNotFoundError, IsADirectoryError, PermissionError) as exc:
+    except (BenchError, BridgeError, ValueError, FileNotFoundError, IsADirectoryError, PermissionError) as exc:
         print(f"bench {args.command}: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
     except KeyboardInterrupt:
