@@ -205,7 +205,7 @@ def multisine_plan(
     force_rms: float = 500.0,
     period_s: float = 8.192,
     n_periods: int = 6,
-    lead_in_s: float = 6.0,
+    lead_in_s: float = 7.5,
     calibration_s: float = 2.0,
     simultaneous: bool = True,
     crest_iterations: int = 30,

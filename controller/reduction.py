@@ -1,7 +1,7 @@
 """Balanced truncation of the identified model by its Hankel singular values.
 
 Uses slycot's SLICOT routines directly, in discrete time (``DICO='D'``): AB09MD (square-root
-balanced truncation) and AB09ND (singular perturbation, which keeps the DC gain), both of which
+balanced truncation) and AB09ND (singular perturbation approximation), both of which
 split off the unstable or marginal part (``|z| >= alpha = 1``), keep it unchanged and balance only
 the stable part (Hsu & Hou 1991); the Hankel singular values reported are the stable part's.
 python-control's ``balred`` is not used because in 0.10.2 it hard-codes ``DICO='C'`` (it would
@@ -94,7 +94,8 @@ def balanced_truncation(
         Bound on ``2 * sum(discarded hsv)`` of the scaled system (see the module docstring).
     method : str
         ``"truncate"`` (balanced truncation; matches high frequencies, DC within the bound) or
-        ``"matchdc"`` (singular perturbation: keeps the DC gain exactly).
+        ``"matchdc"`` (singular perturbation, SLICOT AB09ND; in discrete time it
+        does not match the DC gain exactly, but it keeps the same bound).
     input_scale, output_scale : ndarray, shape (m,) and (p,), optional
         Units to balance in (input RMS levels, output noise levels).
 
