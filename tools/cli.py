@@ -23,6 +23,9 @@ from bridge.errors import BridgeError
 from tools.errors import BenchError
 
 EXIT_USAGE = 2
+#: Errors a user can fix: printed as one line, exit code 2.
+USER_ERRORS = (BenchError, BridgeError, ValueError, FileNotFoundError, IsADirectoryError,
+               PermissionError)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -48,7 +51,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_USAGE
     try:
         rc = args.func(args)
-    except (BenchError, BridgeError, ValueError, FileNotFoundError, IsADirectoryError, PermissionError) as exc:
+    except USER_ERRORS as exc:
         print(f"bench {args.command}: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
     except KeyboardInterrupt:
