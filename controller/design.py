@@ -113,7 +113,7 @@ class DesignWeights:
     acc: tuple[float, float, float] = (1.0, 1.0, 4.0)
     eta: float = 2.0
     mu: float = 0.05
-    force: float = 1e-3
+    force: float = 1e-2
     target_peak_mu: float = 0.9
     road_std: float = ROAD_VELOCITY_STD
     state_noise: float = 0.0
