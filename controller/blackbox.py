@@ -43,7 +43,7 @@ from fullcar import StateSpace
 FloatArray = NDArray[np.float64]
 ComplexArray = NDArray[np.complex128]
 
-DEFAULT_ORDERS = (14, 16, 18, 20, 22, 24, 26, 28)
+DEFAULT_ORDERS = (14, 16, 18, 20)
 
 
 @dataclass
@@ -59,7 +59,8 @@ class FitReport:
     freqs_hz, damping : ndarray, shape (order,)
         Their continuous equivalents ``s = ln(z) / dt``: ``|s| / 2 pi`` (Hz) and ``-Re s / |s|``.
     chi2_per_dof : float
-        ``J / (N - p)``: ~1 (1.25 for a 6-period variance estimate) when noise explains the residual.
+        ``J / (N - p)``: ~1 (1.25 for a 6-period variance estimate) when noise explains
+        the residual.
     aic : float
         ``J + 2 p`` of the chosen order.
     order_scan : dict
@@ -178,7 +179,8 @@ def _path_systems(data: _Data, poles: ComplexArray) -> tuple[FloatArray, FloatAr
             h[3 * j + i, :z.size] = data.H[j][:, i]
     hw = h * np.abs(Phi[:, :, -1])
     hphi = -h[:, :, None] * Phi
-    return (np.concatenate([Phi.real, Phi.imag], axis=1), np.concatenate([hw.real, hw.imag], axis=1),
+    return (np.concatenate([Phi.real, Phi.imag], axis=1),
+            np.concatenate([hw.real, hw.imag], axis=1),
             np.concatenate([hphi.real, hphi.imag], axis=1))
 
 
@@ -193,7 +195,7 @@ def _pole_step(data: _Data, poles: ComplexArray) -> ComplexArray:
     n = poles.size
     Phi, hw, hphi = _path_systems(data, poles)
     A = np.concatenate([Phi, hphi], axis=2)  # (P, 2L, 2n + 2); unknowns [c, d, s, d_sigma]
-    R = np.linalg.qr(A, mode="r")
+    R = np.asarray(np.linalg.qr(A, mode="r"))
     R22 = R[:, n + 1:, n + 1:].reshape(-1, n + 1)
     # Relaxation: the mean of Re sigma over the data is 1 (removes the trivial solution).
     n_lines = sum(z.size for z in data.z)
@@ -280,7 +282,7 @@ def fit_common_poles(
     *,
     orders: Sequence[int] = DEFAULT_ORDERS,
     band_hz: tuple[float, float] | None = None,
-    n_iter: int = 20,
+    n_iter: int = 15,
     tol: float = 1e-7,
     smooth: int = 5,
 ) -> tuple[StateSpace, FitReport]:

@@ -5,10 +5,11 @@ A plan is a deterministic schedule: for tick ``k`` it gives the post displacemen
 displacement) and the actuator forces, indexed by the tick they act on (docs/CONTRACTS.md).
 Every plan starts with ``calibration_samples`` ticks at zero input for the noise calibration.
 
-Multisine design (written here: no library designs multi-input orthogonal multisines). Random-phase
-periodic multisines on the DFT grid of one period (``df = rate / N``), so periodic steady state gives
-exact DFT lines: no leakage, no window. All 8 inputs run at once on an **interleaved frequency grid**:
-line ``k`` of the band belongs to input ``(k - k_lo) mod 8``. Chosen over a Hadamard phase pattern
+Multisine design (written here: no library designs multi-input orthogonal multisines).
+Random-phase periodic multisines on the DFT grid of one period (``df = rate / N``), so periodic
+steady state gives exact DFT lines: no leakage, no window. All 8 inputs run at once on an
+**interleaved frequency grid**: line ``k`` of the band belongs to input ``(k - k_lo) mod 8``.
+Chosen over a Hadamard phase pattern
 because (i) every period repeats the same excitation, so the spread of the per-period FRFs gives the
 noise variance per bin directly (a Hadamard pattern needs 8 periods per estimate and 16 for a
 variance); (ii) each path is a plain SISO ratio on its own bins, so it can be monitored and stopped
@@ -100,7 +101,7 @@ class ExcitationPlan:
 
     def freqs_hz(self) -> FloatArray:
         """DFT line frequencies of one period, shape (period_samples // 2 + 1,), Hz."""
-        return np.fft.rfftfreq(self.period_samples, self.dt)
+        return np.asarray(np.fft.rfftfreq(self.period_samples, self.dt), dtype=float)
 
     def _offsets(self) -> tuple[FloatArray, FloatArray]:
         """Per-block displacement offsets (n_blocks, 4) and the final held displacement (4,)."""
@@ -192,7 +193,7 @@ def _reduce_crest(spec: NDArray[np.complex128], lines: BoolArray, n: int,
 def crest_factor(x: FloatArray) -> FloatArray:
     """Peak over RMS per column of ``x`` (T, m); 1.41 for a sine."""
     x = np.asarray(x, dtype=float)
-    return np.max(np.abs(x), axis=0) / np.sqrt(np.mean(x**2, axis=0))
+    return np.asarray(np.max(np.abs(x), axis=0) / np.sqrt(np.mean(x**2, axis=0)), dtype=float)
 
 
 def multisine_plan(
@@ -249,7 +250,7 @@ def multisine_plan(
     ExcitationPlan
     """
     rate_hz = _check_positive("rate_hz", rate_hz)
-    n = int(round(_check_positive("period_s", period_s) * rate_hz))
+    n = round(_check_positive("period_s", period_s) * rate_hz)
     if n_periods < 2:
         raise ValueError(f"n_periods={n_periods!r}: expected >= 2 (the variance needs a spread)")
     lo, hi = float(band_hz[0]), float(band_hz[1])
@@ -300,14 +301,14 @@ def multisine_plan(
                 z = disp[b, :, j]
                 v = (np.roll(z, -1) - z) / dt
                 # The start offset can double the excursion: bound the peak-to-peak / 2 + |start|.
-                start = z[(-int(round(lead_in_s * rate_hz))) % n]
+                start = z[(-round(lead_in_s * rate_hz)) % n]
                 excursion = np.max(np.abs(z - start))
                 s_max = post_disp_max / excursion
                 s = s_max if post_vel_rms is None else min(s_max, post_vel_rms / np.sqrt(np.mean(
                     v**2)))
                 disp[b, :, j] = z * s
-    lead = int(round(max(lead_in_s, 0.0) * rate_hz))
-    n_cal = int(round(max(calibration_s, 0.0) * rate_hz))
+    lead = round(max(lead_in_s, 0.0) * rate_hz)
+    n_cal = round(max(calibration_s, 0.0) * rate_hz)
     total = n_cal + n_blocks * (lead + n_periods * n)
     return ExcitationPlan(rate_hz, total, n_cal, lead, n, int(n_periods), disp, force, excited,
                           True, (lo, hi))
@@ -358,7 +359,7 @@ def noise_plan(
         ``periodic`` False; ``welch_frf`` estimates its FRFs.
     """
     rate_hz = _check_positive("rate_hz", rate_hz)
-    t = int(round(_check_positive("duration_per_channel_s", duration_per_channel_s) * rate_hz))
+    t = round(_check_positive("duration_per_channel_s", duration_per_channel_s) * rate_hz)
     lo, hi = float(band_hz[0]), float(band_hz[1])
     if not (0 < lo < hi < rate_hz / 2):
         raise ValueError(f"band_hz={band_hz!r}: expected 0 < low < high < {rate_hz / 2} Hz")
@@ -379,6 +380,6 @@ def noise_plan(
             disp[j, :, j] = z * min(1.0, post_disp_max / peak)
         else:
             force[j, :, j - 4] = x * (force_max / np.max(np.abs(x)))
-    n_cal = int(round(max(calibration_s, 0.0) * rate_hz))
+    n_cal = round(max(calibration_s, 0.0) * rate_hz)
     return ExcitationPlan(rate_hz, n_cal + N_INPUTS * t, n_cal, 0, t, 1, disp, force, None, False,
                           (lo, hi))

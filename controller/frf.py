@@ -149,7 +149,8 @@ class StreamingFrf:
         u = np.asarray(u, dtype=float).reshape(-1, 8)
         y = np.asarray(y, dtype=float).reshape(-1, 3)
         if u.shape[0] != y.shape[0]:
-            raise ValueError(f"u has {u.shape[0]} rows, y has {y.shape[0]}: expected aligned arrays")
+            raise ValueError(
+                f"u has {u.shape[0]} rows, y has {y.shape[0]}: expected aligned arrays")
         if not (np.all(np.isfinite(u)) and np.all(np.isfinite(y))):
             raise ValueError("u, y: expected finite values, found NaN or inf")
         p = self.plan
@@ -314,14 +315,15 @@ def welch_frf(u: FloatArray, y: FloatArray, rate_hz: float, nperseg: int,
         Syu += np.einsum("sni,snk->nik", Fy, Fu.conj())
         Syy += np.sum(np.abs(Fy) ** 2, axis=0)
     n_avg = int(starts.size)
-    freqs = np.fft.rfftfreq(nperseg, 1.0 / rate_hz)
+    freqs: FloatArray = np.asarray(np.fft.rfftfreq(nperseg, 1.0 / rate_hz), dtype=float)
     keep = slice(1, nb)
     Suu, Syu, Syy, freqs = Suu[keep], Syu[keep], Syy[keep], freqs[keep]
     Suu_inv = np.linalg.pinv(Suu, hermitian=True)
-    H = Syu @ Suu_inv
+    H: ComplexArray = np.asarray(Syu @ Suu_inv, dtype=complex)
     Svv = np.maximum(Syy - np.real(np.einsum("nik,nkl,nil->ni", H, Suu, H.conj())), 0.0)
     diag_inv = np.real(np.einsum("njj->nj", Suu_inv))
-    var = Svv[:, :, None] * diag_inv[:, None, :] / max(n_avg - 8, 1)
+    var: FloatArray = np.asarray(Svv[:, :, None] * diag_inv[:, None, :] / max(n_avg - 8, 1),
+                                 dtype=float)
     if outputs == "accelerations":
         d = _derivative_factor(freqs, rate_hz)
         H[:, 1:] *= d[:, None, None]

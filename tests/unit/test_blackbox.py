@@ -84,5 +84,5 @@ def test_bad_frf_raises() -> None:
     model, _ = _known_system()
     est = _interleaved_frf(model, 0.0, 0)
     est.H = est.H[:, :2]
-    with pytest.raises(ValueError, match="frf.H"):
+    with pytest.raises(ValueError, match=r"frf\.H"):
         fit_common_poles(est)
