@@ -1,4 +1,4 @@
-"""LQG goals of issue 3, measured: ``python -m bench_suite.control_bench`` -> bench/results/control.json.
+"""LQG goals of issue 3: ``python -m bench_suite.control_bench`` -> bench/results/control.json.
 
 For each case, ``tools.offline.run_controlled`` (campaign, identification, design, road test,
 passive and oracle runs). Reported per case: the 7 RMS rows of Table 2 (heave, pitch, roll
@@ -27,7 +27,7 @@ PAPER_RATIOS = {
               0.092 / 0.071, 0.095 / 0.072],
 }
 ROWS = ("rms_zddot_m", "rms_thetaddot", "rms_phiddot", "eta1", "eta2", "eta3", "eta4")
-CASES = [
+CASES: list[dict[str, Any]] = [
     *({"vehicle": v, "road": r, "imu_noise": "realistic"} for v in ("paper_sedan", "light_car",
                                                                      "suv")
       for r in ("bumpy", "iso-C")),
