@@ -22,8 +22,10 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
     if have_iface("vcan0"):
         return
     mode = os.environ.get("VCAN_RUN_MODE")
-    where = f" (inside vcan-run mode {mode})" if mode else ": run it with make test-vcan"
-    skip = pytest.mark.skip(reason=f"no SocketCAN vcan0 here{where}")
+    if mode and any("vcan" in item.keywords for item in items):
+        # scripts/vcan-run promised a vcan0: its absence is a failure, not a quiet skip
+        raise pytest.UsageError(f"scripts/vcan-run (mode {mode}) gave no /sys/class/net/vcan0")
+    skip = pytest.mark.skip(reason="no SocketCAN vcan0 here: run it with make test-vcan")
     for item in items:
         if "vcan" in item.keywords:
             item.add_marker(skip)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import socket
 import subprocess
 from pathlib import Path
 
@@ -13,8 +14,18 @@ PEER = HERE / "peer.py"
 
 
 def have_iface(name: str) -> bool:
-    """True when the network interface ``name`` exists here."""
-    return Path("/sys/class/net", name).exists()
+    """True when the network interface ``name`` exists in this network namespace.
+
+    ``/sys/class/net`` alone can lie: after ``unshare -n`` without remounting sysfs (as in
+    ``scripts/hostlocal``) it still lists the parent namespace's links, so ask the kernel too.
+    """
+    if not Path("/sys/class/net", name).exists():
+        return False
+    try:
+        socket.if_nametoindex(name)
+    except OSError:
+        return False
+    return True
 
 
 def can_admin() -> bool:
