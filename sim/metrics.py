@@ -165,3 +165,16 @@ PAPER_PASSIVE: dict[str, dict[str, float | list[float]]] = {
         "rms_eta": [0.122, 0.121, 0.071, 0.072], "peak_mu": [0.198, 0.192, 0.202, 0.226],
     },
 }
+#: The paper's Table 2, active column (its LQG), for the same two roads.
+PAPER_ACTIVE: dict[str, dict[str, float | list[float]]] = {
+    "bumpy": {
+        "peak_zddot_m": 0.662, "rms_zddot_m": 0.302, "peak_thetaddot": 0.215,
+        "rms_thetaddot": 0.107, "peak_phiddot": 0.089, "rms_phiddot": 0.043,
+        "rms_eta": [0.067, 0.021, 0.029, 0.042], "peak_mu": [0.802, 0.747, 0.854, 0.865],
+    },
+    "iso-C": {
+        "peak_zddot_m": 0.624, "rms_zddot_m": 0.193, "peak_thetaddot": 0.563,
+        "rms_thetaddot": 0.164, "peak_phiddot": 0.740, "rms_phiddot": 0.225,
+        "rms_eta": [0.115, 0.128, 0.092, 0.095], "peak_mu": [0.252, 0.379, 0.310, 0.372],
+    },
+}

@@ -16,7 +16,7 @@ from typing import Any
 from rich.console import Console
 from rich.table import Table
 
-from sim.metrics import PAPER_PASSIVE, trace_metrics
+from sim.metrics import PAPER_ACTIVE, PAPER_PASSIVE, trace_metrics
 from sim.plant import Plant
 from sim.roads import ISO_CLASSES, Road, make_road, road_defaults
 from sim.vehicle import VehicleParams, resolve_vehicle
@@ -56,6 +56,8 @@ def add_subparser(subparsers: Any) -> None:
                    help="identification method for the controllers (default grey-box)")
     p.add_argument("--cg-shift", type=float, default=0.0, metavar="FRACTION",
                    help="true CG moved FRACTION*a forward and FRACTION*w left (default 0)")
+    p.add_argument("--force-limit", type=float, default=5000.0, metavar="N",
+                   help="actuator force saturation for the controllers (default 5000)")
     p.set_defaults(func=run)
 
 
@@ -90,6 +92,7 @@ def run(args: argparse.Namespace) -> int:
     speed = speed0 if args.speed is None else args.speed
     duration = duration0 if args.duration is None else args.duration
     road = build_road(args.road, speed, duration, vehicle, args.rate, args.seed)
+    metrics: dict[str, Any] = {}
     if args.controller == "passive":
         metrics = run_passive(args, vehicle, road)
     else:
@@ -99,11 +102,15 @@ def run(args: argparse.Namespace) -> int:
             if exc.name not in ("tools.offline",):
                 raise
             raise BenchError(f"controller {args.controller} is not available yet") from None
-        metrics = offline.run_controlled(args, vehicle, road)
-    result = {
+    result: dict[str, Any] = {
         "road": args.road, "speed_mps": speed, "duration_s": duration,
-        "vehicle": vehicle.name, "controller": args.controller, "metrics": metrics,
+        "vehicle": vehicle.name, "controller": args.controller,
     }
+    if args.controller == "passive":
+        result["metrics"] = metrics
+    else:
+        # metrics, passive_metrics, oracle_metrics, identification (and design details)
+        result.update(offline.run_controlled(args, vehicle, road))
     if args.json == "-":
         print(json.dumps(result))
         return 0
@@ -115,42 +122,63 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _rows(metrics: dict[str, Any]) -> list[tuple[str, str, float]]:
-    out = []
+def _flat(metrics: dict[str, Any]) -> dict[str, float]:
+    """Metrics with the per-corner lists spread out: ``rms_eta`` -> ``rms_eta[1..4]``."""
+    out: dict[str, float] = {}
     for name, value in metrics.items():
         if isinstance(value, list):
-            label = "mu" if name == "peak_mu" else "eta" if name == "rms_eta" else "F"
             for i, v in enumerate(value):
-                out.append((name, f"{name.split('_')[0]} {label}{i + 1}", float(v)))
+                out[f"{name}[{i + 1}]"] = float(v)
         else:
-            out.append((name, name, float(value)))
+            out[name] = float(value)
     return out
 
 
 def print_table(result: dict[str, Any]) -> None:
-    """The metrics as a rich table, beside the paper's passive values for the paper roads."""
-    paper = PAPER_PASSIVE.get(result["road"])
+    """The metrics as a rich table; beside the paper's Table 2 for the paper sedan and roads.
+
+    A controlled run shows the active metrics, the passive and oracle runs on the same road and
+    seed, and the active/passive ratio next to the paper's.
+    """
+    road = result["road"]
     comparable = (
-        paper is not None and result["vehicle"] == "paper_sedan"
-        and result["speed_mps"] == (20.0 if result["road"] == "bumpy" else 10.0)
+        road in PAPER_PASSIVE and result["vehicle"] == "paper_sedan"
+        and result["speed_mps"] == (20.0 if road == "bumpy" else 10.0)
     )
-    title = (f"{result['controller']} {result['vehicle']} on {result['road']} at "
+    title = (f"{result['controller']} {result['vehicle']} on {road} at "
              f"{result['speed_mps']:g} m/s, {result['duration_s']:g} s")
+    active = _flat(result["metrics"])
+    passive = _flat(result.get("passive_metrics", {}))
+    oracle = _flat(result.get("oracle_metrics", {}))
+    paper_p = _flat(PAPER_PASSIVE[road]) if comparable else {}
+    paper_a = _flat(PAPER_ACTIVE[road]) if comparable and passive else {}
     table = Table(title=title)
     table.add_column("measure")
-    table.add_column("value", justify="right")
-    if comparable:
-        table.add_column("paper passive", justify="right")
+    table.add_column(result["controller"], justify="right")
+    # A controlled run compares ratios with the paper's; a passive run the values themselves.
+    columns: list[tuple[str, dict[str, float]]] = (
+        [("passive", passive), ("oracle", oracle)] if passive else [("paper passive", paper_p)])
+    columns = [(label, values) for label, values in columns if values]
+    for label, _ in columns:
+        table.add_column(label, justify="right")
+    if passive:
         table.add_column("ratio", justify="right")
-    counters: dict[str, int] = {}
-    for name, label, value in _rows(result["metrics"]):
-        row = [label, f"{value:.4g}"]
-        if comparable and paper is not None:
-            ref = paper.get(name)
-            i = counters.get(name, 0)
-            counters[name] = i + 1
-            r = ref[i] if isinstance(ref, list) else ref
-            row += ["" if r is None else f"{r:.3f}", "" if not r else f"{value / r:.3f}"]
+    elif paper_p:
+        table.add_column("ours / paper", justify="right")
+    if paper_a:
+        table.add_column("paper ratio", justify="right")
+    for name, value in active.items():
+        row = [name, f"{value:.4g}"]
+        row += [f"{values[name]:.4g}" if name in values else "" for _, values in columns]
+        if passive:
+            ref = passive.get(name, 0.0)
+            row.append(f"{value / ref:.3f}" if ref else "")
+        elif paper_p:
+            ref = paper_p.get(name, 0.0)
+            row.append(f"{value / ref:.3f}" if ref else "")
+        if paper_a:
+            ref = paper_p.get(name, 0.0)
+            row.append(f"{paper_a[name] / ref:.3f}" if ref and name in paper_a else "")
         table.add_row(*row)
     console = Console(file=sys.stdout)
     console.print(table)

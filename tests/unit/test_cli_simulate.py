@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
 from pathlib import Path
 
@@ -56,11 +55,21 @@ def test_bad_vehicle_file_one_line_exit_2(capsys: pytest.CaptureFixture[str],
     assert "not found" in capsys.readouterr().err
 
 
-def test_controllers_need_tools_offline(capsys: pytest.CaptureFixture[str]) -> None:
-    if importlib.util.find_spec("tools.offline") is not None:
-        pytest.skip("tools.offline exists: the controllers are tested with it")
-    assert main(["simulate", "--controller", "lqg"]) == 2
-    assert "controller lqg is not available yet" in capsys.readouterr().err
+def test_controlled_run_merges_passive_oracle_and_identification(
+        capsys: pytest.CaptureFixture[str]) -> None:
+    out = _json(capsys, "--controller", "lqg", "--force-limit", "4000")
+    assert out["controller"] == "lqg"
+    for key in ("metrics", "passive_metrics", "oracle_metrics"):
+        assert set(METRIC_NAMES) <= set(out[key]), key
+    assert max(out["metrics"]["peak_force_n"]) <= 4000.0 + 1e-6
+    assert out["metrics"]["rms_zddot_m"] < out["passive_metrics"]["rms_zddot_m"]
+    ident = out["identification"]
+    assert len(ident["fit_percent"]) == 3 and ident["method"] == "grey-box"
+    assert "ms" in ident["parameters"]
+    # the table of a controlled run prints beside the passive and oracle runs
+    assert main(["simulate", "--controller", "lqg", "--duration", "1"]) == 0
+    table = capsys.readouterr().out
+    assert "oracle" in table and "paper ratio" in table
 
 
 def test_cg_shift_option(capsys: pytest.CaptureFixture[str]) -> None:
