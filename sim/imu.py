@@ -112,8 +112,41 @@ def truth(
     fz = zdd + g
     f_cg = np.stack([-sth * fz, sph * cth * fz, cph * cth * fz], axis=1)
     rv = np.broadcast_to(np.asarray(r, dtype=float), omega.shape)
-    f = f_cg + np.cross(alpha, rv) + np.cross(omega, np.cross(omega, rv))
+    f = f_cg + _cross(alpha, rv) + _cross(omega, _cross(omega, rv))
     return np.concatenate([f, omega], axis=1)
+
+
+def truth_sample(pose: Sequence[float] | FloatArray, rates: Sequence[float] | FloatArray,
+                 accels: Sequence[float] | FloatArray, r: Sequence[float] = (0.0, 0.0, 0.0),
+                 g: float = G) -> list[float]:
+    """One sample of :func:`truth` in plain floats, for the plant's real-time tick.
+
+    The same equations as :func:`truth` (a test checks they agree); numpy's per-call overhead
+    would be most of a tick here.
+    """
+    th, ph = pose[1], pose[2]
+    thd, phd = rates[1], rates[2]
+    zdd, thdd, phdd = accels[0], accels[1], accels[2]
+    cth, sth, cph, sph = math.cos(th), math.sin(th), math.cos(ph), math.sin(ph)
+    w = (phd, thd * cph, -thd * sph)
+    al = (phdd, thdd * cph - thd * phd * sph, -thdd * sph - thd * phd * cph)
+    fz = zdd + g
+    rx, ry, rz = r[0], r[1], r[2]
+    # alpha x r, omega x r, omega x (omega x r)
+    ax_, ay_, az_ = al[1] * rz - al[2] * ry, al[2] * rx - al[0] * rz, al[0] * ry - al[1] * rx
+    wx, wy, wz = w[1] * rz - w[2] * ry, w[2] * rx - w[0] * rz, w[0] * ry - w[1] * rx
+    cx, cy, cz = w[1] * wz - w[2] * wy, w[2] * wx - w[0] * wz, w[0] * wy - w[1] * wx
+    return [-sth * fz + ax_ + cx, sph * cth * fz + ay_ + cy, cph * cth * fz + az_ + cz,
+            w[0], w[1], w[2]]
+
+
+def _cross(a: FloatArray, b: FloatArray) -> FloatArray:
+    """Row-wise cross product of (N, 3) arrays (np.cross costs ~40 us a call on one row)."""
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    out[:, 0] = a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1]
+    out[:, 1] = a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2]
+    out[:, 2] = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
+    return out
 
 
 class Imu:

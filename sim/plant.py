@@ -19,7 +19,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 import fullcar
-from sim.imu import Imu
+from sim.imu import Imu, truth_sample
 from sim.vehicle import VehicleParams
 
 FloatArray = NDArray[np.float64]
@@ -144,11 +144,13 @@ class Plant:
             The measured IMU sample ``y_k`` ``[ax, ay, az, p, q, r]``.
         """
         u = np.concatenate([_vec4(q, "q"), _vec4(forces, "forces")])
-        S, U = self.s[None, :], u[None, :]
-        acc, az, truth = self._outputs(S, U)
+        x = self.s[:15]
+        acc = self.Cb @ x + self.Db @ u
+        az = float(self.c_az @ x + self.d_az @ u)
+        truth: FloatArray = np.array(truth_sample(self.s[15:18], self.s[8:11], acc, self.imu.r))
         noise = self.imu.sigma * self.imu.rng.standard_normal(6)
-        y = truth[0] + self.imu.bias + noise
-        self._rows.append(np.concatenate([[self.k * self.dt], self.s, u, acc[0], az, truth[0], y]))
+        y = truth + self.imu.bias + noise
+        self._rows.append(np.concatenate([[self.k * self.dt], self.s, u, acc, [az], truth, y]))
         self.s = self.Ad @ self.s + self.Bd @ u
         self.k += 1
         return y

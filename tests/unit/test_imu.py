@@ -105,3 +105,14 @@ def test_noise_statistics_bias_and_seed() -> None:
     np.testing.assert_array_equal(imu.measure(z, z, z), y)
     other = Imu((0, 0, 0), 500.0, "realistic", bias, seed=8).measure(z, z, z)
     assert not np.array_equal(other, y)
+
+
+def test_truth_sample_equals_vectorised_truth() -> None:
+    from sim.imu import truth, truth_sample
+
+    rng = np.random.default_rng(7)
+    r = (0.3, -0.2, 0.15)
+    for _ in range(20):
+        pose, rates, accels = rng.normal(0, 0.1, 3), rng.normal(0, 0.5, 3), rng.normal(0, 3, 3)
+        assert np.allclose(truth_sample(pose, rates, accels, r), truth(pose, rates, accels, r)[0],
+                           rtol=1e-12, atol=1e-12)
