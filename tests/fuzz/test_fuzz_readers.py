@@ -13,6 +13,9 @@ from __future__ import annotations
 
 import atexit
 import shutil
+import signal
+import subprocess
+import sys
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
@@ -87,8 +90,25 @@ def _file(ext: str, data: bytes) -> Path:
     return p
 
 
+class HangError(Exception):
+    """A reader spent more than HANG_S on one small input (an endless loop)."""
+
+
+HANG_S = 10
+
+
+def _alarm(signum: int, frame: Any) -> None:
+    raise HangError(f"no result after {HANG_S} s")
+
+
 def _drain(it: Iterator[Any]) -> int:
-    return sum(1 for _ in it)
+    old = signal.signal(signal.SIGALRM, _alarm)
+    signal.alarm(HANG_S)
+    try:
+        return sum(1 for _ in it)
+    finally:
+        signal.alarm(0)
+        signal.signal(signal.SIGALRM, old)
 
 
 WRAPPED = sorted(e for e in (".asc", ".blf", ".log", ".trc", ".csv", ".mcap") if e in SEEDS)
@@ -140,3 +160,19 @@ def test_python_can_readers_record_what_escapes(ext: str) -> None:
             fuzzkit.note_escape(harness, exc, data)
 
     run()
+
+
+CRASHES = Path(__file__).resolve().parent / "crashes"
+
+
+@pytest.mark.xfail(reason="python-can 4.6.1 BLFReader loops forever on an inner object of size "
+                   "0; bridge.logs does not guard it yet", strict=False)
+def test_blf_inner_object_of_size_zero_does_not_hang() -> None:
+    pytest.importorskip("bridge.logs", reason="bridge/logs.py is not there yet")
+    case = CRASHES / "blf-inner-object-size-0-hangs.blf"
+    code = ("import sys; from bridge.logs import iter_frames; "
+            "list(iter_frames(sys.argv[1], tolerant=True))")
+    try:
+        subprocess.run([sys.executable, "-c", code, str(case)], timeout=8, check=False)
+    except subprocess.TimeoutExpired:
+        pytest.fail("bridge.logs.iter_frames hangs on a BLF with an inner object of size 0")
