@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Callable, Iterator
+from typing import Any
 
 import can
 import pytest
@@ -39,7 +40,7 @@ def open_bus() -> Iterator[OpenBus]:
     """Factory ``open_bus(channel="vcan0", **kwargs)`` of socketcan buses, all shut down after."""
     opened: list[can.BusABC] = []
 
-    def _open(channel: str = "vcan0", **kwargs: object) -> can.BusABC:
+    def _open(channel: str = "vcan0", **kwargs: Any) -> can.BusABC:
         if not have_iface(channel):
             pytest.skip(f"interface {channel} does not exist here")
         bus = bridge_open_bus(interface="socketcan", channel=channel, **kwargs)

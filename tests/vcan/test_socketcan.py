@@ -79,7 +79,7 @@ def std_or_ext(rng: random.Random) -> tuple[int, bool]:
 
 
 def test_kernel_filters_pass_only_matching_ids(open_bus: OpenBus) -> None:
-    filters: list[can.typechecking.CanFilter | can.typechecking.CanFilterExtended] = [
+    filters: list[can.typechecking.CanFilter] = [
         {"can_id": 0x123, "can_mask": 0x7FF, "extended": False},
         {"can_id": 0x18DAF100, "can_mask": 0x1FFFFF00, "extended": True},
     ]
