@@ -1,0 +1,90 @@
+"""Which studies a report runs (quick or full), and the paper's Table 2 active column.
+
+The passive column of Table 2 is ``sim.metrics.PAPER_PASSIVE``; the active column is typed in
+here from the paper (reference data, not a result of ours).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+Spec = dict[str, Any]
+
+#: Table 2 of Attia et al. 2018, active columns (bumpy road at 20 m/s, ISO class C at 10 m/s).
+PAPER_ACTIVE: dict[str, dict[str, float | list[float]]] = {
+    "bumpy": {
+        "peak_zddot_m": 0.662, "rms_zddot_m": 0.302, "peak_thetaddot": 0.215,
+        "rms_thetaddot": 0.107, "peak_phiddot": 0.089, "rms_phiddot": 0.043,
+        "rms_eta": [0.067, 0.021, 0.029, 0.042], "peak_mu": [0.802, 0.747, 0.854, 0.865],
+    },
+    "iso-C": {
+        "peak_zddot_m": 0.624, "rms_zddot_m": 0.193, "peak_thetaddot": 0.563,
+        "rms_thetaddot": 0.164, "peak_phiddot": 0.740, "rms_phiddot": 0.225,
+        "rms_eta": [0.115, 0.128, 0.092, 0.095], "peak_mu": [0.252, 0.379, 0.310, 0.372],
+    },
+}
+#: The paper's two roads as ``[name, speed m/s, duration s, road seed]``.
+TABLE2_ROADS = {"bumpy": ["bumpy", 20.0, 4.3, 0], "iso-C": ["iso-C", 10.0, 10.0, 0]}
+SHIFTS = [0.0, 0.05, 0.1, 0.15, 0.2]
+VEHICLES = ("light_car", "suv")
+ROBUSTNESS = {
+    "nominal": {},
+    "IMU noise x2": {"noise_scale": 2.0},
+    "IMU noise x5": {"noise_scale": 5.0},
+    "actuator limit halved (2.5 kN)": {"force_limit": 2500.0},
+    "one extra sample of bus delay": {"extra_delay": 1},
+}
+
+
+def road_key(road: list[Any]) -> str:
+    """The key a pipeline study files a road's results under."""
+    seed = int(road[3]) if len(road) > 3 else 0
+    return f"{road[0]}@{float(road[1]):g}m/s,{float(road[2]):g}s,seed{seed}"
+
+
+def settings(quick: bool, tiny: bool = False) -> dict[str, Any]:
+    """Sweep sizes: ``tiny`` is the test's setting, smaller still than ``quick``."""
+    if tiny:
+        return {"periods": 2, "speeds": [15.0, 50.0], "classes": "AC", "seeds": [0],
+                "mc_seeds": [], "robustness": ["nominal", "one extra sample of bus delay"]}
+    if quick:
+        return {"periods": 2, "speeds": [15.0, 30.0, 50.0], "classes": "ACE", "seeds": [0],
+                "mc_seeds": [], "robustness": list(ROBUSTNESS)}
+    return {"periods": None, "speeds": [15.0 + 5.0 * i for i in range(8)], "classes": "ABCDE",
+            "seeds": [0, 1, 2], "mc_seeds": [1, 2, 3, 4], "robustness": list(ROBUSTNESS)}
+
+
+def study_specs(quick: bool, tiny: bool = False) -> list[Spec]:
+    """Every study spec of a report."""
+    s = settings(quick, tiny)
+    grey: Spec = {"kind": "pipeline", "method": "grey-box", "campaign_periods": s["periods"]}
+    black: Spec = {"kind": "pipeline", "method": "black-box", "oracle": False}
+    main_roads = list(TABLE2_ROADS.values())
+    traces = [road_key(r) for r in main_roads]
+    speeds = [["bumpy", v, 4.3, 0] for v in s["speeds"]]
+    iso = [[f"iso-{c}", 10.0, 10.0, seed] for c in s["classes"] for seed in s["seeds"]]
+    specs: list[Spec] = [
+        {**grey, "id": "sedan grey-box", "roads": main_roads, "traces": traces,
+         "artefacts": True},
+        {**black, "id": "sedan black-box", "roads": main_roads, "traces": traces,
+         "artefacts": True},
+        {**grey, "id": "speeds grey-box", "roads": speeds},
+        {**black, "id": "speeds black-box", "roads": speeds},
+        {**grey, "id": "ISO classes grey-box", "roads": iso},
+        {**grey, "id": "paper IMU noise grey-box", "imu_noise": "paper", "roads": main_roads},
+        {"kind": "observer", "id": "observer", "campaign_periods": s["periods"],
+         "shifts": SHIFTS},
+    ]
+    specs += [{"kind": "measurement", "id": f"measurement {noise} {'diff' if d else 'rates'}",
+               "imu_noise": noise, "differentiate": d}
+              for noise in ("paper", "realistic") for d in (False, True)]
+    specs += [{**grey, "id": f"vehicle {v}", "vehicle": v, "roads": main_roads}
+              for v in VEHICLES]
+    specs += [{**grey, "id": f"robustness {name}", "roads": main_roads, **ROBUSTNESS[name]}
+              for name in s["robustness"] if name != "nominal"]
+    specs += [{**grey, "id": f"grey-box seed {seed}", "seed": seed, "roads": [],
+               "oracle": False} for seed in s["mc_seeds"]]
+    if not quick and not tiny:
+        specs.append({**black, "id": "paper IMU noise black-box", "imu_noise": "paper",
+                      "roads": main_roads})
+    return specs
