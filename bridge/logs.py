@@ -41,11 +41,34 @@ from can.io.trc import TRCReader, TRCWriter
 
 from bridge.mcap_io import CountingReader, McapCanWriter, McapScan, iter_mcap_frames, scan_mcap
 
+
+class _GuardedBLFReader(BLFReader):
+    """python-can's BLF reader, refusing objects too small to hold their own header.
+
+    python-can 4.6.1 loops forever on an object of size 0 inside a log container (its position
+    never advances): found by our fuzzing, ``tests/fuzz/crashes/``. Each container's objects
+    are walked once (headers only) before python-can parses them.
+    """
+
+    def _parse_data(self, data: bytes) -> Iterator[can.Message]:
+        pos, end = 0, len(data)
+        while pos + 16 <= end:
+            found = data.find(b"LOBJ", pos, pos + 8)
+            if found < 0:
+                break  # python-can reports this itself
+            obj_size = struct.unpack_from("<I", data, found + 8)[0]
+            if obj_size < 16:
+                raise ValueError(f"BLF object of size {obj_size} at container offset {found}: "
+                                 "expected at least its 16-byte header")
+            pos = found + obj_size
+        return super()._parse_data(data)
+
+
 READERS: dict[str, Any] = {
     ".mcap": None,  # bridge.mcap_io
     ".log": CanutilsLogReader,
     ".asc": ASCReader,
-    ".blf": BLFReader,
+    ".blf": _GuardedBLFReader,
     ".trc": TRCReader,
     ".csv": CSVReader,
 }
@@ -198,7 +221,7 @@ def iter_frames(
             cut = _blf_cut(p)
             rep.stopped_at = cut
             blf = CountingReader(p.open("rb"))
-            with BLFReader(blf) as reader:  # type: ignore[arg-type]
+            with _GuardedBLFReader(blf) as reader:  # type: ignore[arg-type]
                 for msg in reader:
                     rep.frames += 1
                     yield msg

@@ -165,8 +165,6 @@ def test_python_can_readers_record_what_escapes(ext: str) -> None:
 CRASHES = Path(__file__).resolve().parent / "crashes"
 
 
-@pytest.mark.xfail(reason="python-can 4.6.1 BLFReader loops forever on an inner object of size "
-                   "0; bridge.logs does not guard it yet", strict=False)
 def test_blf_inner_object_of_size_zero_does_not_hang() -> None:
     pytest.importorskip("bridge.logs", reason="bridge/logs.py is not there yet")
     case = CRASHES / "blf-inner-object-size-0-hangs.blf"
