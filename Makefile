@@ -19,8 +19,13 @@ venv: $(STAMP)
 run: $(STAMP)
 	$(HOSTLOCAL) $(BIN)/bench run
 
+# The whole suite runs in the host-local namespace; then the SocketCAN suite runs where vcan exists
+# (directly, or under User-Mode Linux: scripts/vcan-run), or says in one line why it cannot.
 test: $(STAMP)
-	$(HOSTLOCAL) $(BIN)/python -m pytest $(PYTEST_ARGS)
+	$(HOSTLOCAL) $(BIN)/python -m pytest -m "not vcan" $(PYTEST_ARGS)
+	@scripts/vcan-run $(BIN)/python -m pytest tests/vcan -m vcan -q -rA; rc=$$?; \
+	if [ $$rc -eq 77 ]; then echo "make test: vcan suite skipped (reason on the vcan-run line above)"; \
+	else exit $$rc; fi
 
 lint: $(STAMP)
 	$(BIN)/ruff check .
@@ -30,7 +35,10 @@ bench: $(STAMP)
 	$(HOSTLOCAL) $(BIN)/python -m bench_suite
 
 test-vcan: $(STAMP)
-	scripts/vcan-run $(BIN)/python -m pytest tests/vcan -m vcan
+	scripts/vcan-run $(BIN)/python -m pytest tests/vcan -m vcan -rA
+
+fuzz: $(STAMP)
+	$(BIN)/python tests/fuzz/run_fuzz.py --examples 100000 --report bench/results/fuzz.json
 
 clean:
 	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache
