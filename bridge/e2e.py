@@ -11,9 +11,11 @@ mode "both bytes"):
 Why hand-written: ``cantools.autosar.end_to_end`` (cantools 45) implements only profiles 2 and 5,
 whose CRCs are CRC-8H2F (polynomial 0x2F) and CRC-16, and it needs AUTOSAR ARXML metadata;
 ``crccheck.crc.Crc8SaeJ1850`` has the right CRC but its generic per-byte loop costs several
-microseconds per frame. This module precomputes a 256-entry table, a 65,536-entry two-byte
-table and, per data ID, the CRC state after the data ID bytes, so checking an 8-byte classic
-frame is four table look-ups. The tests cross-check it against ``crccheck``.
+microseconds per frame. Long (CAN FD) payloads use ``anycrc`` (a C CRC library, 0.9 us for 63
+bytes against 5.9 us for the table loop here), started from INIT and corrected to the data-ID
+state by linearity. For classic frames this module precomputes a 256-entry table, a
+65,536-entry two-byte table and, per data ID, the CRC state after the data ID bytes, so checking
+an 8-byte classic frame is four table look-ups. The tests cross-check it against ``crccheck``.
 
 For 64-byte CAN FD frames a CRC-8 is weak (AUTOSAR would use profile 5/7, CRC-16/32); the bench
 keeps CRC-8 there for one uniform layout, see ``docs/bridge-codec.md``.
@@ -21,12 +23,18 @@ keeps CRC-8 there for one uniform layout, see ``docs/bridge-codec.md``.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
+
+import anycrc
 
 POLY = 0x1D
 INIT = 0xFF
 XOR_OUT = 0xFF
 COUNTER_MODULO = 16
+#: Payloads at least this long (CAN FD) go through anycrc's C implementation.
+_LONG = 12
+_ANYCRC = anycrc.Model("CRC8-SAE-J1850")
 
 
 def _make_table() -> tuple[int, ...]:
@@ -94,7 +102,29 @@ def e2e_crc(payload: bytes | bytearray | memoryview, state: int) -> int:
         crc = t2[((crc ^ payload[3]) << 8) | payload[4]]
         crc = t2[((crc ^ payload[5]) << 8) | payload[6]]
         return TABLE[crc ^ payload[7]] ^ XOR_OUT
+    n = len(payload) - 1
+    if n >= _LONG:  # CAN FD: anycrc's C loop from INIT, corrected to the data-ID start state
+        return _ANYCRC.calc(bytes(payload[1:])) ^ _zero_shift(n)[state]
     return crc8_j1850(memoryview(payload)[1:], state)
+
+
+def _shift_zeros(register: int, n: int) -> int:
+    """CRC register after feeding ``n`` zero bytes from ``register``."""
+    for _ in range(n):
+        register = TABLE[register]
+    return register
+
+
+@functools.cache
+def _zero_shift(n: int) -> tuple[int, ...]:
+    """``corr[r]`` so that the CRC from start state ``r`` is the CRC from ``INIT`` XOR ``corr[r]``.
+
+    The CRC register is linear over GF(2): after ``n`` bytes from ``r`` it is
+    ``Z^n(r) ^ G(data)``, ``Z^n`` being ``n`` zero bytes; so the two start states differ by
+    ``Z^n(INIT) ^ Z^n(r)`` whatever the data.
+    """
+    base = _shift_zeros(INIT, n)
+    return tuple(base ^ _shift_zeros(r, n) for r in range(256))
 
 
 def protect(payload: bytearray, state: int, counter: int) -> bytearray:

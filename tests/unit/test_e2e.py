@@ -57,3 +57,16 @@ def test_counter_delta_wraps() -> None:
 def test_bad_data_id_is_a_clear_error() -> None:
     with pytest.raises(ValueError, match="data ID 70000"):
         e2e.data_id_state(70000)
+
+
+def test_long_payload_crc_through_anycrc_equals_the_table_loop() -> None:
+    import random
+
+    from bridge import e2e
+
+    rng = random.Random(5)
+    for _ in range(2000):
+        n = rng.choice([12, 16, 20, 24, 32, 48, 64])
+        payload = bytearray(rng.randbytes(n))
+        state = rng.randrange(256)
+        assert e2e.e2e_crc(payload, state) == e2e.crc8_j1850(memoryview(payload)[1:], state)
