@@ -23,9 +23,11 @@ python-control's.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 
 import numpy as np
+import scipy.signal
 from numpy.typing import NDArray
 
 from controller.kalman import SteadyStateKalman, design_kalman
@@ -43,6 +45,13 @@ FloatArray = NDArray[np.float64]
 
 #: Force weight of the black-box route, per (kN)^2 (cost otherwise in (m/s^2)^2, (rad/s^2)^2).
 BLACKBOX_FORCE_WEIGHT = 0.1
+#: Black-box route: first force weight of the peak_mu scan, per (kN)^2.
+BLACKBOX_FORCE_START = 0.01
+#: Black-box route: acceleration weights [az, pitch, roll] (pitch raised: the rear rattle space
+#: on the bumpy road is spent by pitch; see docs/control.md).
+BLACKBOX_ACC_WEIGHTS = (1.0, 4.0, 4.0)
+#: High-pass corner of the black-box deflection estimate, Hz.
+BLACKBOX_DEFLECTION_HIGHPASS_HZ = 0.2
 #: Road-velocity standard deviation per sample the observer assumes, m/s (see docs/control.md).
 ROAD_VELOCITY_STD = 0.3
 
@@ -108,6 +117,18 @@ class DesignWeights:
         Road velocity std per sample assumed by the observer, m/s.
     state_noise : float
         Relative extra process noise on every state (robustness).
+    eta_rear_ratio, mu_rear_ratio, road_std_rear_ratio : float
+        Rear-axle tyre-load weight, deflection weight and observer road std relative to the
+        front's (1: the same on every corner).
+    blackbox_target_peak_mu : float
+        Black-box route: the force weight is raised until the *estimated* design-road peak_mu
+        (:func:`blackbox_deflection_estimate`) is at most this (the estimate is approximate,
+        hence a lower target than the grey-box route's).
+    preview_std : float
+        Preview LQG: std per sample of the front road-velocity disturbance's driving noise, m/s
+        (:mod:`controller.preview`).
+    preview_corr_s : float
+        Preview LQG: correlation time of the front road-velocity model, s.
     """
 
     acc: tuple[float, float, float] = (1.0, 1.0, 4.0)
@@ -117,6 +138,17 @@ class DesignWeights:
     target_peak_mu: float = 0.9
     road_std: float = ROAD_VELOCITY_STD
     state_noise: float = 0.0
+    eta_rear_ratio: float = 1.0
+    mu_rear_ratio: float = 1.0
+    road_std_rear_ratio: float = 1.0
+    blackbox_target_peak_mu: float = 0.85
+    preview_std: float = 0.1
+    preview_corr_s: float = 0.5
+
+    def road_std_vector(self) -> FloatArray:
+        """Observer road-velocity std per corner (FL FR RL RR), m/s."""
+        r = self.road_std_rear_ratio
+        return self.road_std * np.array([1.0, 1.0, r, r])
 
 
 @dataclass(frozen=True)
@@ -243,13 +275,17 @@ def bumpy_road(rate_hz: float, wheelbase: float, speed: float = 20.0, duration: 
 
 
 def build_lqg(model: DesignModel, noise_var: FloatArray, W: FloatArray, Rf: FloatArray,
-              road_std: float, force_limit: float, state_noise: float = 0.0
+              road_std: float | FloatArray, force_limit: float, state_noise: float = 0.0
               ) -> tuple[Lqg, LqrGain]:
-    """The LQG for output weights ``W`` (r,) and force weights ``Rf`` (4,) on ``model``."""
+    """The LQG for output weights ``W`` (r,) and force weights ``Rf`` (4,) on ``model``.
+
+    ``road_std``: observer road-velocity std per sample, m/s (a scalar or one per corner).
+    """
     Q, R, N = output_cost(model.Cz, model.Dz, W, Rf)
     gain = dlqr_gain(model.A, model.Bf, Q, R, N)
+    std = np.broadcast_to(np.asarray(road_std, dtype=float), (4,))
     kf = design_kalman(model.A, model.Bf, model.Bq, model.C, model.Df,
-                       road_std**2 * np.eye(4), np.asarray(noise_var, dtype=float),
+                       np.diag(std**2), np.asarray(noise_var, dtype=float),
                        state_noise=state_noise)
     return Lqg(kf=kf, K=gain.K, force_limit=force_limit), gain
 
@@ -257,46 +293,152 @@ def build_lqg(model: DesignModel, noise_var: FloatArray, W: FloatArray, Rf: Floa
 def simulate_design(model: DesignModel, lqg: Lqg, q: FloatArray) -> dict[str, FloatArray]:
     """Closed loop of ``lqg`` on ``model`` over road velocities ``q`` (n, 4), noise-free.
 
-    Returns ``{"z": (n, r) performance outputs, "F": (n, 4) forces}``.
+    Returns ``{"z": (n, r) performance outputs, "y": (n, 3) IMU outputs, "F": (n, 4)
+    forces}``.
     """
     n = q.shape[0]
     x = np.zeros(model.n_states)
     F = np.zeros(4)
     lqg.reset()
     zs = np.empty((n, model.Cz.shape[0]))
+    ys = np.empty((n, 3))
     Fs = np.empty((n, 4))
     for k in range(n):
         y = model.C @ x + model.Dq @ q[k] + model.Df @ F
+        ys[k] = y
         zs[k] = model.Cz @ x + model.Dz @ F
         Fs[k] = F
         F_next = lqg.on_measurement(y, F)
         x = model.A @ x + model.Bq @ q[k] + model.Bf @ F
         F = F_next
     lqg.reset()
-    return {"z": zs, "F": Fs}
+    return {"z": zs, "y": ys, "F": Fs}
+
+
+def blackbox_deflection_estimate(y: FloatArray, q: FloatArray, dt: float,
+                                 nominal: FullCarParams, rates: bool = True) -> FloatArray:
+    """Relative suspension deflections estimated from IMU outputs and the road, (n, 4).
+
+    The black-box model has no deflection output, but its IMU outputs and the (known) design
+    road give one: integrate the pitch and roll rates to angles and the CG heave acceleration
+    ``az + ex theta'' - ey phi''`` twice to heave (forward Euler, from rest), map them to the
+    body corners with the nominal geometry (:func:`fullcar.model.corner_matrix`), and subtract
+    the road height (the integral of ``q``): ``mu_i ~ (z_body,i - z_road,i) / zmax``. This
+    neglects the tyre deflection (a few mm against a rattle space of ~0.1 m) and uses the
+    user's nominal geometry (a, b, track, IMU position), not the truth. The double integral
+    of an identified model's acceleration drifts (its gain below the campaign's band is not
+    reliable), so the estimate is high-passed (zero phase, 2nd-order Butterworth at
+    :data:`BLACKBOX_DEFLECTION_HIGHPASS_HZ`); the bumpy road's deflection is at ~1 Hz.
+
+    Parameters
+    ----------
+    y : ndarray, shape (n, 3)
+        ``[az (m/s^2), pitch rate, roll rate (rad/s)]`` (or the angular accelerations with
+        ``rates=False``).
+    q : ndarray, shape (n, 4)
+        Road velocities, m/s.
+    dt : float
+        Sample time, s.
+    nominal : FullCarParams
+        Geometry and ``zmax``.
+    """
+    from fullcar.model import corner_matrix
+
+    if rates:
+        th_d, ph_d = y[:, 1], y[:, 2]
+        th_dd, ph_dd = np.gradient(th_d, dt), np.gradient(ph_d, dt)
+    else:
+        th_dd, ph_dd = y[:, 1], y[:, 2]
+        th_d, ph_d = np.cumsum(th_dd) * dt, np.cumsum(ph_dd) * dt
+    zs_dd = y[:, 0] + nominal.ex * th_dd - nominal.ey * ph_dd
+    zs_d = np.concatenate([[0.0], np.cumsum(zs_dd[:-1]) * dt])
+    zs = np.concatenate([[0.0], np.cumsum(zs_d[:-1]) * dt])
+    th = np.concatenate([[0.0], np.cumsum(th_d[:-1]) * dt])
+    ph = np.concatenate([[0.0], np.cumsum(ph_d[:-1]) * dt])
+    body = np.column_stack([zs, th, ph]) @ corner_matrix(nominal).T
+    road = np.vstack([np.zeros((1, 4)), np.cumsum(q[:-1], axis=0) * dt])
+    b, a = scipy.signal.butter(2, BLACKBOX_DEFLECTION_HIGHPASS_HZ * 2.0 * dt, btype="high")
+    return np.asarray(scipy.signal.filtfilt(b, a, (body - road) / nominal.zmax, axis=0),
+                      dtype=float)
 
 
 def _weights_vectors(model: DesignModel, w: DesignWeights) -> tuple[FloatArray, FloatArray]:
     W = np.zeros(len(model.z_names))
     W[:3] = w.acc
-    W[model.index("eta")] = w.eta
-    W[model.index("mu")] = w.mu
+    axle = np.array([1.0, 1.0, 0.0, 0.0])
+    eta, mu = model.index("eta"), model.index("mu")
+    if eta:
+        W[eta] = w.eta * (axle + (1 - axle) * w.eta_rear_ratio)
+    if mu:
+        W[mu] = w.mu * (axle + (1 - axle) * w.mu_rear_ratio)
     return W, np.full(4, w.force * 1e-6)
 
 
+#: ``builder(model, noise_var, W, Rf, weights, force_limit) -> (Lqg, LqrGain)``.
+Builder = Callable[[DesignModel, FloatArray, FloatArray, FloatArray, DesignWeights, float],
+                   tuple[Lqg, LqrGain]]
+
+
+def _plain_builder(model: DesignModel, noise_var: FloatArray, W: FloatArray, Rf: FloatArray,
+                   w: DesignWeights, force_limit: float) -> tuple[Lqg, LqrGain]:
+    return build_lqg(model, noise_var, W, Rf, w.road_std_vector(), force_limit, w.state_noise)
+
+
 def _evaluate(model: DesignModel, noise_var: FloatArray, w: DesignWeights, q: FloatArray,
-              force_limit: float) -> tuple[Lqg, LqrGain, float, dict[str, FloatArray]]:
+              force_limit: float, builder: Builder = _plain_builder,
+              nominal: FullCarParams | None = None
+              ) -> tuple[Lqg, LqrGain, float, dict[str, FloatArray]]:
     W, Rf = _weights_vectors(model, w)
-    lqg, gain = build_lqg(model, noise_var, W, Rf, w.road_std, force_limit, w.state_noise)
+    lqg, gain = builder(model, noise_var, W, Rf, w, force_limit)
     sim = simulate_design(model, lqg, q)
     mu = model.index("mu")
-    peak_mu = float(np.max(np.abs(sim["z"][:, mu]))) if mu else float("nan")
+    if mu:
+        peak_mu = float(np.max(np.abs(sim["z"][:, mu])))
+    elif nominal is not None:
+        sim["mu_estimate"] = blackbox_deflection_estimate(sim["y"], q, model.dt, nominal)
+        peak_mu = float(np.max(np.abs(sim["mu_estimate"])))
+    else:
+        peak_mu = float("nan")
     return lqg, gain, peak_mu, sim
+
+
+def _search(model: DesignModel, noise_var: FloatArray, w: DesignWeights, q: FloatArray,
+            force_limit: float, field_name: str, target: float, max_iter: int,
+            builder: Builder, nominal: FullCarParams | None
+            ) -> tuple[tuple[Lqg, LqrGain, float, dict[str, FloatArray]], DesignWeights, int]:
+    """Raise the weight ``field_name`` (x4) until peak_mu <= target, then bisect (log scale)."""
+    def run(weights: DesignWeights) -> tuple[Lqg, LqrGain, float, dict[str, FloatArray]]:
+        return _evaluate(model, noise_var, weights, q, force_limit, builder, nominal)
+
+    lo: float | None = None
+    hi_w = w
+    best = run(hi_w)
+    it = 1
+    while best[2] > target and it < max_iter:
+        lo = getattr(hi_w, field_name)
+        hi_w = replace(hi_w, **{field_name: getattr(hi_w, field_name) * 4.0})
+        best = run(hi_w)
+        it += 1
+    if lo is not None and best[2] <= target:
+        hi = getattr(hi_w, field_name)
+        for _ in range(4):
+            if it >= max_iter:
+                break
+            mid = float(np.sqrt(lo * hi))
+            trial_w = replace(w, **{field_name: mid})
+            trial = run(trial_w)
+            it += 1
+            if trial[2] <= target:
+                hi, best, hi_w = mid, trial, trial_w
+            else:
+                lo = mid
+    return best, hi_w, it
 
 
 def design_lqg(model: DesignModel, noise_var: FloatArray, *, method: str = "grey-box",
                weights: DesignWeights | None = None, force_limit: float = 5000.0,
-               design_road: FloatArray | None = None, max_iter: int = 12
+               design_road: FloatArray | None = None, max_iter: int = 12,
+               nominal: FullCarParams | None = None, preview_speed: float | None = None
                ) -> tuple[Lqg, DesignReport]:
     """Design the LQG on ``model``.
 
@@ -306,54 +448,79 @@ def design_lqg(model: DesignModel, noise_var: FloatArray, *, method: str = "grey
     noise_var : ndarray, shape (3,)
         IMU noise variance per output (from the calibration).
     method : {"grey-box", "black-box"}
-        Grey-box: physical cost with the peak_mu search; black-box: acceleration-only cost with
-        the fixed :data:`BLACKBOX_FORCE_WEIGHT`.
+        Grey-box: physical cost with the peak_mu search over the deflection weight.
+        Black-box: acceleration-only cost; with ``nominal`` the force weight is raised from
+        :data:`BLACKBOX_FORCE_WEIGHT` until the estimated design-road peak_mu
+        (:func:`blackbox_deflection_estimate`) is at most ``weights.blackbox_target_peak_mu``;
+        without it, the fixed :data:`BLACKBOX_FORCE_WEIGHT` (no check possible).
     weights : DesignWeights, optional
+        Default :func:`default_weights` for the measured noise.
     force_limit : float
         Actuator saturation, N.
     design_road : ndarray (n, 4), optional
-        Road velocities for the search; default :func:`bumpy_road` for the model's wheelbase.
+        Road velocities for the search; default :func:`bumpy_road` for the model's wheelbase
+        (at ``preview_speed`` if given, else 20 m/s).
     max_iter : int
         Search budget (designs).
+    nominal : FullCarParams, optional
+        The user's nominal vehicle (geometry and rattle space for the black-box check).
+    preview_speed : float, optional
+        Vehicle speed, m/s: design the wheelbase-preview LQG of :mod:`controller.preview`
+        (grey-box only).
     """
     if not force_limit > 0:
         raise ValueError(f"force_limit={force_limit!r}: expected a force > 0 N")
-    w = weights or DesignWeights()
-    q = design_road if design_road is not None else bumpy_road(1.0 / model.dt, model.wheelbase)
-    if method == "black-box" or not model.index("mu"):
-        W = np.asarray(w.acc, dtype=float)[: len(model.z_names)]
-        Rf = np.full(4, BLACKBOX_FORCE_WEIGHT * 1e-6)
-        lqg, gain = build_lqg(model, noise_var, W, Rf, w.road_std, force_limit, w.state_noise)
-        sim = simulate_design(model, lqg, q)
-        return lqg, _report(model, replace(w, force=BLACKBOX_FORCE_WEIGHT, mu=0.0), float("nan"),
-                            sim, 1, gain)
-    if method != "grey-box":
+    if method not in ("grey-box", "black-box"):
         raise ValueError(f"method={method!r}: expected 'grey-box' or 'black-box'")
-    # Raise the deflection weight (doubling) until peak_mu <= target, then bisect (log scale).
-    lo: float | None = None
-    hi_w = w
-    it = 0
-    best = _evaluate(model, noise_var, hi_w, q, force_limit)
-    it += 1
-    while best[2] > w.target_peak_mu and it < max_iter:
-        lo = hi_w.mu
-        hi_w = replace(hi_w, mu=hi_w.mu * 4.0)
-        best = _evaluate(model, noise_var, hi_w, q, force_limit)
-        it += 1
-    if lo is not None and best[2] <= w.target_peak_mu:
-        hi = hi_w.mu
-        for _ in range(4):
-            if it >= max_iter:
+    w = weights or default_weights(noise_var)
+    speed = 20.0 if preview_speed is None else float(preview_speed)
+    q = (design_road if design_road is not None
+         else bumpy_road(1.0 / model.dt, model.wheelbase, speed=speed))
+    builder: Builder = _plain_builder
+    if preview_speed is not None:
+        from controller.preview import preview_builder
+
+        builder = preview_builder(speed)
+    if method == "black-box" or not model.index("mu"):
+        if preview_speed is not None:
+            raise ValueError("preview_speed: the preview LQG needs the grey-box model "
+                             "(physical road inputs per corner)")
+        acc = np.asarray(w.acc if weights is not None else BLACKBOX_ACC_WEIGHTS,
+                         dtype=float)[: len(model.z_names)]
+
+        def bb_builder(m: DesignModel, nv: FloatArray, W: FloatArray, Rf: FloatArray,
+                       ww: DesignWeights, lim: float) -> tuple[Lqg, LqrGain]:
+            return build_lqg(m, nv, acc, np.full(4, ww.force * 1e-6), ww.road_std_vector(),
+                             lim, ww.state_noise)
+
+        if nominal is None:
+            start = replace(w, force=BLACKBOX_FORCE_WEIGHT, mu=0.0)
+            best = _evaluate(model, noise_var, start, q, force_limit, bb_builder)
+            return best[0], _report(model, start, best[2], best[3], 1, best[1])
+        # The estimated peak_mu is not monotone in the force weight (a soft controller lets
+        # the wheels hop): scan upwards (x2) from a low weight, keep the first that meets the
+        # target, else the lowest estimate seen.
+        trials = []
+        for j in range(max_iter):
+            trial_w = replace(w, force=BLACKBOX_FORCE_START * 2.0**j, mu=0.0)
+            trials.append((_evaluate(model, noise_var, trial_w, q, force_limit, bb_builder,
+                                     nominal), trial_w))
+            if trials[-1][0][2] <= w.blackbox_target_peak_mu:
                 break
-            mid = float(np.sqrt(lo * hi))
-            trial = _evaluate(model, noise_var, replace(w, mu=mid), q, force_limit)
-            it += 1
-            if trial[2] <= w.target_peak_mu:
-                hi, best, hi_w = mid, trial, replace(w, mu=mid)
-            else:
-                lo = mid
-    lqg, gain, peak_mu, sim = best
-    return lqg, _report(model, hi_w, peak_mu, sim, it, gain)
+        best, final_w = min(trials, key=lambda t: t[0][2])
+        return best[0], _report(model, final_w, best[2], best[3], len(trials), best[1])
+    best, final_w, it = _search(model, noise_var, w, q, force_limit, "mu", w.target_peak_mu,
+                                max_iter, builder, None)
+    return best[0], _report(model, final_w, best[2], best[3], it, best[1])
+
+
+def default_weights(noise_var: FloatArray) -> DesignWeights:
+    """Default design weights for the calibrated IMU noise variance ``[az, q, p]`` (3,).
+
+    The controller knows its sensor's noise from the calibration, so it may pick its weights
+    from it (the truth is never used).
+    """
+    return DesignWeights()
 
 
 def _report(model: DesignModel, w: DesignWeights, peak_mu: float, sim: dict[str, FloatArray],

@@ -7,7 +7,7 @@ accelerations feel the forces directly, so ``Dz != 0``) plus a force penalty::
       = sum_k  x^T (Cz^T W Cz) x + 2 x^T (Cz^T W Dz) F + F^T (Dz^T W Dz + Rf) F
 
 so ``Q = Cz^T W Cz``, ``N = Cz^T W Dz``, ``R = Dz^T W Dz + Rf``, solved by python-control's
-``dlqr``. Pose it on a model without uncontrollable marginal modes (the 14-state warp-free
+``dlqr`` (slycot; scipy's solver if slycot reports an inaccurate solution). Pose it on a model without uncontrollable marginal modes (the 14-state warp-free
 full car, or an identified minimal model): on all 15 physical states there is no stabilising
 solution.
 """
@@ -77,14 +77,15 @@ def dlqr_gain(A: FloatArray, B: FloatArray, Q: FloatArray, R: FloatArray,
     ValueError
         If the Riccati equation has no stabilising solution.
     """
+    Nm = np.zeros((A.shape[0], B.shape[1])) if N is None else N
     try:
-        if N is None:
-            K, S, _ = control.dlqr(A, B, Q, R)
-        else:
-            K, S, _ = control.dlqr(A, B, Q, R, N)
-    except Exception as exc:  # slycot / scipy raise various types
-        raise ValueError(f"LQR design failed ({exc}): is the model stabilisable "
-                         "(warp-free coordinates)?") from exc
+        K, S, _ = control.dlqr(A, B, Q, R, Nm)
+    except Exception:  # slycot warns (as an error) on poorly scaled or near-marginal problems
+        try:
+            K, S, _ = control.dlqr(A, B, Q, R, Nm, method="scipy")
+        except Exception as exc:  # slycot / scipy raise various types
+            raise ValueError(f"LQR design failed ({exc}): is the model stabilisable "
+                             "(warp-free coordinates)?") from exc
     K = np.asarray(K, dtype=float)
     poles = np.linalg.eigvals(A - B @ K)
     if np.max(np.abs(poles)) >= 1.0:

@@ -73,7 +73,10 @@ class SessionConfig:
     force_limit : float
         Actuator saturation, N.
     weights : DesignWeights or None
-        LQR/observer weights (None: the defaults).
+        LQR/observer weights (None: the defaults for the calibrated noise).
+    preview_speed : float or None
+        Vehicle speed, m/s, for the wheelbase-preview LQG (``controller.preview``); None: the
+        plain LQG.
     hold_ticks, resync_ticks : int
         Missing-sample policy (see the module docstring).
     stop_early : bool
@@ -89,6 +92,7 @@ class SessionConfig:
     nominal: FullCarParams = field(default_factory=FullCarParams)
     force_limit: float = 5000.0
     weights: DesignWeights | None = None
+    preview_speed: float | None = None
     hold_ticks: int = 3
     resync_ticks: int = 50
     stop_early: bool = False
@@ -209,7 +213,9 @@ class ControllerSession:
             raise ValueError("design: expected an identified model and a noise calibration")
         lqg, report = design_lqg(self.identified.model, self.calibration.variance,
                                  method=self.config.method, weights=self.config.weights,
-                                 force_limit=self.config.force_limit)
+                                 force_limit=self.config.force_limit,
+                                 nominal=self.config.nominal,
+                                 preview_speed=self.config.preview_speed)
         self.engage(lqg, report)
         return lqg
 

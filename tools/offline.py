@@ -103,7 +103,8 @@ def oracle_lqg(plant: Plant, session: ControllerSession) -> Lqg:
     else:
         model = physical_design_model(plant.params, dt)
     lqg, _ = design_lqg(model, session.calibration.variance, method=cfg.method,
-                        weights=cfg.weights, force_limit=cfg.force_limit)
+                        weights=cfg.weights, force_limit=cfg.force_limit, nominal=cfg.nominal,
+                        preview_speed=cfg.preview_speed)
     return lqg
 
 
@@ -144,7 +145,8 @@ def run_controlled(args: argparse.Namespace, vehicle: VehicleParams, road: Road)
         raise ValueError(f"controller {controller!r}: expected 'lqg' or 'preview-lqg'")
     plant = Plant(vehicle, rate_hz=rate, imu_noise=noise, seed=seed, cg_shift=cg_shift)
     config = SessionConfig(rate_hz=rate, method=method, nominal=vehicle.params,
-                           force_limit=limit)
+                           force_limit=limit,
+                           preview_speed=road.speed_mps if controller == "preview-lqg" else None)
     periods = getattr(args, "campaign_periods", None)
     plan = (multisine_plan(rate, seed=seed) if periods is None
             else multisine_plan(rate, seed=seed, n_periods=int(periods)))
