@@ -24,202 +24,43 @@ before a COUNTER_JUMP frame; it is known modulo 16 only (a gap of 17 frames look
 
 from __future__ import annotations
 
-import enum
 import math
 import time
-from collections.abc import Callable, Iterable, Mapping
-from dataclasses import dataclass, field
+from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
 import can
-from cantools.database.can import Message
 from cantools.database.errors import EncodeError
 
 from bridge import e2e
-from bridge.dbc import E2E_SIGNALS, MessageSpec, load_specs
+from bridge.dbc import E2E_SIGNALS, MessageSpec, SignalDecoder, load_specs, signal_decoder
+from bridge.verdicts import (
+    VALID_VERDICTS,
+    CodecStats,
+    Decoded,
+    MessageStats,
+    Verdict,
+    _decoded,
+)
+
+__all__ = [
+    "VALID_VERDICTS",
+    "Codec",
+    "CodecStats",
+    "Decoded",
+    "MessageStats",
+    "SignalDecoder",
+    "Verdict",
+    "signal_decoder",
+]
 
 _EXTENDED = 0x8000_0000
-
-
-class Verdict(enum.Enum):
-    """Classification of one received frame (see the module docstring)."""
-
-    OK = "ok"
-    CRC_ERROR = "crc_error"
-    COUNTER_JUMP = "counter_jump"
-    REPEATED = "repeated"
-    UNKNOWN_ID = "unknown_id"
-    WRONG_LENGTH = "wrong_length"
-    DECODE_ERROR = "decode_error"
-
-
-VALID_VERDICTS = frozenset({Verdict.OK, Verdict.COUNTER_JUMP})
-"""Verdicts whose frame is fresh, trustworthy data (they reset the timeout)."""
-
-
-@dataclass(frozen=True, slots=True)
-class Decoded:
-    """Result of :meth:`Codec.decode`.
-
-    Attributes
-    ----------
-    name : str or None
-        Message name, None for an unknown ID.
-    signals : dict
-        Physical values by signal name (empty unless CRC and length were right).
-    verdict : Verdict
-    lost : int
-        Frames lost before this one (COUNTER_JUMP only, modulo 16), else 0.
-    timestamp : float
-        ``msg.timestamp`` of the frame (s).
-    """
-
-    name: str | None
-    signals: dict[str, float]
-    verdict: Verdict
-    lost: int
-    timestamp: float
-
-    @property
-    def valid(self) -> bool:
-        """True for fresh, trustworthy data (OK or COUNTER_JUMP)."""
-        return self.verdict in VALID_VERDICTS
 
 
 _OK = Verdict.OK
 _COUNTER_JUMP = Verdict.COUNTER_JUMP
 _REPEATED = Verdict.REPEATED
-_new_object = object.__new__
-_SET_NAME, _SET_SIGNALS, _SET_VERDICT, _SET_LOST, _SET_TIMESTAMP = (
-    Decoded.__dict__[f].__set__ for f in ("name", "signals", "verdict", "lost", "timestamp")
-)
-
-
-def _decoded(name: str | None, signals: Any, verdict: Verdict, lost: int, ts: float) -> Decoded:
-    """Build a :class:`Decoded` through its slots: the frozen ``__init__`` costs ~0.5 us more."""
-    d = _new_object(Decoded)
-    _SET_NAME(d, name)
-    _SET_SIGNALS(d, signals)
-    _SET_VERDICT(d, verdict)
-    _SET_LOST(d, lost)
-    _SET_TIMESTAMP(d, ts)
-    return d
-
-
-@dataclass
-class MessageStats:
-    """Receive counters of one message.
-
-    Attributes
-    ----------
-    ok, counter_jump, repeated, crc_error, wrong_length, decode_error : int
-        Frames per verdict (also as :attr:`counts`).
-    lost : int
-        Sum of ``lost`` over COUNTER_JUMP frames.
-    timeouts : int
-        Times :meth:`Codec.timeouts` found the message newly timed out.
-    first_seen, last_seen, last_valid : float or None
-        Timestamps (s) of the first and last frame with this ID and of the last valid frame.
-    last_signals : dict
-        Signals of the last valid frame.
-    """
-
-    ok: int = 0
-    counter_jump: int = 0
-    repeated: int = 0
-    crc_error: int = 0
-    wrong_length: int = 0
-    decode_error: int = 0
-    lost: int = 0
-    timeouts: int = 0
-    first_seen: float | None = None
-    last_seen: float | None = None
-    last_valid: float | None = None
-    last_signals: dict[str, float] = field(default_factory=dict)
-
-    @property
-    def counts(self) -> dict[Verdict, int]:
-        """Frames per verdict (UNKNOWN_ID is always 0 for a known message)."""
-        return {v: getattr(self, v.value, 0) for v in Verdict}
-
-    @property
-    def frames(self) -> int:
-        """All frames received with this ID."""
-        return (
-            self.ok
-            + self.counter_jump
-            + self.repeated
-            + self.crc_error
-            + self.wrong_length
-            + self.decode_error
-        )
-
-
-@dataclass
-class CodecStats:
-    """Receive counters of a :class:`Codec`: ``messages[name]`` and the unknown IDs seen."""
-
-    messages: dict[str, MessageStats]
-    unknown_ids: dict[int, int] = field(default_factory=dict)
-
-    def total(self, verdict: Verdict) -> int:
-        """Frames with ``verdict`` over all messages (UNKNOWN_ID: over all unknown IDs)."""
-        if verdict is Verdict.UNKNOWN_ID:
-            return sum(self.unknown_ids.values())
-        return sum(getattr(s, verdict.value) for s in self.messages.values())
-
-
-SignalDecoder = Callable[[bytes | bytearray], dict[str, float]]
-
-
-def signal_decoder(message: Message) -> SignalDecoder:
-    """A function ``data -> {signal: physical value}`` equal to cantools' for ``message``.
-
-    cantools' ``Message.decode(data, decode_choices=False, scaling=True)`` is used as it is for
-    multiplexed messages and for big-endian or float signals. For the usual case (plain
-    little-endian integer signals, every frame of ``dbc/suspension.dbc`` but PLANT_Result) this
-    returns a specialised decoder, about twice as fast: the payload read as one little-endian
-    integer, each signal shifted out, sign-extended and scaled with the same ``raw * scale +
-    offset`` as cantools (so results are identical; the tests check it on random payloads).
-    """
-    plain = not message.is_multiplexed() and all(
-        s.byte_order == "little_endian" and not s.is_float for s in message.signals
-    )
-    if not plain:
-        cantools_decode = message.decode
-
-        def decode_with_cantools(data: bytes | bytearray) -> dict[str, float]:
-            return cantools_decode(bytes(data), False, True)  # type: ignore[return-value]
-
-        return decode_with_cantools
-    fields = tuple(
-        (
-            s.name,
-            s.start,
-            (1 << s.length) - 1,
-            (1 << (s.length - 1)) if s.is_signed else 0,
-            1 << s.length,
-            s.scale,
-            s.offset,
-        )
-        for s in message.signals
-    )
-    from_bytes = int.from_bytes
-
-    def decode_plain(data: bytes | bytearray) -> dict[str, float]:
-        v = from_bytes(data, "little")
-        out = {}
-        for name, shift, mask, sign, full, scale, offset in fields:
-            r = (v >> shift) & mask
-            if r & sign:
-                r -= full
-            out[name] = r * scale + offset
-        return out
-
-    return decode_plain
-
-
 class _Entry:
     """Per-message precomputed state for the hot paths."""
 

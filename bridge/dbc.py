@@ -13,6 +13,7 @@ Parsing is cantools' job; this module only gathers per-message facts once.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
@@ -182,3 +183,53 @@ def message_by_id(frame_id: int, path: Path | str | None = None) -> Message | No
         return load_database(path).get_message_by_frame_id(frame_id)
     except KeyError:
         return None
+
+
+SignalDecoder = Callable[[bytes | bytearray], dict[str, float]]
+
+
+def signal_decoder(message: Message) -> SignalDecoder:
+    """A function ``data -> {signal: physical value}`` equal to cantools' for ``message``.
+
+    cantools' ``Message.decode(data, decode_choices=False, scaling=True)`` is used as it is for
+    multiplexed messages and for big-endian or float signals. For the usual case (plain
+    little-endian integer signals, every frame of ``dbc/suspension.dbc`` but PLANT_Result) this
+    returns a specialised decoder, about twice as fast: the payload read as one little-endian
+    integer, each signal shifted out, sign-extended and scaled with the same ``raw * scale +
+    offset`` as cantools (so results are identical; the tests check it on random payloads).
+    """
+    plain = not message.is_multiplexed() and all(
+        s.byte_order == "little_endian" and not s.is_float for s in message.signals
+    )
+    if not plain:
+        cantools_decode = message.decode
+
+        def decode_with_cantools(data: bytes | bytearray) -> dict[str, float]:
+            return cantools_decode(bytes(data), False, True)  # type: ignore[return-value]
+
+        return decode_with_cantools
+    fields = tuple(
+        (
+            s.name,
+            s.start,
+            (1 << s.length) - 1,
+            (1 << (s.length - 1)) if s.is_signed else 0,
+            1 << s.length,
+            s.scale,
+            s.offset,
+        )
+        for s in message.signals
+    )
+    from_bytes = int.from_bytes
+
+    def decode_plain(data: bytes | bytearray) -> dict[str, float]:
+        v = from_bytes(data, "little")
+        out = {}
+        for name, shift, mask, sign, full, scale, offset in fields:
+            r = (v >> shift) & mask
+            if r & sign:
+                r -= full
+            out[name] = r * scale + offset
+        return out
+
+    return decode_plain
