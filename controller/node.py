@@ -1,0 +1,426 @@
+"""The controller node: a :class:`controller.session.ControllerSession` on a CAN bus.
+
+Event driven: every complete IMU sample (``IMU_X``, ``IMU_Y``, ``IMU_Z`` of one ``Seq``) is
+answered at once with the command for the next tick: in a campaign ``POST_*`` then ``ACT_*``,
+otherwise the four ``ACT_*`` frames (``ReplySeq = Seq``). Never imports ``sim``.
+
+Phases (``CTRL_Status.Phase`` at 10 Hz and at every change, and ``phase`` events in the MCAP):
+waiting (for the plant, then for the rig's ``start_campaign``) -> calibrating -> exciting ->
+identifying -> designing (fit and design in a worker thread; the loop answers zero force
+meanwhile) -> closed_loop (passive or active per road test, from ``BENCH_Command.ControllerMode``)
+-> stopped. ``--model`` skips to closed_loop.
+
+Sequences: the plant sends ``PLANT_Status`` with ``Tick = 0, SimTime = 0`` before tick 0 of each
+new sequence (campaign or road test); the node then maps the next ``Seq`` to ``k = Seq`` and
+unwraps from there. A campaign sequence starts the session; a road-test sequence restarts the
+closed loop from rest (``restart_closed_loop``): the offline timeline of ``tools.offline``.
+
+Safety: a sample that is incomplete or fails E2E is missing; the session holds the last force
+for at most ``hold_ticks`` missing ticks and then zero (it never recomputes from a stale
+estimate). With the real-time clock, when no sample arrives for ``hold_ticks + 1`` ticks the node
+itself sends zero force every tick and raises CTRL FaultFlags bit 0; after ``plant_timeout_s``
+without IMU it stops with :class:`PlantGoneError`.
+
+Latency: IMU frame completing the sample received (``time.perf_counter`` when ``recv`` returned)
+to the last force frame sent.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from array import array
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import can
+import numpy as np
+
+from bridge import e2e
+from bridge.clock import percentiles_us
+from bridge.codec import Codec
+from bridge.mcap_log import McapLogger
+from controller.excitation import multisine_plan
+from controller.session import PHASES, Command, ControllerSession, SessionConfig
+
+ACT = ("ACT_FL", "ACT_FR", "ACT_RL", "ACT_RR")
+POST = ("POST_FL", "POST_FR", "POST_RL", "POST_RR")
+IMU = {"IMU_X": (0, "AccelX", 3, "RollRate"), "IMU_Y": (1, "AccelY", 4, "PitchRate"),
+       "IMU_Z": (2, "AccelZ", 5, "YawRate")}
+PLANT_CAMPAIGN, PLANT_ROAD = 3, 2
+CMD_ROAD, CMD_STOP = 1, 2
+BIT_IMU_TIMEOUT, BIT_E2E, BIT_IDENT, BIT_DESIGN = 1, 2, 4, 8
+_ZERO4 = np.zeros(4)
+
+
+class PlantGoneError(Exception):
+    """No IMU frame for ``plant_timeout_s``: the plant stopped or the bus is down."""
+
+
+class FastEncoder:
+    """Encode one plain DBC message (little-endian integer signals) with E2E, ~5x cantools.
+
+    Same rounding and saturation as ``Codec.encode(..., clip=True)``; its own alive counter
+    (the node sends each of these messages through this encoder only). Written here because the
+    compute-and-send latency budget is ~100 us and cantools' ``encode`` costs ~20 us a frame.
+    """
+
+    def __init__(self, codec: Codec, name: str) -> None:
+        spec = codec.spec(name)
+        self.frame_id, self.extended, self.length = spec.frame_id, spec.is_extended_id, spec.length
+        self.state = e2e.data_id_state(spec.data_id)
+        self.fd = codec.fd
+        self.counter = 0
+        self.fields = {
+            s.name: (s.start, s.length, s.scale, s.offset,
+                     round(((s.minimum if s.minimum is not None else -1e30) - s.offset) / s.scale),
+                     round(((s.maximum if s.maximum is not None else 1e30) - s.offset) / s.scale))
+            for s in spec.message.signals if s.name not in ("CRC", "Counter")}
+
+    def encode(self, signals: dict[str, float]) -> can.Message:
+        v = 0
+        for name, (start, length, scale, offset, lo, hi) in self.fields.items():
+            raw = round((signals[name] - offset) / scale)
+            raw = lo if raw < lo else hi if raw > hi else raw
+            v |= (raw & ((1 << length) - 1)) << start
+        data = bytearray(v.to_bytes(self.length, "little"))
+        e2e.protect(data, self.state, self.counter)
+        self.counter = (self.counter + 1) & 0x0F
+        return can.Message(arbitration_id=self.frame_id, is_extended_id=self.extended, data=data,
+                           is_fd=self.fd, bitrate_switch=self.fd, check=False)
+
+
+@dataclass(frozen=True)
+class ControllerNodeConfig:
+    """Settings of a :class:`ControllerNode`."""
+
+    session: SessionConfig
+    plan_seed: int = 0
+    clock: str = "realtime"
+    plant_timeout_s: float = 2.0
+    status_hz: float = 10.0
+    model_in: Path | None = None
+    model_out: Path | None = None
+
+
+class ControllerNode:
+    """The controller on a bus (see the module docstring)."""
+
+    def __init__(self, bus: Any, codec: Codec, config: ControllerNodeConfig,
+                 log: McapLogger | None = None,
+                 on_progress: Callable[[ControllerNode], None] | None = None) -> None:
+        self.bus, self.codec, self.cfg, self.log = bus, codec, config, log
+        self.rate_hz = config.session.rate_hz
+        self.dt = 1.0 / self.rate_hz
+        self.on_progress = on_progress
+        self.session: ControllerSession | None = None
+        if config.model_in is not None:
+            self.session = ControllerSession.from_model(config.model_in, config.session)
+        self.plant_seen = False
+        self.road_mode = "active"
+        self._next_mode = "active"
+        self.last_k: int | None = None
+        self._parts: dict[int, list[float | None]] = {}
+        self.phase = "waiting"
+        self.faults = 0
+        self._fault_seen = 0
+        self.error = ""
+        self._worker: threading.Thread | None = None
+        self._worker_error: str | None = None
+        self.model_saved: Path | None = None
+        self.latency = array("d")
+        self.latency_phase: dict[str, array] = {}
+        self.sent: dict[str, int] = {}
+        self._enc = {n: FastEncoder(codec, n) for n in (*ACT, *POST)}
+        self._last_sample = time.monotonic()
+        self._last_imu = time.monotonic()
+        self._last_status = 0.0
+        self._last_zero = 0.0
+        self.campaign_ticks = 0
+        self.samples = 0
+        self._post_hold = _ZERO4.copy()
+
+    # -- sending -----------------------------------------------------------------------------
+    def _send_fast(self, name: str, signals: dict[str, float]) -> can.Message:
+        msg = self._enc[name].encode(signals)
+        msg.timestamp = time.time()
+        self.bus.send(msg)
+        self.sent[name] = self.sent.get(name, 0) + 1
+        return msg
+
+    def _send(self, name: str, signals: dict[str, float]) -> None:
+        msg = self.codec.encode(name, signals, clip=True)
+        self.bus.send(msg)
+        self.sent[name] = self.sent.get(name, 0) + 1
+        if self.log is not None:
+            self.log.log_tx(msg)
+
+    def _answer(self, seq: int, cmd: Command, posts: bool, active: bool) -> list[can.Message]:
+        out = []
+        if posts:
+            for i, n in enumerate(POST):
+                out.append(self._send_fast(n, {"ReplySeq": seq, "Disp": cmd.post_disp[i],
+                                               "Vel": cmd.post_vel[i]}))
+        mode = 1 if active else 0
+        for i, n in enumerate(ACT):
+            out.append(self._send_fast(n, {"ReplySeq": seq, "Force": cmd.forces[i],
+                                           "Mode": mode}))
+        return out
+
+    def _zero(self, seq: int) -> list[can.Message]:
+        return self._answer(seq, Command(_ZERO4, _ZERO4, _ZERO4, "zero"), False, False)
+
+    def status(self) -> None:
+        """Send ``CTRL_Status`` now."""
+        s = self.session
+        pct = 0.0 if s is None else 100.0 * s.progress
+        flags = (self.faults | self._fault_seen) & 0xFF
+        self._fault_seen = 0
+        self._send("CTRL_Status", {"Phase": PHASES.index(self.phase), "Channel": 0,
+                                   "Progress": round(pct), "FaultFlags": flags})
+        self._last_status = time.monotonic()
+
+    def _set_phase(self, phase: str, **fields: Any) -> None:
+        if phase != self.phase:
+            self.phase = phase
+            if self.log is not None:
+                self.log.log_event("phase", phase=phase, tick=self.last_k, **fields)
+            self.status()
+
+    def _flag(self, bit: int, kind: str, on: bool, **fields: Any) -> None:
+        if on and not self.faults & bit:
+            self.faults |= bit
+            self._fault_seen |= bit
+            if self.log is not None:
+                self.log.log_event(kind, tick=self.last_k, **fields)
+        elif not on and self.faults & bit:
+            self.faults &= ~bit
+            if self.log is not None:
+                self.log.log_event(kind + "_cleared", tick=self.last_k)
+
+    # -- receiving ---------------------------------------------------------------------------
+    def _handle(self, msg: can.Message, t_rx: float) -> None:
+        d = self.codec.decode(msg)
+        name = d.name
+        sent: list[can.Message] = []
+        if name in IMU:
+            self._last_imu = time.monotonic()
+            if not d.valid:
+                self._flag(BIT_E2E, "imu_e2e_error", True, frame=name, verdict=d.verdict.value)
+            else:
+                sent = self._on_imu(name, d.signals, t_rx)
+        elif name == "PLANT_Status" and d.valid:
+            self.plant_seen = True
+            if int(d.signals["Tick"]) == 0 and d.signals["SimTime"] == 0.0:
+                self._new_sequence(int(d.signals["Mode"]))
+        elif name == "BENCH_Command" and d.valid:
+            self._on_bench(d.signals)
+        if self.log is not None:
+            self.log.log_frame(msg, "rx", d.verdict.value)
+            for m in sent:
+                self.log.log_tx(m)
+
+    def _on_imu(self, name: str, sig: dict[str, float], t_rx: float) -> list[can.Message]:
+        seq = int(sig["Seq"])
+        i, a, j, r = IMU[name]
+        part = self._parts.get(seq)
+        if part is None:
+            if len(self._parts) > 4:
+                self._parts.clear()
+            part = self._parts[seq] = [None] * 6
+        part[i], part[j] = sig[a], sig[r]
+        if any(v is None for v in part):
+            return []
+        del self._parts[seq]
+        if self.last_k is None:
+            k = seq
+        else:
+            delta = (seq - self.last_k) & 0xFF
+            if delta == 0 or delta > 128:  # duplicate or reordered old sample
+                return []
+            k = self.last_k + delta
+        self.last_k = k
+        self.samples += 1
+        self._last_sample = time.monotonic()
+        self._flag(BIT_IMU_TIMEOUT, "imu_timeout", False)
+        sent = self._sample(k, seq, np.array(part, dtype=float))
+        lat = time.perf_counter() - t_rx
+        self.latency.append(lat)
+        key = self.phase if self.phase != "closed_loop" else f"closed_loop_{self.road_mode}"
+        self.latency_phase.setdefault(key, array("d")).append(lat)
+        return sent
+
+    def _sample(self, k: int, seq: int, y: np.ndarray) -> list[can.Message]:
+        s = self.session
+        if s is None or self._worker is not None or s.phase in ("waiting", "stopped", "fault"):
+            if self._worker is not None and s is not None:  # posts hold while fitting
+                return self._answer(seq, Command(_ZERO4, self._post_hold, _ZERO4,
+                                                 "identifying"), True, False)
+            return self._zero(seq)
+        if s.phase in ("calibrating", "exciting"):
+            cmd = s.on_sample(k, y)
+            if s.phase == "identifying":
+                self.campaign_ticks = s.campaign_ticks
+                self._post_hold = cmd.post_disp.copy()
+                self._start_worker()
+            else:
+                self._set_phase(s.phase)
+            return self._answer(seq, cmd, True, True)
+        if s.phase == "closed_loop":
+            if self.road_mode != "active":
+                return self._zero(seq)
+            try:
+                cmd = s.on_sample(k, y)
+            except ValueError as exc:  # tick bookkeeping lost: start again from rest
+                if self.log is not None:
+                    self.log.log_event("closed_loop_restart", reason=str(exc), tick=k)
+                s.restart_closed_loop()
+                return self._zero(seq)
+            return self._answer(seq, cmd, False, True)
+        return self._zero(seq)
+
+    def _new_sequence(self, plant_mode: int) -> None:
+        self.last_k = None
+        self._parts.clear()
+        s = self.session
+        if plant_mode == PLANT_CAMPAIGN and (s is None or s.phase == "waiting"):
+            cfg = replace(self.cfg.session, autostart=False, auto_advance=False)
+            s = self.session = ControllerSession(cfg, multisine_plan(cfg.rate_hz,
+                                                                     seed=self.cfg.plan_seed))
+            s.start()
+            self._set_phase("calibrating", campaign_s=s.plan.n_samples / cfg.rate_hz)
+        elif plant_mode == PLANT_ROAD and s is not None and s.phase == "closed_loop":
+            self.road_mode = self._next_mode
+            if self.road_mode == "active":
+                s.restart_closed_loop()
+            if self.log is not None:
+                self.log.log_event("road_test", mode=self.road_mode)
+
+    def _on_bench(self, sig: dict[str, float]) -> None:
+        cmd = int(sig["Command"])
+        if cmd == CMD_ROAD:  # takes effect when the plant starts the test (its tick 0)
+            self._next_mode = "active" if int(sig.get("ControllerMode", 1)) else "passive"
+
+    # -- identification worker ---------------------------------------------------------------
+    def _start_worker(self) -> None:
+        self._set_phase("identifying", campaign_ticks=self.campaign_ticks)
+        self._worker = threading.Thread(target=self._fit_and_design, name="identify", daemon=True)
+        self._worker.start()
+
+    def _fit_and_design(self) -> None:
+        s = self.session
+        assert s is not None
+        try:
+            s.identify()
+        except (ValueError, np.linalg.LinAlgError, RuntimeError) as exc:
+            self._worker_error = f"identification failed: {exc}"
+            return
+        try:
+            s.design()
+        except (ValueError, np.linalg.LinAlgError, RuntimeError) as exc:
+            self._worker_error = f"design failed: {exc}"
+
+    def _worker_done(self) -> None:
+        w = self._worker
+        if w is None or w.is_alive():
+            if w is not None and self.session is not None and self.session.phase == "designing":
+                self._set_phase("designing")
+            return
+        self._worker = None
+        s = self.session
+        assert s is not None
+        if self._worker_error is not None:
+            self.error = self._worker_error
+            bit = BIT_IDENT if self.error.startswith("ident") else BIT_DESIGN
+            self._flag(bit, "fault", True, error=self.error)
+            s.phase = "fault"
+            self._set_phase("fault", error=self.error)
+            return
+        self._set_phase("designing")
+        self.save_model()
+        self._set_phase("closed_loop")
+
+    def save_model(self) -> None:
+        """Write the model file (``model_out``) and attach it to the MCAP."""
+        s = self.session
+        if s is None or self.cfg.model_out is None:
+            return
+        path = s.save_model(self.cfg.model_out)
+        self.model_saved = path
+        if self.log is not None:
+            self.log.attach(path.name, path.read_bytes(), "application/x-npz")
+            ident = s.identified
+            self.log.log_event("model", path=str(path), campaign_ticks=self.campaign_ticks,
+                               order=None if ident is None else ident.order)
+
+    # -- the loop ----------------------------------------------------------------------------
+    def _housekeeping(self) -> None:
+        now = time.monotonic()
+        self._worker_done()
+        if now - self._last_status >= 1.0 / self.cfg.status_hz:
+            self.status()
+            if self.on_progress is not None:
+                self.on_progress(self)
+        if now - self._last_imu > self.cfg.plant_timeout_s:
+            raise PlantGoneError(f"no IMU frame for {self.cfg.plant_timeout_s:g} s: the plant "
+                            "stopped or the bus is down")
+        hold = self.cfg.session.hold_ticks
+        if (self.cfg.clock == "realtime" and self.plant_seen
+                and now - self._last_sample > (hold + 1) * self.dt
+                and now - self._last_zero >= self.dt):
+            self._last_zero = now
+            late = int((now - self._last_sample) / self.dt)
+            seq = ((self.last_k or 0) + late) & 0xFF
+            self._flag(BIT_IMU_TIMEOUT, "imu_timeout", True, commanded="zero force")
+            for m in self._zero(seq):
+                if self.log is not None:
+                    self.log.log_tx(m)
+
+    def run(self, should_stop: Callable[[], bool]) -> None:
+        """Serve until ``should_stop()``; then zero force and phase ``stopped``.
+
+        Raises
+        ------
+        PlantGoneError
+            After ``plant_timeout_s`` without IMU frames (zero force was sent first).
+        """
+        if self.session is not None:
+            self._set_phase("closed_loop", model=str(self.cfg.model_in))
+        self.status()
+        self._last_imu = self._last_sample = time.monotonic()
+        next_house = 0.0
+        try:
+            while not should_stop():
+                msg = self.bus.recv(self.dt)
+                if msg is not None:
+                    self._handle(msg, time.perf_counter())
+                now = time.monotonic()
+                if msg is None or now >= next_house:
+                    next_house = now + 0.002
+                    self._housekeeping()
+        finally:
+            try:
+                for m in self._zero(((self.last_k or 0) + 1) & 0xFF):
+                    if self.log is not None:
+                        self.log.log_tx(m)
+                self._set_phase("stopped")
+            except (can.CanError, OSError):
+                pass
+
+    def stats(self) -> dict[str, Any]:
+        """Frames, latency and phase for the run summary."""
+        st = self.codec.stats
+        received = {n: s.frames for n, s in st.messages.items() if s.frames}
+        errors = {n: s.crc_error + s.repeated + s.wrong_length + s.decode_error
+                  for n, s in st.messages.items() if s.frames}
+        return {"node": "controller", "phase": self.phase, "error": self.error,
+                "samples": self.samples, "campaign_ticks": self.campaign_ticks,
+                "campaign_s": self.campaign_ticks / self.rate_hz,
+                "latency_us": percentiles_us(self.latency, (50, 99, 99.9)),
+                "latency_us_by_phase": {k: percentiles_us(v, (50, 99))
+                                        for k, v in self.latency_phase.items()},
+                "frames": {"sent": dict(self.sent), "received": received, "e2e_errors": errors,
+                           "lost": {n: s.lost for n, s in st.messages.items() if s.lost}},
+                "model": None if self.model_saved is None else str(self.model_saved)}

@@ -1,0 +1,372 @@
+"""The plant node: :class:`sim.plant.Plant` on a CAN bus, one tick per clock tick.
+
+Each tick ``k`` (docs/CONTRACTS.md): apply any bench command received, choose the inputs held
+over the tick (forces: the latest valid ``ACT_*`` answer of each actuator, limited; road
+velocities: the post commands in a campaign, else the running road test, else zero), send
+``PLANT_Status`` (every ``rate/10`` ticks, always at tick 0 of a new sequence, *before* the IMU so
+that the controller sees ``Tick = 0, SimTime = 0`` first), sample and send ``IMU_X, IMU_Y,
+IMU_Z`` (``Seq = k mod 256``), integrate. Between ticks the clock polls the bus.
+
+Safety (each event logged on ``/events``):
+
+- an actuator without a valid frame answering one of the last ``timeout_ticks`` samples falls
+  back to zero force at once and raises its FaultFlags bit (0..3); E2E errors set bit 4;
+- forces are clipped to ``force_limit`` and rate limited to ``force_rate_limit`` (bit 5);
+- post velocity is clipped to ``post_vel_limit`` and the post travel to ``post_disp_limit``
+  (bit 6); posts without a valid frame hold still.
+
+Sequences: ``start_campaign`` and ``start_road_test`` reset the plant to rest, tick 0, forces
+zero. A road test ends after its ticks: the true metrics (:func:`sim.metrics.trace_metrics`) go
+to the MCAP (``road_test_result`` event) and out as ``PLANT_Result`` frames; the plant goes idle.
+Truth per tick is logged on ``/plant/truth`` during campaigns and road tests.
+
+Latency: round trip = last IMU frame sent (``time.time``) to the fourth ``ACT_*`` frame answering
+it (its receive timestamp, the receiver's kernel time on udp_multicast).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import time
+from array import array
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import can
+import numpy as np
+
+from bridge.clock import Clock, percentiles_us
+from bridge.codec import Codec, Decoded
+from bridge.mcap_log import McapLogger
+from sim.metrics import trace_metrics
+from sim.plant import Plant
+from sim.roads import ISO_CLASSES, Road, make_road
+from sim.vehicle import VehicleParams
+
+ACT = ("ACT_FL", "ACT_FR", "ACT_RL", "ACT_RR")
+POST = ("POST_FL", "POST_FR", "POST_RL", "POST_RR")
+ROAD_NAMES = ("bumpy", *(f"iso-{c}" for c in ISO_CLASSES))  # RoadId order of the DBC
+MODES = {"idle": 0, "passive": 1, "road_test": 2, "campaign": 3, "fault": 4}
+CMD_NONE, CMD_ROAD, CMD_STOP, CMD_RESET, CMD_CAMPAIGN = range(5)
+BIT_E2E, BIT_CLIP, BIT_POST = 1 << 4, 1 << 5, 1 << 6
+
+
+@dataclass(frozen=True)
+class PlantNodeConfig:
+    """Settings of a :class:`PlantNode` (SI units)."""
+
+    rate_hz: float = 500.0
+    imu_noise: str | None = None
+    seed: int = 0
+    cg_shift: float = 0.0
+    force_limit: float = 5000.0
+    force_rate_limit: float = 2.5e6  # N/s
+    post_disp_limit: float = 0.15
+    post_vel_limit: float = 6.5
+    timeout_ticks: int = 3
+    status_hz: float = 10.0
+    log_truth: bool = True
+
+
+class PlantNode:
+    """The plant on a bus (see the module docstring).
+
+    Parameters
+    ----------
+    bus : NodeBus-like
+        ``send(msg)`` and ``recv(timeout)``; own frames already filtered.
+    codec : Codec
+        ``Codec(node="PLANT")``.
+    clock : Clock
+        :class:`bridge.clock.RealTimeClock` or :class:`bridge.clock.LockstepClock`.
+    vehicle : VehicleParams
+    config : PlantNodeConfig
+    log : McapLogger or None
+    """
+
+    def __init__(self, bus: Any, codec: Codec, clock: Clock, vehicle: VehicleParams,
+                 config: PlantNodeConfig, log: McapLogger | None = None) -> None:
+        self.bus, self.codec, self.clock, self.cfg, self.log = bus, codec, clock, config, log
+        self.vehicle = vehicle
+        self.plant = Plant(vehicle, rate_hz=config.rate_hz, imu_noise=config.imu_noise,
+                           seed=config.seed, cg_shift=config.cg_shift)
+        self.dt = 1.0 / config.rate_hz
+        self.status_every = max(1, round(config.rate_hz / config.status_hz))
+        self.mode = "idle"
+        self.k = 0  # tick of the current sequence
+        self.road: Road | None = None
+        self.test_id = 0
+        self.test_info: dict[str, Any] = {}
+        self.results: list[dict[str, Any]] = []
+        self._pending: list[dict[str, float]] = []
+        self.cmd_force = np.zeros(4)
+        self.applied = np.zeros(4)
+        self.last_act = np.full(4, -(10**9))  # tick of the last valid ACT per actuator
+        self.post_vel = np.zeros(4)
+        self.last_post = np.full(4, -(10**9))
+        self.post_z = np.zeros(4)
+        self.faults = 0
+        self._fault_seen = 0  # bits raised since the last status
+        self._timed_out = [False] * 4
+        self.answered = [False] * 4  # ACTs in for the last IMU sent
+        self._seq_sent = -1
+        self._t_sent = 0.0
+        self._rt_tick = -1
+        self.round_trip = array("d")
+        self.sent: dict[str, int] = {}
+        self.stop_requested = False
+
+    # -- receive -----------------------------------------------------------------------------
+    def poll(self, timeout: float) -> None:
+        """Receive and handle frames for at most ``timeout`` s (returns after a burst)."""
+        msg = self.bus.recv(timeout)
+        while msg is not None:
+            self._handle(msg)
+            msg = self.bus.recv(0.0)
+
+    def ready(self) -> bool:
+        """All four actuators answered the last IMU sample (lockstep)."""
+        return all(self.answered)
+
+    def _handle(self, msg: can.Message) -> None:
+        d = self.codec.decode(msg)
+        if self.log is not None:
+            self.log.log_frame(msg, "rx", d.verdict.value)
+        name = d.name
+        if name is None:
+            return
+        if name in ACT or name in POST:
+            self._on_command(name, d)
+        elif name == "BENCH_Command" and d.valid:
+            self._pending.append(d.signals)
+
+    def _fresh(self, d: Decoded) -> bool:
+        if self._seq_sent < 0:  # nothing sent in this sequence yet: any answer is old
+            return False
+        age = (self._seq_sent - int(d.signals["ReplySeq"])) & 0xFF
+        return age < self.cfg.timeout_ticks
+
+    def _on_command(self, name: str, d: Decoded) -> None:
+        if not d.valid:
+            self._raise(BIT_E2E, "e2e_error", frame=name, verdict=d.verdict.value)
+            return
+        if not self._fresh(d):
+            return
+        if name in ACT:
+            i = ACT.index(name)
+            self.cmd_force[i] = d.signals["Force"]
+            self.last_act[i] = self.k
+            if int(d.signals["ReplySeq"]) == (self._seq_sent & 0xFF) and not self.answered[i]:
+                self.answered[i] = True
+                if all(self.answered) and self._rt_tick != self._seq_sent:
+                    self._rt_tick = self._seq_sent
+                    self.round_trip.append(d.timestamp - self._t_sent)
+        else:
+            i = POST.index(name)
+            self.post_vel[i] = d.signals["Vel"]
+            self.last_post[i] = self.k
+
+    def _raise(self, bit: int, kind: str, **fields: Any) -> None:
+        new = not (self.faults & bit)
+        self.faults |= bit
+        self._fault_seen |= bit
+        if new and self.log is not None:
+            self.log.log_event(kind, tick=self.k, mode=self.mode, **fields)
+
+    def _clear(self, bit: int, kind: str) -> None:
+        if self.faults & bit:
+            self.faults &= ~bit
+            if self.log is not None:
+                self.log.log_event(kind, tick=self.k, mode=self.mode)
+
+    # -- bench commands ----------------------------------------------------------------------
+    def _apply_pending(self) -> None:
+        for s in self._pending:
+            cmd = int(s["Command"])
+            if cmd == CMD_ROAD:
+                self._start_road(int(s["RoadId"]), float(s["Speed"]), float(s["Duration"]),
+                                 int(s["Seed"]), int(s.get("ControllerMode", 1)))
+            elif cmd == CMD_CAMPAIGN:
+                self._new_sequence("campaign")
+                self._event("campaign_start")
+            elif cmd in (CMD_STOP, CMD_RESET):
+                self._event("stop" if cmd == CMD_STOP else "reset")
+                self.road = None
+                if cmd == CMD_RESET:
+                    self._new_sequence("idle")
+                else:
+                    self.mode = "idle"
+        self._pending.clear()
+
+    def _event(self, kind: str, **fields: Any) -> None:
+        if self.log is not None:
+            self.log.log_event(kind, tick=self.k, mode=self.mode, **fields)
+
+    def _new_sequence(self, mode: str) -> None:
+        self.plant.reset()
+        self.mode, self.k = mode, 0
+        self.cmd_force[:] = 0.0
+        self.applied[:] = 0.0
+        self.post_vel[:] = 0.0
+        self.post_z[:] = 0.0
+        self.last_act[:] = 0  # grace: the first answers are due after tick 0
+        self.last_post[:] = -(10**9)
+        self._seq_sent = -1
+        self.answered = [False] * 4
+
+    def _start_road(self, road_id: int, speed: float, duration: float, seed: int,
+                    controller_mode: int) -> None:
+        if not 0 <= road_id < len(ROAD_NAMES) or speed <= 0 or duration <= 0:
+            self._event("bad_command", road_id=road_id, speed=speed, duration=duration)
+            return
+        name = ROAD_NAMES[road_id]
+        self.road = make_road(name, speed, duration, self.vehicle.params.wheelbase,
+                              self.cfg.rate_hz, seed)
+        self.test_id = (self.test_id + 1) & 0xFF
+        self.test_info = {"road": name, "speed_mps": speed, "duration_s": duration,
+                          "seed": seed, "controller": "active" if controller_mode else "passive",
+                          "test_id": self.test_id}
+        self._new_sequence("road_test")
+        self._event("road_test_start", **self.test_info)
+
+    # -- one tick ----------------------------------------------------------------------------
+    def _forces(self) -> np.ndarray:
+        cfg = self.cfg
+        target = self.cmd_force.copy()
+        for i in range(4):
+            out = self.k - self.last_act[i] >= cfg.timeout_ticks
+            if out != self._timed_out[i]:
+                self._timed_out[i] = out
+                if out:
+                    self._raise(1 << i, "actuator_timeout", actuator=ACT[i][4:])
+                else:
+                    self._clear(1 << i, "actuator_recovered")
+            if out:
+                target[i] = 0.0
+        limited = np.clip(target, -cfg.force_limit, cfg.force_limit)
+        step = cfg.force_rate_limit * self.dt
+        limited = np.clip(limited, self.applied - step, self.applied + step)
+        limited[np.array(self._timed_out)] = 0.0  # the safe state comes at once
+        if np.any(np.abs(limited - target) > 1e-9):
+            self._raise(BIT_CLIP, "force_limited", requested=target.tolist(),
+                        applied=limited.tolist())
+        else:
+            self._clear(BIT_CLIP, "force_unlimited")
+        self.applied = limited
+        return limited
+
+    def _road_input(self) -> np.ndarray:
+        cfg = self.cfg
+        if self.mode == "road_test" and self.road is not None:
+            return self.road.v[self.k] if self.k < self.road.v.shape[0] else np.zeros(4)
+        if self.mode != "campaign":
+            return np.zeros(4)
+        live = self.k - self.last_post < cfg.timeout_ticks
+        v = np.where(live, self.post_vel, 0.0)
+        v = np.clip(v, -cfg.post_vel_limit, cfg.post_vel_limit)
+        z_next = np.clip(self.post_z + v * self.dt, -cfg.post_disp_limit, cfg.post_disp_limit)
+        v_ok = (z_next - self.post_z) / self.dt
+        if np.any(np.abs(v_ok - np.where(live, self.post_vel, 0.0)) > 1e-9):
+            self._raise(BIT_POST, "post_limited", requested=self.post_vel.tolist())
+        else:
+            self._clear(BIT_POST, "post_unlimited")
+        self.post_z = z_next
+        return np.asarray(v_ok)
+
+    def _send(self, name: str, signals: dict[str, float]) -> None:
+        msg = self.codec.encode(name, signals, clip=True)
+        self.bus.send(msg)
+        self.sent[name] = self.sent.get(name, 0) + 1
+        if self.log is not None:
+            self.log.log_tx(msg)
+
+    def _status(self) -> None:
+        flags = (self.faults | self._fault_seen) & 0x7F
+        self._fault_seen = 0
+        self._send("PLANT_Status", {
+            "Mode": MODES[self.mode], "FaultFlags": flags,
+            "DeadlineMisses": min(self.clock.misses, 63), "Tick": self.k & 0xFFFF,
+            "SimTime": min(self.k * self.dt, 10485.75)})
+
+    def tick(self) -> None:
+        """One plant tick (the module docstring)."""
+        self._apply_pending()
+        k = self.k
+        forces = self._forces()
+        q = self._road_input()
+        if k % self.status_every == 0:
+            self._status()
+        x = self.plant.s[:15].copy() if self._truth_on() else None
+        y = self.plant.tick(q, forces)
+        seq = k & 0xFF
+        self.answered = [False] * 4
+        self._seq_sent = seq
+        self._send("IMU_X", {"Seq": seq, "AccelX": y[0], "RollRate": y[3]})
+        self._send("IMU_Y", {"Seq": seq, "AccelY": y[1], "PitchRate": y[4]})
+        self._send("IMU_Z", {"Seq": seq, "AccelZ": y[2], "YawRate": y[5]})
+        self._t_sent = time.time()
+        if x is not None and self.log is not None:
+            self.log.log_record("/plant/truth", {
+                "tick": k, "t": k * self.dt, "x": x.tolist(), "q": q.tolist(),
+                "forces": forces.tolist(), "imu": y.tolist(),
+                "mode": MODES[self.mode]}, time.time_ns())
+        self.k = k + 1
+        if self.mode == "road_test" and self.road is not None and self.k >= self.road.v.shape[0]:
+            self._finish_road()
+
+    def _truth_on(self) -> bool:
+        return self.cfg.log_truth and self.log is not None and self.mode in ("road_test",
+                                                                             "campaign")
+
+    def _finish_road(self) -> None:
+        metrics = trace_metrics(self.plant.trace(), self.plant.params, self.cfg.rate_hz)
+        result = {**self.test_info, "metrics": metrics}
+        self.results.append(result)
+        self._event("road_test_result", **result)
+        self._send_result(metrics)
+        self.mode, self.road = "idle", None
+
+    def _send_result(self, m: dict[str, Any]) -> None:
+        loads = np.asarray(self.plant.params.static_wheel_loads()) * np.asarray(m["rms_eta"])
+        rows = [("HeaveAccPeak", m["peak_zddot_m"], "HeaveAccRms", m["rms_zddot_m"]),
+                ("PitchAccPeak", m["peak_thetaddot"], "PitchAccRms", m["rms_thetaddot"]),
+                ("RollAccPeak", m["peak_phiddot"], "RollAccRms", m["rms_phiddot"]),
+                ("TyreLoadRms1", loads[0], "TyreLoadRms2", loads[1]),
+                ("TyreLoadRms3", loads[2], "TyreLoadRms4", loads[3]),
+                ("PeakMu1", m["peak_mu"][0], "PeakMu2", m["peak_mu"][1]),
+                ("PeakMu3", m["peak_mu"][2], "PeakMu4", m["peak_mu"][3])]
+        for idx, (a, va, b, vb) in enumerate(rows):
+            self._send("PLANT_Result", {"Index": idx, "TestId": self.test_id, a: va, b: vb})
+
+    # -- the loop ----------------------------------------------------------------------------
+    def run(self, should_stop: Callable[[], bool]) -> None:
+        """Tick until ``should_stop()``; then forces to zero and a last status."""
+        self.clock.start()
+        self.codec.start(time.time())
+        self._event("plant_start", rate_hz=self.cfg.rate_hz, clock=self.clock.kind)
+        try:
+            while not should_stop():
+                self.clock.wait(self.poll, self.ready)
+                self.tick()
+                self.clock.done()
+        finally:
+            self.applied[:] = 0.0
+            self.cmd_force[:] = 0.0
+            self.mode = "idle"
+            self._event("plant_stop", ticks=self.clock.ticks, misses=self.clock.misses)
+            with contextlib.suppress(can.CanError, OSError):
+                self._status()
+
+    def stats(self) -> dict[str, Any]:
+        """Frames, latency, clock and results for the run summary."""
+        st = self.codec.stats
+        received = {n: s.frames for n, s in st.messages.items() if s.frames}
+        errors = {n: s.crc_error + s.repeated + s.wrong_length + s.decode_error
+                  for n, s in st.messages.items() if s.frames}
+        return {"node": "plant", "clock": self.clock.summary(),
+                "round_trip_us": percentiles_us(self.round_trip, (50, 99, 99.9)),
+                "frames": {"sent": dict(self.sent), "received": received,
+                           "e2e_errors": errors, "lost": {n: s.lost for n, s in
+                                                          st.messages.items() if s.lost}},
+                "results": self.results}

@@ -1,0 +1,169 @@
+"""``bench control``: the controller node (:mod:`controller.node`) on a CAN bus.
+
+Waits for the plant, runs the campaign when the rig commands it (``bench run`` does), identifies
+and designs in a worker thread, saves the model, then answers every IMU sample in closed loop
+until Ctrl-C / SIGTERM. ``--model FILE`` starts in closed loop from a saved model.
+Exit codes: 0 on a signal, 3 when the plant is gone (no IMU frames), 2 on a bad option.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from rich.console import Console
+from rich.progress import BarColumn, Progress, TaskID, TextColumn
+
+from bridge.codec import Codec
+from bridge.mcap_log import McapLogger
+from bridge.replay import realtime
+from controller.node import ControllerNode, ControllerNodeConfig, PlantGoneError
+from controller.session import SessionConfig
+from sim.vehicle import resolve_vehicle
+from tools.runfiles import (
+    StopFlag,
+    add_node_arguments,
+    bus_description,
+    check_rate,
+    open_node_bus,
+    write_json,
+)
+
+EXIT_PLANT_GONE = 3
+INPUTS = ("q1", "q2", "q3", "q4", "F1", "F2", "F3", "F4")
+
+
+def add_subparser(subparsers: Any) -> None:
+    p = subparsers.add_parser("control", help="run the controller node on a CAN bus",
+                              description="Campaign, identification, LQG closed loop over CAN.")
+    add_session_arguments(p)
+    add_node_arguments(p)
+    p.add_argument("--model", default=None, metavar="FILE",
+                   help="start in closed loop from this saved model (skips the campaign)")
+    p.add_argument("--save-model", default=None, metavar="FILE",
+                   help="write the identified model here (npz)")
+    p.add_argument("--plant-timeout", type=float, default=2.0, metavar="S",
+                   help="exit when no IMU frame came for this long (default 2 s)")
+    p.add_argument("--mcap", default=None, metavar="FILE", help="log to this MCAP file")
+    p.add_argument("--stats", default=None, metavar="FILE|-", help="write the run stats JSON")
+    p.add_argument("--no-progress", action="store_true", help="no live progress bar")
+    p.set_defaults(func=run)
+
+
+def add_session_arguments(p: argparse.ArgumentParser) -> None:
+    """Options that decide the identified model (shared with ``bench identify``)."""
+    p.add_argument("--vehicle", default=None, metavar="FILE",
+                   help="nominal vehicle (grey-box start, rattle space; default paper_sedan)")
+    p.add_argument("--method", default="grey-box", choices=("grey-box", "black-box"))
+    p.add_argument("--plan-seed", type=int, default=0, help="multisine phase seed (default 0)")
+    p.add_argument("--force-limit", type=float, default=5000.0, metavar="N")
+
+
+def session_config(args: argparse.Namespace, rate: float) -> SessionConfig:
+    nominal = resolve_vehicle(args.vehicle).params
+    return SessionConfig(rate_hz=rate, method=args.method, nominal=nominal,
+                         force_limit=args.force_limit)
+
+
+class ProgressView:
+    """Live campaign progress with the mean coherence of each input path (rich, TTY only)."""
+
+    def __init__(self, enabled: bool) -> None:
+        self.console = Console(stderr=True)
+        self.enabled = enabled and self.console.is_terminal
+        self.bar: Progress | None = None
+        self._periods = -1
+        self._coh = "coherence: -"
+        self._last_phase = ""
+        self._task = TaskID(0)
+
+    def __call__(self, node: ControllerNode) -> None:
+        s = node.session
+        if node.phase != self._last_phase:
+            self._last_phase = node.phase
+            if not self.enabled:
+                print(f"bench control: phase {node.phase}", file=sys.stderr, flush=True)
+        if not self.enabled or s is None:
+            return
+        if node.phase in ("calibrating", "exciting"):
+            if self.bar is None:
+                self.bar = Progress(TextColumn("campaign"), BarColumn(),
+                                    TextColumn("{task.percentage:>3.0f}%  {task.fields[coh]}"),
+                                    console=self.console, auto_refresh=False, transient=False)
+                self.bar.start()
+                self._task = self.bar.add_task("campaign", total=100, coh=self._coh)
+            periods = int(s.frf_estimator.periods_done().sum())
+            if periods != self._periods:
+                self._periods = periods
+                coh = s.frf_estimator.estimate().coherence
+                with np.errstate(all="ignore"):
+                    m = [np.nanmean(coh[:, :, j]) if np.isfinite(coh[:, :, j]).any() else np.nan
+                         for j in range(8)]
+                self._coh = "coh " + " ".join(
+                    f"{n}:{'-' if not np.isfinite(v) else f'{v:.2f}'}" for n, v in zip(INPUTS, m,
+                                                                                      strict=True))
+            self.bar.update(self._task, completed=100 * s.progress, coh=self._coh)
+            self.bar.refresh()
+        elif self.bar is not None:
+            self.bar.update(self._task, completed=100, coh=self._coh)
+            self.bar.refresh()
+            self.bar.stop()
+            self.bar = None
+            self.console.print(f"phase {node.phase}")
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.stop()
+            self.bar = None
+
+
+def run(args: argparse.Namespace) -> int:
+    rate = check_rate(args.rate)
+    sys.setswitchinterval(2e-4)  # the worker thread must not hold the GIL for 5 ms at a time
+    cfg = ControllerNodeConfig(
+        session=session_config(args, rate), plan_seed=args.plan_seed, clock=args.clock,
+        plant_timeout_s=args.plant_timeout,
+        model_in=None if args.model is None else Path(args.model),
+        model_out=None if args.save_model is None else Path(args.save_model))
+    stop = StopFlag().install()
+    codec = Codec(node="CONTROLLER")
+    view = ProgressView(not args.no_progress)
+    bus = open_node_bus(args, codec)
+    log: McapLogger | None = None
+    node: ControllerNode | None = None
+    rc = 0
+    try:
+        log = McapLogger(args.mcap) if args.mcap else None
+        node = ControllerNode(bus, codec, cfg, log, view)
+        if log is not None:
+            log.metadata("controller", {
+                "rate_hz": str(rate), "method": args.method, "plan_seed": str(args.plan_seed),
+                "vehicle": str(args.vehicle or "paper_sedan"), "clock": args.clock,
+                "force_limit": str(args.force_limit), "model_in": str(args.model)})
+        print(f"bench control: controller at {rate:g} Hz ({args.clock}) on "
+              f"{bus_description(bus)}", file=sys.stderr, flush=True)
+        with realtime(args.realtime) as rt:
+            if log is not None:
+                log.log_event("config", sched_fifo=rt, bus=bus_description(bus))
+            try:
+                node.run(stop)
+            except PlantGoneError as exc:
+                print(f"bench control: {exc}; zero force sent, stopping", file=sys.stderr,
+                      flush=True)
+                if log is not None:
+                    log.log_event("plant_gone", message=str(exc))
+                rc = EXIT_PLANT_GONE
+    finally:
+        view.close()
+        stats = node.stats() if node is not None else {}
+        stats["bus"] = bus_description(bus)
+        stats["signal"] = stop.signal
+        if log is not None:
+            log.close()
+        bus.shutdown()
+        if args.stats:
+            write_json(args.stats, stats)
+    return rc

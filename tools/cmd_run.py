@@ -1,0 +1,281 @@
+"""``bench run``: the whole bench: plant and controller processes, campaign, road tests, summary.
+
+This process is the RIG (operator console): it starts ``bench sim`` and ``bench control`` as two
+processes on the same bus, sends ``BENCH_Command`` frames (campaign, then a passive and an active
+road test on each paper road) and listens to ``CTRL_Status``, ``PLANT_Status`` and
+``PLANT_Result``. At the end it stops both (SIGINT: actuators to zero, MCAP closed) and writes
+``summary.json`` / ``summary.md`` (see :mod:`tools.runfiles`) into the run folder beside
+``plant.mcap``, ``controller.mcap``, ``model.npz`` and the two processes' logs.
+
+Ctrl-C: both children receive it too (same process group) and stop cleanly; this process waits
+for them and writes what it has. A child that dies is reported with its exit code and the end of
+its log; the other one is stopped (the plant falls back to passive by itself first).
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from bridge.codec import Codec
+from sim.node import ROAD_NAMES
+from tools.errors import BenchError
+from tools.runfiles import (
+    StopFlag,
+    add_node_arguments,
+    build_summary,
+    bus_description,
+    check_rate,
+    open_node_bus,
+    print_summary,
+    run_folder,
+    write_json,
+    write_markdown,
+)
+
+PAPER_ROADS = (("bumpy", 20.0, 4.3), ("iso-C", 10.0, 10.0))
+PHASES = ("waiting", "calibrating", "exciting", "identifying", "designing", "closed_loop",
+          "stopped", "fault")
+WATCH = {256, 257, 512}  # PLANT_Status, CTRL_Status, PLANT_Result
+
+
+class InterruptedRunError(Exception):
+    """Ctrl-C / SIGTERM during the run."""
+
+
+class ChildCrashError(Exception):
+    """A node process ended on its own."""
+
+
+def add_subparser(subparsers: Any) -> None:
+    p = subparsers.add_parser("run", help="the whole bench: plant + controller processes, "
+                              "campaign, road tests, Table 2")
+    add_node_arguments(p)
+    p.add_argument("--out", default=None, metavar="DIR", help="run folder (default runs/<time>)")
+    p.add_argument("--json", default=None, metavar="FILE|-", help="also write the summary here")
+    p.add_argument("--seed", type=int, default=0, help="road and IMU noise seed (default 0)")
+    p.add_argument("--vehicle", default=None, metavar="FILE", help="vehicle (default paper_sedan)")
+    p.add_argument("--model", default=None, metavar="FILE",
+                   help="skip the campaign: the controller starts from this saved model")
+    p.add_argument("--roads", default="bumpy,iso-C",
+                   help="comma-separated paper roads to test (default bumpy,iso-C)")
+    p.add_argument("--start-timeout", type=float, default=30.0, metavar="S",
+                   help="wait this long for both nodes to appear (default 30 s)")
+    p.set_defaults(func=run)
+
+
+class Rig:
+    """The console's view of the bus and of the two child processes."""
+
+    def __init__(self, bus: Any, codec: Codec, procs: dict[str, subprocess.Popen[bytes]],
+                 logs: dict[str, Path], stop: StopFlag, show: Callable[[str], None]) -> None:
+        self.bus, self.codec, self.procs, self.logs, self.stop = bus, codec, procs, logs, stop
+        self.show = show
+        self.phase: str | None = None
+        self.progress = 0.0
+        self.ctrl_flags = 0
+        self.plant_mode: int | None = None
+        self.plant_flags = 0
+        self.results: dict[int, dict[str, float]] = {}
+        self.sent = 0
+
+    def pump(self, timeout: float) -> None:
+        """Receive for up to ``timeout`` s; raise on a stop signal or a dead child."""
+        end = time.monotonic() + timeout
+        while True:
+            if self.stop():
+                raise InterruptedRunError("interrupted")
+            for name, proc in self.procs.items():
+                rc = proc.poll()
+                if rc is not None:
+                    raise ChildCrashError(f"{name} process ended (exit {rc}): "
+                                          f"{tail(self.logs[name])}")
+            left = end - time.monotonic()
+            if left <= 0:
+                return
+            msg = self.bus.recv(min(left, 0.05))
+            while msg is not None:
+                if msg.arbitration_id in WATCH:
+                    self._handle(msg)
+                msg = self.bus.recv(0.0)
+
+    def _handle(self, msg: Any) -> None:
+        d = self.codec.decode(msg)
+        if not d.valid:
+            return
+        s = d.signals
+        if d.name == "CTRL_Status":
+            phase = PHASES[int(s["Phase"])]
+            self.progress = float(s["Progress"])
+            self.ctrl_flags = int(s["FaultFlags"])
+            if phase != self.phase:
+                self.phase = phase
+                self.show(f"controller: {phase}")
+        elif d.name == "PLANT_Status":
+            self.plant_mode, self.plant_flags = int(s["Mode"]), int(s["FaultFlags"])
+        elif d.name == "PLANT_Result":
+            self.results.setdefault(int(s["TestId"]), {}).update(
+                {k: v for k, v in s.items() if k not in ("CRC", "Counter", "TestId")})
+
+    def wait_for(self, pred: Callable[[], bool], timeout: float, what: str) -> None:
+        end = time.monotonic() + timeout
+        while not pred():
+            if time.monotonic() > end:
+                raise BenchError(f"timed out after {timeout:g} s waiting for {what}")
+            self.pump(0.05)
+
+    def command(self, command: int, road: int = 0, speed: float = 0.0, duration: float = 0.0,
+                seed: int = 0, active: int = 0) -> None:
+        self.bus.send(self.codec.encode("BENCH_Command", {
+            "Command": command, "RoadId": road, "Speed": speed, "Duration": duration,
+            "Seed": seed & 0xFFFF, "ControllerMode": active}))
+        self.sent += 1
+
+
+def tail(path: Path, n: int = 3) -> str:
+    """The last ``n`` non-empty lines of a log file, joined (or a note)."""
+    try:
+        lines = [ln for ln in path.read_text(errors="replace").splitlines() if ln.strip()]
+    except OSError:
+        return "(no log)"
+    return " | ".join(lines[-n:]) or "(empty log)"
+
+
+def _common_args(args: argparse.Namespace) -> list[str]:
+    out = ["--rate", repr(args.rate), "--clock", args.clock]
+    for flag, value in (("-i", args.interface), ("-c", args.channel), ("-b", args.bitrate),
+                        ("--port", args.port)):
+        if value is not None:
+            out += [flag, str(value)]
+    if args.fd:
+        out.append("--fd")
+    if args.realtime:
+        out.append("--realtime")
+    return out
+
+
+def start_nodes(args: argparse.Namespace, folder: Path) -> tuple[dict[str, subprocess.Popen[bytes]],
+                                                                 dict[str, Path]]:
+    common = _common_args(args)
+    vehicle = ["--vehicle", args.vehicle] if args.vehicle else []
+    cmds = {
+        "plant": ["sim", *common, *vehicle, "--seed", str(args.seed), "--mcap",
+                  str(folder / "plant.mcap"), "--stats", str(folder / "plant.json")],
+        "controller": ["control", *common, *vehicle, "--mcap", str(folder / "controller.mcap"),
+                       "--stats", str(folder / "controller.json"), "--no-progress",
+                       "--save-model", str(folder / "model.npz"), "--plant-timeout", "5"],
+    }
+    if args.model:
+        cmds["controller"] += ["--model", args.model]
+    procs, logs = {}, {}
+    for name, argv in cmds.items():
+        logs[name] = folder / f"{name}.log"
+        with logs[name].open("wb") as fh:
+            procs[name] = subprocess.Popen([sys.executable, "-m", "tools.cli", *argv],
+                                           stdout=fh, stderr=subprocess.STDOUT)
+    return procs, logs
+
+
+def stop_nodes(procs: dict[str, subprocess.Popen[bytes]], timeout: float = 15.0) -> dict[str, int]:
+    """SIGINT each live child, wait, SIGKILL what is left; return the exit codes."""
+    for proc in procs.values():
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+    end = time.monotonic() + timeout
+    codes = {}
+    for name, proc in procs.items():
+        try:
+            codes[name] = proc.wait(max(0.1, end - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            codes[name] = proc.wait()
+    return codes
+
+
+def run_tests(rig: Rig, args: argparse.Namespace, roads: list[tuple[str, float, float]],
+              log: Callable[[str], None]) -> dict[str, dict[str, int]]:
+    """Campaign (unless --model) then passive and active tests; returns road -> mode -> TestId."""
+    rig.wait_for(lambda: rig.phase is not None and rig.plant_mode is not None,
+                 args.start_timeout, "the plant and the controller to appear on the bus")
+    t0 = time.monotonic()
+    if not args.model:
+        rig.wait_for(lambda: rig.phase == "waiting", 10.0, "the controller to wait")
+        log("rig: start_campaign")
+        rig.command(4)
+        rig.wait_for(lambda: rig.phase not in ("waiting",), 10.0, "the campaign to start")
+    rig.wait_for(lambda: rig.phase in ("closed_loop", "fault", "stopped"), 600.0,
+                 "the controller to reach closed loop")
+    if rig.phase != "closed_loop":
+        raise BenchError(f"the controller ended in phase {rig.phase} (see controller.log: "
+                         f"{tail(rig.logs['controller'])})")
+    log(f"rig: campaign and design took {time.monotonic() - t0:.1f} s wall")
+    ids: dict[str, dict[str, int]] = {}
+    for name, speed, duration in roads:
+        for mode in ("passive", "active"):
+            before = set(rig.results)
+            log(f"rig: road test {name} {speed:g} m/s {duration:g} s, {mode}")
+            rig.command(1, ROAD_NAMES.index(name), speed, duration, args.seed,
+                        1 if mode == "active" else 0)
+
+            def done(before: set[int] = before) -> bool:
+                return any(len(rig.results[t]) >= 14 for t in set(rig.results) - before)
+
+            rig.wait_for(done, 60.0 + 20.0 * duration, f"the {name} {mode} result")
+            ids.setdefault(name, {})[mode] = max(set(rig.results) - before)
+    rig.command(2)
+    return ids
+
+
+def run(args: argparse.Namespace) -> int:
+    check_rate(args.rate)
+    roads = []
+    for name in (r.strip() for r in args.roads.split(",") if r.strip()):
+        match = [r for r in PAPER_ROADS if r[0] == name]
+        if not match:
+            raise BenchError(f"--roads {name!r}: expected some of "
+                             f"{','.join(r[0] for r in PAPER_ROADS)}")
+        roads.append(match[0])
+    folder = run_folder(args.out)
+    quiet = args.json == "-"
+
+    def log(text: str) -> None:
+        print(text, file=sys.stderr, flush=True)
+
+    stop = StopFlag().install()
+    codec = Codec(node="RIG")
+    bus = open_node_bus(args, codec)
+    bus_info = bus_description(bus)
+    t_start = time.monotonic()
+    procs, logs = start_nodes(args, folder)
+    rig = Rig(bus, codec, procs, logs, stop, log)
+    error: str | None = None
+    rc = 0
+    try:
+        log(f"bench run: {folder} ({args.clock}, {args.rate:g} Hz, {bus_info})")
+        run_tests(rig, args, roads, log)
+    except InterruptedRunError:
+        error, rc = "interrupted (Ctrl-C / SIGTERM): both nodes stopped", 130
+    except ChildCrashError as exc:
+        error, rc = str(exc), 1
+    except BenchError as exc:
+        error, rc = str(exc), 1
+    finally:
+        codes = stop_nodes(procs)
+        bus.shutdown()
+    if error:
+        log(f"bench run: {error}")
+    summary = build_summary(args, folder, rig.results, codes, bus_info,
+                            time.monotonic() - t_start, error)
+    write_json(folder / "summary.json", summary)
+    write_markdown(folder / "summary.md", summary)
+    if args.json:
+        write_json(args.json, summary)
+    if not quiet:
+        print_summary(summary)
+    return rc

@@ -1,0 +1,94 @@
+"""``bench sim``: the plant node (:mod:`sim.node`) on a CAN bus until Ctrl-C / SIGTERM.
+
+Road tests and campaigns are commanded over the bus (``BENCH_Command`` from the rig, e.g.
+``bench run``). On exit: forces to zero, a last status, the MCAP closed, ``--stats`` written.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from typing import Any
+
+from bridge.clock import LockstepClock, RealTimeClock
+from bridge.codec import Codec
+from bridge.mcap_log import McapLogger
+from bridge.replay import realtime
+from sim.node import PlantNode, PlantNodeConfig
+from tools.cmd_simulate import build_vehicle
+from tools.runfiles import (
+    StopFlag,
+    add_node_arguments,
+    bus_description,
+    check_rate,
+    open_node_bus,
+    write_json,
+)
+
+
+def add_subparser(subparsers: Any) -> None:
+    p = subparsers.add_parser("sim", help="run the plant node (real-time simulator) on a CAN bus",
+                              description="The plant: IMU frames out, actuator forces in.")
+    add_node_arguments(p)
+    p.add_argument("--vehicle", default=None, metavar="FILE",
+                   help="vehicle TOML file or built-in name (default paper_sedan)")
+    p.add_argument("--imu-noise", default=None, choices=("realistic", "paper", "none"),
+                   help="IMU noise profile (default: the vehicle file's)")
+    p.add_argument("--seed", type=int, default=0, help="IMU noise seed (default 0)")
+    p.add_argument("--cg-shift", type=float, default=0.0, metavar="FRACTION",
+                   help="true CG moved FRACTION*a forward and FRACTION*w left (default 0)")
+    p.add_argument("--force-limit", type=float, default=5000.0, metavar="N",
+                   help="actuator force limit (default 5000 N)")
+    p.add_argument("--lockstep-timeout", type=float, default=0.05, metavar="S",
+                   help="lockstep: longest wait for the answer (default 0.05 s)")
+    p.add_argument("--mcap", default=None, metavar="FILE", help="log to this MCAP file")
+    p.add_argument("--no-truth", action="store_true", help="do not log the true states")
+    p.add_argument("--stats", default=None, metavar="FILE|-", help="write the run stats JSON")
+    p.add_argument("--duration", type=float, default=None, metavar="S",
+                   help="stop after this many wall seconds (default: until Ctrl-C)")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    rate = check_rate(args.rate)
+    vehicle = build_vehicle(args.vehicle, args.imu_noise)
+    cfg = PlantNodeConfig(rate_hz=rate, imu_noise=args.imu_noise, seed=args.seed,
+                          cg_shift=args.cg_shift, force_limit=args.force_limit,
+                          log_truth=not args.no_truth)
+    stop = StopFlag().install()
+    codec = Codec(node="PLANT")
+    bus = open_node_bus(args, codec)
+    clock = (LockstepClock(rate, args.lockstep_timeout) if args.clock == "lockstep"
+             else RealTimeClock(rate))
+    log = McapLogger(args.mcap) if args.mcap else None
+    node = PlantNode(bus, codec, clock, vehicle, cfg, log)
+    t_end = None if args.duration is None else time.monotonic() + args.duration
+
+    def should_stop() -> bool:
+        return stop() or (t_end is not None and time.monotonic() >= t_end)
+
+    try:
+        if log is not None:
+            log.metadata("plant", {"rate_hz": str(rate), "vehicle": vehicle.name,
+                                   "seed": str(args.seed), "clock": args.clock,
+                                   "cg_shift": str(args.cg_shift),
+                                   "imu_noise": str(args.imu_noise)})
+        print(f"bench sim: plant at {rate:g} Hz ({args.clock}) on {bus_description(bus)}",
+              file=sys.stderr, flush=True)
+        with realtime(args.realtime) as rt:
+            if log is not None:
+                log.log_event("config", sched_fifo=rt, bus=bus_description(bus))
+            node.run(should_stop)
+    finally:
+        stats = node.stats()
+        stats["bus"] = bus_description(bus)
+        stats["signal"] = stop.signal
+        if log is not None:
+            log.close()
+        bus.shutdown()
+        if args.stats:
+            write_json(args.stats, stats)
+    print(f"bench sim: stopped after {clock.ticks} ticks, {clock.misses} deadline misses",
+          file=sys.stderr, flush=True)
+    return 0

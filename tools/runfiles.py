@@ -1,0 +1,267 @@
+"""Shared plumbing of the node commands (``bench sim``, ``bench control``, ``bench run``).
+
+- :class:`StopFlag`: SIGINT/SIGTERM set a flag the node loops poll (no exception in the middle of
+  an MCAP write); a second signal while stopping is ignored.
+- :func:`add_node_arguments` / :func:`open_node_bus`: the bus options plus ``--port``.
+- :func:`run_folder`, :func:`write_json`: the run folder and its JSON files.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import signal
+import sys
+import time
+from pathlib import Path
+from types import FrameType
+from typing import Any
+
+from bridge.bus import UDP_GROUP_IPV4, NodeBus, add_bus_arguments, bus_from_args
+from bridge.codec import Codec
+from tools.errors import BenchError
+
+
+class StopFlag:
+    """Set by SIGINT/SIGTERM (installed by :meth:`install`); ``bool(flag)`` says stop."""
+
+    def __init__(self) -> None:
+        self.signal: int | None = None
+
+    def install(self) -> StopFlag:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, self._handler)
+        return self
+
+    def _handler(self, signum: int, frame: FrameType | None) -> None:
+        if self.signal is None:
+            self.signal = signum
+
+    def __call__(self) -> bool:
+        return self.signal is not None
+
+    def __bool__(self) -> bool:
+        return self.signal is not None
+
+
+def add_node_arguments(p: argparse.ArgumentParser) -> None:
+    """Bus options (bridge.bus) plus ``--port``, ``--rate``, ``--clock``, ``--realtime``."""
+    add_bus_arguments(p)
+    p.add_argument("--port", type=int, default=None,
+                   help="udp_multicast port (default python-can's/bridge.bus's)")
+    p.add_argument("--rate", type=float, default=500.0, metavar="HZ",
+                   help="tick rate (default 500, up to 2000)")
+    p.add_argument("--clock", default="realtime", choices=("realtime", "lockstep"),
+                   help="realtime (fixed rate) or lockstep (advance on the answer)")
+    p.add_argument("--realtime", action="store_true",
+                   help="run the loop under SCHED_FIFO (needs root/CAP_SYS_NICE; else ignored)")
+
+
+def check_rate(rate: float) -> float:
+    if not (math.isfinite(rate) and 10.0 <= rate <= 2000.0):
+        raise BenchError(f"--rate {rate!r}: expected 10 .. 2000 Hz")
+    return float(rate)
+
+
+def open_node_bus(args: argparse.Namespace, codec: Codec) -> NodeBus:
+    """The bus of ``args`` wrapped for ``codec.node`` (own frames dropped)."""
+    extra: dict[str, Any] = {}
+    if getattr(args, "port", None) is not None:
+        if getattr(args, "interface", None) not in (None, "udp_multicast"):
+            raise BenchError(f"--port {args.port}: only for -i udp_multicast")
+        extra["port"] = args.port
+    try:
+        bus = bus_from_args(args, **extra)
+    except Exception as exc:  # BusOpenError and friends: one line
+        raise BenchError(str(exc)) from None
+    return NodeBus.for_node(bus, codec)
+
+
+def bus_description(bus: NodeBus) -> dict[str, Any]:
+    """``{"interface": .., "channel": ..}`` of an open bus (udp_multicast: group and port)."""
+    inner = bus.bus
+    if type(inner).__name__ == "UdpMulticastBus":
+        mc = getattr(inner, "_multicast", None)
+        port, group = getattr(mc, "port", None), getattr(mc, "group", None)
+        return {"interface": "udp_multicast", "channel": str(group or UDP_GROUP_IPV4),
+                "port": port}
+    return {"interface": getattr(inner, "interface", None) or type(inner).__name__,
+            "channel": str(getattr(inner, "channel", None) or getattr(inner, "channel_info", ""))}
+
+
+def run_folder(out: str | None, root: str | Path = "runs") -> Path:
+    """``--out DIR`` or ``runs/<timestamp>`` (created)."""
+    path = Path(out) if out else Path(root) / time.strftime("%Y%m%d-%H%M%S")
+    path.mkdir(parents=True, exist_ok=True)
+    return path
+
+
+def _clean(obj: Any) -> Any:
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {str(k): _clean(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_clean(v) for v in obj]
+    return obj
+
+
+def write_json(path: str | Path, data: dict[str, Any]) -> None:
+    """Write ``data`` as indented JSON (NaN/inf as null); ``-`` for stdout."""
+    text = json.dumps(_clean(data), indent=2, default=float)
+    if str(path) == "-":
+        sys.stdout.write(text + "\n")
+        sys.stdout.flush()
+        return
+    Path(path).write_text(text + "\n", encoding="utf-8")
+
+
+# -- the run summary ------------------------------------------------------------------------------
+TABLE2_ROWS = (("peak_zddot_m", None), ("rms_zddot_m", None), ("peak_thetaddot", None),
+               ("rms_thetaddot", None), ("peak_phiddot", None), ("rms_phiddot", None),
+               *(("rms_eta", i) for i in range(4)), *(("peak_mu", i) for i in range(4)),
+               ("iso2631_wk_rms", None))
+
+
+def _read_json(path: Path) -> dict[str, Any]:
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return {}
+    return data if isinstance(data, dict) else {}
+
+
+def validation_fit(model: Path, vehicle_spec: str | None, rate: float, seed: int) -> list[float]:
+    """NRMSE fit (%) of the identified model against the true passive bumpy-road response.
+
+    The rig has the truth (like ``tools.offline``): the passive plant re-run over the same road
+    and seed, compared with the identified model driven by the same road velocities.
+    """
+    import numpy as np
+
+    from sim.plant import Plant
+    from tools.cmd_simulate import build_road, build_vehicle
+    from tools.offline import nrmse_percent
+
+    vehicle = build_vehicle(vehicle_spec)
+    road = build_road("bumpy", None, None, vehicle, rate, seed)
+    trace = Plant(vehicle, rate_hz=rate, seed=seed).run(road.v)
+    truth = np.column_stack([trace.az_imu, trace.imu_truth[:, 4], trace.imu_truth[:, 3]])
+    with np.load(model, allow_pickle=False) as z:
+        A, Bq, C, Dq = (np.array(z[k]) for k in ("model_A", "model_Bq", "model_C", "model_Dq"))
+    x = np.zeros(A.shape[0])
+    yhat = np.empty((road.v.shape[0], 3))
+    for k, q in enumerate(road.v):
+        yhat[k] = C @ x + Dq @ q
+        x = A @ x + Bq @ q
+    return nrmse_percent(truth, yhat)
+
+
+def build_summary(args: argparse.Namespace, folder: Path, rig_results: dict[int, Any],
+                  codes: dict[str, int], bus: dict[str, Any], wall_s: float,
+                  error: str | None) -> dict[str, Any]:
+    """``summary.json`` from the nodes' stats files, the model and the rig's view."""
+    from sim.metrics import PAPER_ACTIVE, PAPER_PASSIVE
+
+    plant, ctrl = _read_json(folder / "plant.json"), _read_json(folder / "controller.json")
+    roads: dict[str, dict[str, Any]] = {}
+    for res in plant.get("results", []):
+        roads.setdefault(res["road"], {})[res["controller"]] = res["metrics"]
+    ident: dict[str, Any] = {"fit_percent": None}
+    model = folder / "model.npz"
+    if model.is_file():
+        ident["fit_percent"] = validation_fit(model, args.vehicle, args.rate, args.seed)
+        ident["model"] = str(model)
+    by_phase = ctrl.get("latency_us_by_phase", {})
+    clock = plant.get("clock", {})
+    return {
+        "bus": bus, "rate_hz": args.rate, "clock": args.clock, "seed": args.seed,
+        "campaign_s": ctrl.get("campaign_s"), "identification": ident, "roads": roads,
+        "paper": {"passive": PAPER_PASSIVE, "active": PAPER_ACTIVE},
+        "latency_us": {
+            "controller": by_phase.get("closed_loop_active", ctrl.get("latency_us")),
+            "controller_all": ctrl.get("latency_us"),
+            "round_trip": plant.get("round_trip_us")},
+        "deadline_misses": {"plant": clock.get("misses"), "ticks": clock.get("ticks"),
+                            "slips": clock.get("slips"), "jitter_us": clock.get("jitter_us"),
+                            "lockstep_timeouts": clock.get("timeouts")},
+        "frames": {"plant": plant.get("frames"), "controller": ctrl.get("frames")},
+        "results_seen_by_rig": len(rig_results),
+        "exit_codes": codes, "wall_s": wall_s, "error": error, "folder": str(folder),
+    }
+
+
+def _fmt(v: Any) -> str:
+    return "-" if v is None else f"{v:.3f}" if isinstance(v, float) else str(v)
+
+
+def _row_value(metrics: dict[str, Any] | None, name: str, i: int | None) -> Any:
+    if not metrics or name not in metrics:
+        return None
+    v = metrics[name]
+    return v[i] if i is not None else v
+
+
+def table2_rows(summary: dict[str, Any], road: str) -> list[list[str]]:
+    """Rows ``measure, paper passive, ours passive, paper active, ours active``."""
+    ours = summary["roads"].get(road, {})
+    paper = summary["paper"]
+    rows = []
+    for name, i in TABLE2_ROWS:
+        label = name if i is None else f"{name}[{i + 1}]"
+        rows.append([label, _fmt(_row_value(paper["passive"].get(road), name, i)),
+                     _fmt(_row_value(ours.get("passive"), name, i)),
+                     _fmt(_row_value(paper["active"].get(road), name, i)),
+                     _fmt(_row_value(ours.get("active"), name, i))])
+    return rows
+
+
+def _headline(summary: dict[str, Any]) -> list[str]:
+    lat, dm = summary["latency_us"], summary["deadline_misses"]
+    fit = summary["identification"].get("fit_percent")
+    c, r = lat.get("controller") or {}, lat.get("round_trip") or {}
+    return [
+        f"bus {summary['bus']}, {summary['rate_hz']:g} Hz, clock {summary['clock']}, "
+        f"wall {summary['wall_s']:.1f} s, campaign {_fmt(summary['campaign_s'])} s plant time",
+        "identification fit (az, q, p) %: "
+        + ("-" if not fit else ", ".join(f"{v:.1f}" for v in fit)),
+        f"controller compute+send us: p50 {_fmt(c.get('p50'))} p99 {_fmt(c.get('p99'))} "
+        f"max {_fmt(c.get('max'))}; round trip us: p50 {_fmt(r.get('p50'))} "
+        f"p99 {_fmt(r.get('p99'))} max {_fmt(r.get('max'))}",
+        f"plant deadline misses {dm.get('plant')} of {dm.get('ticks')} ticks",
+    ]
+
+
+def print_summary(summary: dict[str, Any]) -> None:
+    """Table 2 (paper beside ours) per road and the headline numbers, with rich."""
+    from rich.console import Console
+    from rich.table import Table
+
+    console = Console()
+    for road in summary["roads"]:
+        t = Table(title=f"Table 2, {road}: paper beside ours")
+        for col in ("measure", "paper passive", "ours passive", "paper active", "ours active"):
+            t.add_column(col, justify="left" if col == "measure" else "right")
+        for row in table2_rows(summary, road):
+            t.add_row(*row)
+        console.print(t)
+    for line in _headline(summary):
+        console.print(line)
+    if summary.get("error"):
+        console.print(f"[bold red]error:[/] {summary['error']}")
+    console.print(f"run folder: {summary['folder']}")
+
+
+def write_markdown(path: Path, summary: dict[str, Any]) -> None:
+    """``summary.md``: the same content as :func:`print_summary`."""
+    out = ["# bench run", ""]
+    out += [f"- {line}" for line in _headline(summary)]
+    if summary.get("error"):
+        out.append(f"- **error**: {summary['error']}")
+    for road in summary["roads"]:
+        out += ["", f"## Table 2, {road}", "",
+                "| measure | paper passive | ours passive | paper active | ours active |",
+                "|---|---:|---:|---:|---:|"]
+        out += ["| " + " | ".join(row) + " |" for row in table2_rows(summary, road)]
+    path.write_text("\n".join(out) + "\n", encoding="utf-8")
