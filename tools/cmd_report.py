@@ -76,7 +76,7 @@ def load_run_summary(run_dir: str | Path) -> dict[str, Any]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from tools.report.build import build_report
+    from tools.report.build import FigureStage, build_report
     from tools.report.plan import study_specs
     from tools.report.studies import run_study
 
@@ -87,11 +87,13 @@ def run(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     specs = study_specs(quick=args.quick, tiny=args.tiny)
     jobs = args.jobs or os.cpu_count() or 1
-    results, wall = run_all(run_study, specs, jobs, args.executor, quiet=args.no_progress)
+    stage = FigureStage(out)
+    results, wall = run_all(run_study, specs, jobs, args.executor, quiet=args.no_progress,
+                            on_result=lambda i, res: stage.feed(specs[i]["id"], res))
     by_id = {s["id"]: r for s, r in zip(specs, results, strict=True)}
     mode = "tiny" if args.tiny else "quick" if args.quick else "full"
     md, html_path = build_report(by_id, out, mode=mode, jobs=jobs, executor=args.executor,
-                                 studies_s=wall, run_summary=run_summary)
+                                 studies_s=wall, run_summary=run_summary, stage=stage)
     print(f"report: {html_path} and {md} ({len(specs)} studies, {mode}, {jobs} jobs, "
           f"{time.perf_counter() - t0:.1f} s)", file=sys.stdout)
     return 0

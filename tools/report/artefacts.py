@@ -70,9 +70,11 @@ def identification_artefacts(session: ControllerSession, plant: Plant, passive: 
     freqs = np.asarray(frf.freqs_hz, dtype=float)
     true_ss = linear_imu_model(plant.params, dt, rates=frf.outputs != "accelerations")
     ident_ss = _design_ss(ident.model)
+    band = np.asarray(freqs[np.any(frf.excited(), axis=1)])
+    dense = np.geomspace(band.min(), band.max(), 200)
     out: dict[str, Any] = {
         "method": ident.method, "freqs": freqs, "H": frf.H, "coherence": frf.coherence,
-        "H_identified": ident_ss.frf(freqs), "H_true": true_ss.frf(freqs),
+        "freqs_dense": dense, "H_identified": ident_ss.frf(dense), "H_true": true_ss.frf(dense),
         "hsv": np.asarray(ident.hankel_singular_values, dtype=float), "order": ident.order,
         "poles_identified": np.linalg.eigvals(ident.model.A),
         "poles_true": np.linalg.eigvals(physical_design_model(plant.params, dt).A),
@@ -82,7 +84,7 @@ def identification_artefacts(session: ControllerSession, plant: Plant, passive: 
     if report is not None:
         blackbox = importlib.import_module("controller.blackbox")
         full, _ = blackbox.fit_common_poles(frf, order=int(report.order))
-        out["H_full"] = full.frf(freqs)
+        out["H_full"] = full.frf(dense)
         out["poles_full"] = np.asarray(report.poles_z)
         out["full_states"] = int(full.n_states)
     u = np.hstack([passive.q, np.zeros_like(passive.q)])

@@ -14,8 +14,8 @@ from typing import Any
 
 import numpy as np
 
-from tools.report import figures as F
-from tools.report import tables as T
+from tools.report import figures as fg
+from tools.report import tables as tb
 from tools.report.page import Page
 from tools.report.plan import ROBUSTNESS, TABLE2_ROADS, road_key, settings
 
@@ -73,32 +73,72 @@ def _observer_table(obs: dict[str, Any]) -> dict[str, Any]:
                     "shift (the paper's claim: 95% accuracy up to 20%)."}
 
 
+class FigureStage:
+    """Renders the identification, observer and road figures as soon as their studies are in.
+
+    Fed from the executor's result callback, so the parent process draws while the workers
+    are still running the other studies.
+    """
+
+    def __init__(self, out: Path) -> None:
+        self.dir = out / "figures"
+        self.results: dict[str, dict[str, Any]] = {}
+        self.paths: dict[str, list[Path]] = {}
+
+    def feed(self, sid: str, result: dict[str, Any]) -> None:
+        self.results[sid] = result
+        r = self.results
+        if "ident" not in self.paths and {"sedan grey-box", "sedan black-box"} <= set(r):
+            grey, black = r["sedan grey-box"], r["sedan black-box"]
+            ga, ba = grey["artefacts"], black["artefacts"]
+            paths = [fg.fig04_excitation(ga, self.dir), fg.fig05_imu(ga, self.dir),
+                     *fg.fig06_frfs(ga, ba, self.dir), fg.fig07_poles(ga, ba, self.dir),
+                     fg.fig08_hsv(ba, self.dir), fg.fig11_validation(ga, ba, self.dir)]
+            for road, name, num in (("bumpy", "fig14_bumpy", 14), ("iso-C", "fig15_iso_c", 15)):
+                k = road_key(TABLE2_ROADS[road])
+                entries = {"grey-box": grey["roads"][k], "black-box": black["roads"][k]}
+                paths.append(fg.fig_road(entries, name, f"Fig. {num}: {road} road", self.dir))
+            self.paths["ident"] = paths
+        if "observer" not in self.paths and "observer" in r:
+            self.paths["observer"] = [fg.fig12_observer(r["observer"], self.dir),
+                                      fg.fig13_cg(r["observer"], self.dir)]
+
+    def get(self, key: str) -> list[Path]:
+        if key not in self.paths:
+            raise RuntimeError(f"figures {key!r}: their studies did not report")
+        return self.paths[key]
+
+
 def build_report(results: dict[str, dict[str, Any]], out: Path, *, mode: str, jobs: int,
                  executor: str, studies_s: float,
-                 run_summary: dict[str, Any] | None = None) -> tuple[Path, Path]:
+                 run_summary: dict[str, Any] | None = None,
+                 stage: FigureStage | None = None) -> tuple[Path, Path]:
     """Write figures, ``report.md``, ``report.html`` and ``report.json`` into ``out``."""
     figs = out / "figures"
-    grey = results["sedan grey-box"]["artefacts"]
-    black = results["sedan black-box"]["artefacts"]
+    if stage is None:
+        stage = FigureStage(out)
+        for sid, res in results.items():
+            stage.feed(sid, res)
+    ident_figs, obs_figs = stage.get("ident"), stage.get("observer")
     obs = results["observer"]
     ran = settings(mode == "quick", mode == "tiny")["robustness"]
-    offline_t2 = T.table2_from_studies(results)
+    offline_t2 = tb.table2_from_studies(results)
     tables: dict[str, Any] = {}
     for road in TABLE2_ROADS:
         if run_summary is not None and road in run_summary["roads"]:
-            tables[f"table2 {road}"] = T.table2(road, run_summary["roads"][road],
+            tables[f"table2 {road}"] = tb.table2(road, run_summary["roads"][road],
                                                 f"the bench run {run_summary['source']}")
-        tables[f"table2 {road} offline"] = T.table2(
+        tables[f"table2 {road} offline"] = tb.table2(
             road, offline_t2[road], "offline lockstep, grey-box LQG (realistic IMU)")
     tables["fit"] = _fit_table(results, run_summary)
     tables["observer"] = _observer_table(obs)
-    tables["routes"] = T.routes(results)
-    tables["speeds"] = T.speeds(results)
-    tables["noise"] = T.noise_profiles(results)
-    tables["parameters"] = T.parameters(results)
-    tables["iso classes"] = T.iso_classes(results)
-    tables["vehicles"] = T.vehicles(results)
-    tables["robustness"] = T.robustness(results, ran)
+    tables["routes"] = tb.routes(results)
+    tables["speeds"] = tb.speeds(results)
+    tables["noise"] = tb.noise_profiles(results)
+    tables["parameters"] = tb.parameters(results)
+    tables["iso classes"] = tb.iso_classes(results)
+    tables["vehicles"] = tb.vehicles(results)
+    tables["robustness"] = tb.robustness(results, ran)
     not_run = list(NOT_RUN) + [f"robustness '{n}': not run in --{mode}" for n in ROBUSTNESS
                                if n not in ran]
 
@@ -112,42 +152,38 @@ def build_report(results: dict[str, dict[str, Any]], out: Path, *, mode: str, jo
     for key in [k for k in tables if k.startswith("table2")]:
         page.table(tables[key])
     page.h(1, "Identification")
-    page.fig(F.fig04_excitation(grey, figs), "Fig. 4: excitation signals (one multisine period)")
-    page.fig(F.fig05_imu(grey, figs), "Fig. 5: IMU responses during the campaign, with the "
-                                      "noise at rest")
-    for path in F.fig06_frfs(grey, black, figs):
-        page.fig(path, f"Fig. 6: estimated FRFs, fitted and reduced models, true model "
-                       f"({path.stem.split('_')[-1]})")
-    page.fig(F.fig07_poles(grey, black, figs), "Fig. 7: poles in the z-plane")
-    page.fig(F.fig08_hsv(black, figs), "Fig. 8: Hankel singular values of the black-box "
-                                       "fit and the cut")
+    f4, f5, f6m, f6p, f6c, f7, f8, f11, f14, f15 = ident_figs
+    page.fig(f4, "Fig. 4: excitation signals (one multisine period)")
+    page.fig(f5, "Fig. 5: IMU responses during the campaign, with the noise at rest")
+    for path in (f6m, f6p, f6c):
+        page.fig(path, "Fig. 6: estimated FRFs (grey dots), grey-box fit, black-box full fit "
+                       f"and reduced model, true model ({path.stem.split('_')[-1]})")
+    page.fig(f7, "Fig. 7: poles in the z-plane")
+    page.fig(f8, "Fig. 8: Hankel singular values of the black-box fit and the cut")
     page.table(tables["fit"])
-    page.fig(F.fig11_validation(grey, black, figs), "Fig. 11: open-loop validation, bumpy road")
+    page.fig(f11, "Fig. 11: open-loop validation, bumpy road")
     page.h(1, "Observer")
     page.p(f"From a wrong initial state the output estimate is within 5% of the peak output "
            f"after {obs['output_time_to_5pct_s']:.2f} s; the state error falls to 5% of its "
            f"initial value after {obs['time_to_5pct_s']:.2f} s (inf: not within the "
            f"{obs['t'][-1]:.1f} s run); slowest error time constant "
            f"{obs['slowest_error_time_constant_s']:.2f} s. The paper claims 0.3 s.")
-    page.fig(F.fig12_observer(obs, figs), "Fig. 12: observer convergence")
+    page.fig(obs_figs[0], "Fig. 12: observer convergence")
     page.table(tables["observer"])
-    page.fig(F.fig13_cg(obs, figs), "Fig. 13: observer error and its distribution per CG shift")
+    page.fig(obs_figs[1], "Fig. 13: observer error and its distribution per CG shift")
     page.h(1, "Closed loop, passive vs active")
-    for road, name, num in (("bumpy", "fig14_bumpy", 14), ("iso-C", "fig15_iso_c", 15)):
-        k = road_key(TABLE2_ROADS[road])
-        entries = {"grey-box": results["sedan grey-box"]["roads"][k],
-                   "black-box": results["sedan black-box"]["roads"][k]}
-        page.fig(F.fig_road(entries, name, f"Fig. {num}: {road} road", figs),
-                 f"Fig. {num}: accelerations, deflections, tyre loads, forces, {road} road")
+    for path, road in ((f14, "bumpy"), (f15, "iso-C")):
+        page.fig(path, f"{path.stem[:5].replace('fig', 'Fig. ')}: accelerations, deflections, "
+                       f"tyre loads and forces, passive vs grey-box and black-box LQG, {road}")
     page.table(tables["speeds"])
-    page.fig(F.fig16_speeds(tables["speeds"]["rows"], tables["speeds"]["columns"], figs),
+    page.fig(fg.fig16_speeds(tables["speeds"]["rows"], tables["speeds"]["columns"], figs),
              "Fig. 16: RMS reductions against speed, bumpy road")
     page.h(1, "Beyond the paper")
     for key in ("routes", "noise", "parameters", "iso classes", "vehicles", "robustness"):
         page.table(tables[key])
         if key in ("iso classes", "vehicles", "robustness"):
             name = "bars_" + key.replace(" ", "_")
-            page.fig(F.fig_bars(tables[key], name, figs), tables[key]["title"])
+            page.fig(fg.fig_bars(tables[key], name, figs), tables[key]["title"])
     page.h(1, "Not run or left out")
     for line in not_run:
         page.p(line)

@@ -1,17 +1,20 @@
 """Run independent study specs in parallel with a progress bar.
 
-Default: :class:`concurrent.futures.ProcessPoolExecutor` with ``jobs`` workers (``jobs=1`` runs
-in this process, no pool). For a cluster: ``dask`` (a ``distributed.Client``: the scheduler
-address from ``DASK_SCHEDULER_ADDRESS`` if set, else a local cluster of ``jobs`` workers) or
-``ray`` (``ray.init(address="auto")`` if a cluster is running, else local); both are imported
-only when asked for, with a clear error when missing. The progress bar is rich's. Only glue is
-written here.
+Default: :class:`concurrent.futures.ProcessPoolExecutor` with ``jobs`` workers, spawned with one
+BLAS thread each (forked workers would share the parent's BLAS pool and oversubscribe the
+cores); ``jobs=1`` runs in this process, no pool. For a cluster: ``dask`` (a
+``distributed.Client`` on ``DASK_SCHEDULER_ADDRESS`` if set, else a local cluster of ``jobs``
+workers) or ``ray`` (``ray.init(address="auto")`` if a cluster is running, else local). Both
+are imported only when asked for, with a clear error when missing. The progress bar is rich's.
+Only glue is written here.
 """
 
 from __future__ import annotations
 
 import concurrent.futures as cf
+import contextlib
 import importlib
+import multiprocessing
 import os
 import sys
 import time
@@ -24,6 +27,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from tools.errors import BenchError
 
 EXECUTORS = ("process", "dask", "ray")
+BLAS_ENV = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 Spec = dict[str, Any]
 
 
@@ -36,13 +40,29 @@ def _import(name: str, what: str) -> Any:
                          ) from None
 
 
+@contextlib.contextmanager
+def _one_blas_thread() -> Iterator[None]:
+    """Workers spawned inside inherit one BLAS thread each (no oversubscription)."""
+    saved = {k: os.environ.get(k) for k in BLAS_ENV}
+    os.environ.update({k: "1" for k in BLAS_ENV})
+    try:
+        yield
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+
 def _process(func: Callable[[Spec], Any], specs: list[Spec], jobs: int
              ) -> Iterator[tuple[int, Any]]:
     if jobs <= 1:
         for i, spec in enumerate(specs):
             yield i, func(spec)
         return
-    with cf.ProcessPoolExecutor(max_workers=jobs) as pool:
+    ctx = multiprocessing.get_context("spawn")
+    with _one_blas_thread(), cf.ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool:
         futures = {pool.submit(func, spec): i for i, spec in enumerate(specs)}
         for fut in cf.as_completed(futures):
             yield futures[fut], fut.result()
@@ -52,9 +72,12 @@ def _dask(func: Callable[[Spec], Any], specs: list[Spec], jobs: int
           ) -> Iterator[tuple[int, Any]]:
     distributed = _import("distributed", "dask")
     address = os.environ.get("DASK_SCHEDULER_ADDRESS")
-    client = (distributed.Client(address) if address else
-              distributed.Client(n_workers=max(jobs, 1), threads_per_worker=1,
-                                 processes=True, dashboard_address=None))
+    if address:
+        client = distributed.Client(address)
+    else:
+        with _one_blas_thread():
+            client = distributed.Client(n_workers=max(jobs, 1), threads_per_worker=1,
+                                        processes=True, dashboard_address=None)
     try:
         futures = client.map(func, specs, pure=False)
         index = {f.key: i for i, f in enumerate(futures)}
@@ -83,7 +106,8 @@ def _ray(func: Callable[[Spec], Any], specs: list[Spec], jobs: int
 
 
 def run_all(func: Callable[[Spec], Any], specs: Iterable[Spec], jobs: int | None = None,
-            executor: str = "process", quiet: bool = False) -> tuple[list[Any], float]:
+            executor: str = "process", quiet: bool = False,
+            on_result: Callable[[int, Any], None] | None = None) -> tuple[list[Any], float]:
     """Run ``func`` on every spec; results in spec order and the wall time (s).
 
     Parameters
@@ -97,6 +121,8 @@ def run_all(func: Callable[[Spec], Any], specs: Iterable[Spec], jobs: int | None
     executor : {"process", "dask", "ray"}
     quiet : bool
         No progress bar.
+    on_result : callable, optional
+        Called in this process as ``on_result(index, result)`` when each study ends.
     """
     items = list(specs)
     n_jobs = int(jobs or os.cpu_count() or 1)
@@ -115,4 +141,6 @@ def run_all(func: Callable[[Spec], Any], specs: Iterable[Spec], jobs: int | None
         for i, res in runners[executor](func, items, n_jobs):
             results[i] = res
             progress.update(task, advance=1, description=str(items[i].get("id", i)))
+            if on_result is not None:
+                on_result(i, res)
     return results, time.perf_counter() - t0

@@ -12,9 +12,9 @@ from typing import Any
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.figure import Figure  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
+from matplotlib.figure import Figure
 
 OUT_NAMES = ("az (m/s^2)", "pitch rate q (rad/s)", "roll rate p (rad/s)")
 IN_NAMES = ("q1", "q2", "q3", "q4", "F1", "F2", "F3", "F4")
@@ -62,7 +62,7 @@ def fig05_imu(art: R, out: Path) -> Path:
 
 
 def _frf_grid(grey: R, black: R, out: Path, kind: str) -> Path:
-    f = grey["freqs"]
+    f, fd = grey["freqs"], grey["freqs_dense"]
     fig, ax = plt.subplots(3, 8, figsize=(20, 8), sharex=True)
     curves = [("true", grey["H_true"], "k-"), ("grey-box fit", grey["H_identified"], "C1-"),
               ("black-box full fit", black.get("H_full"), "C2--"),
@@ -82,10 +82,12 @@ def _frf_grid(grey: R, black: R, out: Path, kind: str) -> Path:
                        label="estimated")
                 for lab, H, style in curves:
                     if H is not None:
-                        a.plot(f[sel], fn(H[sel, i, j]), style, lw=0.8, label=lab)
+                        a.plot(fd, fn(H[:, i, j]), style, lw=0.8, label=lab)
                 a.set_xscale("log")
                 if kind == "magnitude":
                     a.set_yscale("log")
+            a.minorticks_off()
+            a.tick_params(labelsize=6)
             if i == 0:
                 a.set_title(IN_NAMES[j])
             if j == 0:
@@ -95,7 +97,7 @@ def _frf_grid(grey: R, black: R, out: Path, kind: str) -> Path:
     if kind != "coherence":
         ax[0, 0].legend(fontsize=6)
     fig.suptitle(f"Fig. 6: the 24 FRFs, {kind}")
-    fig.tight_layout()
+    fig.subplots_adjust(left=0.04, right=0.99, bottom=0.06, top=0.92, wspace=0.35, hspace=0.15)
     return _save(fig, out, f"fig06_frf_{kind}")
 
 

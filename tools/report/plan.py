@@ -27,7 +27,7 @@ PAPER_ACTIVE: dict[str, dict[str, float | list[float]]] = {
 TABLE2_ROADS = {"bumpy": ["bumpy", 20.0, 4.3, 0], "iso-C": ["iso-C", 10.0, 10.0, 0]}
 SHIFTS = [0.0, 0.05, 0.1, 0.15, 0.2]
 VEHICLES = ("light_car", "suv")
-ROBUSTNESS = {
+ROBUSTNESS: dict[str, dict[str, Any]] = {
     "nominal": {},
     "IMU noise x2": {"noise_scale": 2.0},
     "IMU noise x5": {"noise_scale": 5.0},

@@ -17,6 +17,7 @@ side only (the controller never learns them). Only glue is written here.
 from __future__ import annotations
 
 import argparse
+import time
 from collections import deque
 from typing import Any
 
@@ -52,8 +53,10 @@ def run_study(spec: Spec) -> dict[str, Any]:
              "offline": offline_reference}
     if kind not in funcs:
         raise ValueError(f"study kind {kind!r}: expected one of {sorted(funcs)}")
+    t0 = time.perf_counter()
     out = funcs[kind](spec)
     out["spec"] = dict(spec)
+    out["wall_s"] = time.perf_counter() - t0
     return out
 
 
