@@ -194,6 +194,7 @@ def build_report(results: dict[str, dict[str, Any]], out: Path, *, mode: str, jo
         "observer": {k: obs[k] for k in ("time_to_5pct_s", "output_time_to_5pct_s",
                                          "slowest_error_time_constant_s")},
         "studies": {sid: r["spec"] for sid, r in results.items()},
+        "study_wall_s": {sid: r.get("wall_s") for sid, r in results.items()},
         "figures": sorted(p.name for p in figs.glob("*.png")),
     }
     (out / "report.json").write_text(json.dumps(_jsonable(summary), indent=1) + "\n",

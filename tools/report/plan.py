@@ -46,12 +46,15 @@ def settings(quick: bool, tiny: bool = False) -> dict[str, Any]:
     """Sweep sizes: ``tiny`` is the test's setting, smaller still than ``quick``."""
     if tiny:
         return {"periods": 2, "speeds": [15.0, 50.0], "classes": "AC", "seeds": [0],
-                "mc_seeds": [], "robustness": ["nominal", "one extra sample of bus delay"]}
+                "mc_seeds": [], "robustness": ["nominal", "one extra sample of bus delay"],
+                "vehicles": VEHICLES[1:], "noises": ("realistic",)}
     if quick:
         return {"periods": 2, "speeds": [15.0, 30.0, 50.0], "classes": "ACE", "seeds": [0],
-                "mc_seeds": [], "robustness": list(ROBUSTNESS)}
+                "mc_seeds": [], "robustness": list(ROBUSTNESS), "vehicles": VEHICLES,
+                "noises": ("paper", "realistic")}
     return {"periods": None, "speeds": [15.0 + 5.0 * i for i in range(8)], "classes": "ABCDE",
-            "seeds": [0, 1, 2], "mc_seeds": [1, 2, 3, 4], "robustness": list(ROBUSTNESS)}
+            "seeds": [0, 1, 2], "mc_seeds": [1, 2, 3, 4], "robustness": list(ROBUSTNESS),
+            "vehicles": VEHICLES, "noises": ("paper", "realistic")}
 
 
 def study_specs(quick: bool, tiny: bool = False) -> list[Spec]:
@@ -77,9 +80,9 @@ def study_specs(quick: bool, tiny: bool = False) -> list[Spec]:
     ]
     specs += [{"kind": "measurement", "id": f"measurement {noise} {'diff' if d else 'rates'}",
                "imu_noise": noise, "differentiate": d}
-              for noise in ("paper", "realistic") for d in (False, True)]
+              for noise in s["noises"] for d in (False, True)]
     specs += [{**grey, "id": f"vehicle {v}", "vehicle": v, "roads": main_roads}
-              for v in VEHICLES]
+              for v in s["vehicles"]]
     specs += [{**grey, "id": f"robustness {name}", "roads": main_roads, **ROBUSTNESS[name]}
               for name in s["robustness"] if name != "nominal"]
     specs += [{**grey, "id": f"grey-box seed {seed}", "seed": seed, "roads": [],
