@@ -147,14 +147,14 @@ def test_left_out_is_said(report: dict[str, Any]) -> None:
 
 
 def test_bad_inputs_give_clear_errors(tmp_path: Path) -> None:
-    with pytest.raises(FileNotFoundError, match="summary.json"):
+    with pytest.raises(FileNotFoundError, match=r"summary\.json"):
         cmd_report.load_run_summary(tmp_path)
     (tmp_path / "summary.json").write_text("{not json", encoding="utf-8")
     with pytest.raises(ValueError, match="not valid JSON"):
         cmd_report.load_run_summary(tmp_path)
     (tmp_path / "summary.json").write_text('{"roads": {"bumpy": {"passive": 1}}}',
                                            encoding="utf-8")
-    with pytest.raises(ValueError, match="roads.bumpy"):
+    with pytest.raises(ValueError, match=r"roads\.bumpy"):
         cmd_report.load_run_summary(tmp_path)
     with pytest.raises(ValueError, match="study kind"):
         run_study({"kind": "nope", "id": "x"})
