@@ -35,6 +35,8 @@ CASES: list[dict[str, Any]] = [
     {"vehicle": "paper_sedan", "road": "iso-C", "imu_noise": "paper"},
     {"vehicle": "paper_sedan", "road": "bumpy", "imu_noise": "realistic", "cg_shift": 0.2},
     {"vehicle": "paper_sedan", "road": "bumpy", "imu_noise": "realistic", "method": "black-box"},
+    *({"vehicle": "paper_sedan", "road": r, "imu_noise": n, "controller": "preview-lqg"}
+      for n in ("realistic", "paper") for r in ("bumpy", "iso-C")),
 ]
 
 
@@ -45,7 +47,8 @@ def _rows(m: dict[str, Any]) -> list[float]:
 def run_case(case: dict[str, Any], seed: int = 0) -> dict[str, Any]:
     args = argparse.Namespace(rate=500.0, seed=seed, imu_noise=case["imu_noise"],
                               cg_shift=case.get("cg_shift", 0.0),
-                              method=case.get("method", "grey-box"), controller="lqg")
+                              method=case.get("method", "grey-box"),
+                              controller=case.get("controller", "lqg"))
     vehicle = build_vehicle(case["vehicle"], None)
     road = build_road(case["road"], None, None, vehicle, args.rate, seed)
     t0 = time.perf_counter()
@@ -81,9 +84,10 @@ def run_case(case: dict[str, Any], seed: int = 0) -> dict[str, Any]:
 
 def run() -> dict[str, Any]:
     results = [run_case(c) for c in CASES]
-    realistic = [r for r in results if r["imu_noise"] == "realistic"
+    lqg = [r for r in results if r.get("controller", "lqg") == "lqg"]
+    realistic = [r for r in lqg if r["imu_noise"] == "realistic"
                  and r.get("method", "grey-box") == "grey-box" and not r.get("cg_shift")]
-    paper_bumpy = next(r for r in results if r["imu_noise"] == "paper" and r["road"] == "bumpy")
+    paper_bumpy = next(r for r in lqg if r["imu_noise"] == "paper" and r["road"] == "bumpy")
     cg = next(r for r in results if r.get("cg_shift"))
     summary = {
         "realistic_worst_row_vs_oracle_pct": max(r["worst_active_over_oracle_pct"]

@@ -27,19 +27,22 @@ from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 
 import numpy as np
-import scipy.signal
 from numpy.typing import NDArray
 
+from controller.design_model import (  # noqa: F401  (re-exported)
+    DesignModel,
+    blackbox_design_model,
+    physical_design_model,
+)
+from controller.design_road import (  # noqa: F401  (re-exported)
+    BLACKBOX_DEFLECTION_HIGHPASS_HZ,
+    blackbox_deflection_estimate,
+    bumpy_road,
+    simulate_design,
+)
 from controller.kalman import SteadyStateKalman, design_kalman
 from controller.lqr import LqrGain, dlqr_gain, output_cost
-from fullcar import (
-    FullCarParams,
-    body_acceleration_output,
-    continuous_model,
-    discretize_zoh,
-    imu_output,
-    warp_free,
-)
+from fullcar import FullCarParams
 
 FloatArray = NDArray[np.float64]
 
@@ -50,51 +53,8 @@ BLACKBOX_FORCE_START = 0.01
 #: Black-box route: acceleration weights [az, pitch, roll] (pitch raised: the rear rattle space
 #: on the bumpy road is spent by pitch; see docs/control.md).
 BLACKBOX_ACC_WEIGHTS = (1.0, 4.0, 4.0)
-#: High-pass corner of the black-box deflection estimate, Hz.
-BLACKBOX_DEFLECTION_HIGHPASS_HZ = 0.2
 #: Road-velocity standard deviation per sample the observer assumes, m/s (see docs/control.md).
 ROAD_VELOCITY_STD = 0.3
-
-
-@dataclass(frozen=True)
-class DesignModel:
-    """A discrete model for the LQG design.
-
-    Attributes
-    ----------
-    A, Bq, Bf : ndarray
-        ``x+ = A x + Bq q + Bf F``; shapes (n, n), (n, 4), (n, 4).
-    C, Dq, Df : ndarray
-        IMU outputs ``y = C x + Dq q + Df F``, shapes (3, n), (3, 4), (3, 4).
-    Cz, Dz : ndarray
-        Performance outputs ``z = Cz x + Dz F``, shapes (r, n), (r, 4).
-    z_names : tuple of str
-        Names of the performance outputs.
-    dt : float
-        Sample time, s.
-    wheelbase : float
-        a + b, m (for the design road and the preview).
-    """
-
-    A: FloatArray
-    Bq: FloatArray
-    Bf: FloatArray
-    C: FloatArray
-    Dq: FloatArray
-    Df: FloatArray
-    Cz: FloatArray
-    Dz: FloatArray
-    z_names: tuple[str, ...]
-    dt: float
-    wheelbase: float
-
-    @property
-    def n_states(self) -> int:
-        return int(self.A.shape[0])
-
-    def index(self, prefix: str) -> list[int]:
-        """Indices of the performance outputs whose name starts with ``prefix``."""
-        return [i for i, n in enumerate(self.z_names) if n.startswith(prefix)]
 
 
 @dataclass(frozen=True)
@@ -206,74 +166,6 @@ class Lqg:
         return self.kf.output(self.x_post, F)
 
 
-def physical_design_model(p: FullCarParams, dt: float, rates: bool = True) -> DesignModel:
-    """The 14-state warp-free ZOH model of ``p`` with physical performance outputs."""
-    A, B = continuous_model(p)
-    C, D = imu_output(p, rates=rates)
-    Cb, Db = body_acceleration_output(p)
-    Az, Bz, V = warp_free(A, B, p)
-    Ad, Bd = discretize_zoh(Az, Bz, dt)
-    loads = np.array(p.static_wheel_loads())
-    C15 = np.zeros((11, 15))
-    D15 = np.zeros((11, 8))
-    C15[0:3] = Cb
-    D15[0:3] = Db
-    for i in range(4):
-        C15[3 + i, 4 + i] = p.kt / loads[i]
-        C15[7 + i, i] = 1.0 / p.zmax
-    names = ("zdd", "thdd", "phdd", "eta1", "eta2", "eta3", "eta4", "mu1", "mu2", "mu3", "mu4")
-    return DesignModel(
-        A=Ad, Bq=Bd[:, :4], Bf=Bd[:, 4:], C=C @ V, Dq=D[:, :4], Df=D[:, 4:],
-        Cz=C15 @ V, Dz=D15[:, 4:], z_names=names, dt=dt, wheelbase=p.wheelbase,
-    )
-
-
-def blackbox_design_model(A: FloatArray, B: FloatArray, C: FloatArray, D: FloatArray,
-                          dt: float, wheelbase: float, rates: bool = True) -> DesignModel:
-    """A design model from a discrete identified model (inputs [q1..q4, F1..F4]).
-
-    With rate outputs the pitch and roll accelerations are their forward differences
-    ``(C_i (A - I) x + C_i B u) / dt``; with acceleration outputs they are used as they are.
-    """
-    A = np.asarray(A, dtype=float)
-    B = np.asarray(B, dtype=float)
-    C = np.asarray(C, dtype=float)
-    D = np.asarray(D, dtype=float)
-    if B.shape[1] != 8 or C.shape[0] != 3:
-        raise ValueError(f"identified model B {B.shape}, C {C.shape}: expected (n, 8), (3, n)")
-    n = A.shape[0]
-    Cz = C.copy()
-    Dz = D[:, 4:].copy()
-    if rates:
-        Cz[1:] = C[1:] @ (A - np.eye(n)) / dt
-        Dz[1:] = C[1:] @ B[:, 4:] / dt
-    return DesignModel(
-        A=A, Bq=B[:, :4], Bf=B[:, 4:], C=C, Dq=D[:, :4], Df=D[:, 4:], Cz=Cz, Dz=Dz,
-        z_names=("az", "thdd", "phdd"), dt=dt, wheelbase=wheelbase,
-    )
-
-
-def bumpy_road(rate_hz: float, wheelbase: float, speed: float = 20.0, duration: float = 5.0,
-               height: float = 0.1, wavelength: float = 20.0,
-               right_lag_m: float = 1.0) -> FloatArray:
-    """The paper's bumpy road (eq. (29)) as ZOH road velocities, m/s, shape (n, 4).
-
-    Two cosine bumps of ``height`` over ``2 wavelength``; FR and RR meet it ``right_lag_m`` after
-    FL and RL, the rear ``wheelbase`` after the front. Velocity ``(z[k+1] - z[k]) dt^-1``.
-    """
-    dt = 1.0 / rate_hz
-    n = round(duration * rate_hz)
-    t = np.arange(n + 1) * dt
-    delays = np.array([0.0, right_lag_m, wheelbase, wheelbase + right_lag_m]) / speed
-    omega = 2.0 * np.pi * speed / wavelength
-    z = np.zeros((n + 1, 4))
-    for i, d in enumerate(delays):
-        s = t - d
-        on = (s >= 0) & (s <= 2.0 * wavelength / speed)
-        z[on, i] = 0.5 * height * (1.0 - np.cos(omega * s[on]))
-    return np.diff(z, axis=0) / dt
-
-
 def build_lqg(model: DesignModel, noise_var: FloatArray, W: FloatArray, Rf: FloatArray,
               road_std: float | FloatArray, force_limit: float, state_noise: float = 0.0
               ) -> tuple[Lqg, LqrGain]:
@@ -288,78 +180,6 @@ def build_lqg(model: DesignModel, noise_var: FloatArray, W: FloatArray, Rf: Floa
                        np.diag(std**2), np.asarray(noise_var, dtype=float),
                        state_noise=state_noise)
     return Lqg(kf=kf, K=gain.K, force_limit=force_limit), gain
-
-
-def simulate_design(model: DesignModel, lqg: Lqg, q: FloatArray) -> dict[str, FloatArray]:
-    """Closed loop of ``lqg`` on ``model`` over road velocities ``q`` (n, 4), noise-free.
-
-    Returns ``{"z": (n, r) performance outputs, "y": (n, 3) IMU outputs, "F": (n, 4)
-    forces}``.
-    """
-    n = q.shape[0]
-    x = np.zeros(model.n_states)
-    F = np.zeros(4)
-    lqg.reset()
-    zs = np.empty((n, model.Cz.shape[0]))
-    ys = np.empty((n, 3))
-    Fs = np.empty((n, 4))
-    for k in range(n):
-        y = model.C @ x + model.Dq @ q[k] + model.Df @ F
-        ys[k] = y
-        zs[k] = model.Cz @ x + model.Dz @ F
-        Fs[k] = F
-        F_next = lqg.on_measurement(y, F)
-        x = model.A @ x + model.Bq @ q[k] + model.Bf @ F
-        F = F_next
-    lqg.reset()
-    return {"z": zs, "y": ys, "F": Fs}
-
-
-def blackbox_deflection_estimate(y: FloatArray, q: FloatArray, dt: float,
-                                 nominal: FullCarParams, rates: bool = True) -> FloatArray:
-    """Relative suspension deflections estimated from IMU outputs and the road, (n, 4).
-
-    The black-box model has no deflection output, but its IMU outputs and the (known) design
-    road give one: integrate the pitch and roll rates to angles and the CG heave acceleration
-    ``az + ex theta'' - ey phi''`` twice to heave (forward Euler, from rest), map them to the
-    body corners with the nominal geometry (:func:`fullcar.model.corner_matrix`), and subtract
-    the road height (the integral of ``q``): ``mu_i ~ (z_body,i - z_road,i) / zmax``. This
-    neglects the tyre deflection (a few mm against a rattle space of ~0.1 m) and uses the
-    user's nominal geometry (a, b, track, IMU position), not the truth. The double integral
-    of an identified model's acceleration drifts (its gain below the campaign's band is not
-    reliable), so the estimate is high-passed (zero phase, 2nd-order Butterworth at
-    :data:`BLACKBOX_DEFLECTION_HIGHPASS_HZ`); the bumpy road's deflection is at ~1 Hz.
-
-    Parameters
-    ----------
-    y : ndarray, shape (n, 3)
-        ``[az (m/s^2), pitch rate, roll rate (rad/s)]`` (or the angular accelerations with
-        ``rates=False``).
-    q : ndarray, shape (n, 4)
-        Road velocities, m/s.
-    dt : float
-        Sample time, s.
-    nominal : FullCarParams
-        Geometry and ``zmax``.
-    """
-    from fullcar.model import corner_matrix
-
-    if rates:
-        th_d, ph_d = y[:, 1], y[:, 2]
-        th_dd, ph_dd = np.gradient(th_d, dt), np.gradient(ph_d, dt)
-    else:
-        th_dd, ph_dd = y[:, 1], y[:, 2]
-        th_d, ph_d = np.cumsum(th_dd) * dt, np.cumsum(ph_dd) * dt
-    zs_dd = y[:, 0] + nominal.ex * th_dd - nominal.ey * ph_dd
-    zs_d = np.concatenate([[0.0], np.cumsum(zs_dd[:-1]) * dt])
-    zs = np.concatenate([[0.0], np.cumsum(zs_d[:-1]) * dt])
-    th = np.concatenate([[0.0], np.cumsum(th_d[:-1]) * dt])
-    ph = np.concatenate([[0.0], np.cumsum(ph_d[:-1]) * dt])
-    body = np.column_stack([zs, th, ph]) @ corner_matrix(nominal).T
-    road = np.vstack([np.zeros((1, 4)), np.cumsum(q[:-1], axis=0) * dt])
-    b, a = scipy.signal.butter(2, BLACKBOX_DEFLECTION_HIGHPASS_HZ * 2.0 * dt, btype="high")
-    return np.asarray(scipy.signal.filtfilt(b, a, (body - road) / nominal.zmax, axis=0),
-                      dtype=float)
 
 
 def _weights_vectors(model: DesignModel, w: DesignWeights) -> tuple[FloatArray, FloatArray]:
@@ -416,7 +236,7 @@ def _search(model: DesignModel, noise_var: FloatArray, w: DesignWeights, q: Floa
     it = 1
     while best[2] > target and it < max_iter:
         lo = getattr(hi_w, field_name)
-        hi_w = replace(hi_w, **{field_name: getattr(hi_w, field_name) * 4.0})
+        hi_w = replace(hi_w, **{field_name: getattr(hi_w, field_name) * 4.0})  # type: ignore[arg-type]
         best = run(hi_w)
         it += 1
     if lo is not None and best[2] <= target:
@@ -425,7 +245,7 @@ def _search(model: DesignModel, noise_var: FloatArray, w: DesignWeights, q: Floa
             if it >= max_iter:
                 break
             mid = float(np.sqrt(lo * hi))
-            trial_w = replace(w, **{field_name: mid})
+            trial_w = replace(w, **{field_name: mid})  # type: ignore[arg-type]
             trial = run(trial_w)
             it += 1
             if trial[2] <= target:

@@ -7,7 +7,8 @@ accelerations feel the forces directly, so ``Dz != 0``) plus a force penalty::
       = sum_k  x^T (Cz^T W Cz) x + 2 x^T (Cz^T W Dz) F + F^T (Dz^T W Dz + Rf) F
 
 so ``Q = Cz^T W Cz``, ``N = Cz^T W Dz``, ``R = Dz^T W Dz + Rf``, solved by python-control's
-``dlqr`` (slycot; scipy's solver if slycot reports an inaccurate solution). Pose it on a model without uncontrollable marginal modes (the 14-state warp-free
+``dlqr`` (slycot; scipy's solver if slycot reports an inaccurate solution). Pose it on a
+model without uncontrollable marginal modes (the 14-state warp-free
 full car, or an identified minimal model): on all 15 physical states there is no stabilising
 solution.
 """

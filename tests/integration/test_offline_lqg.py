@@ -52,3 +52,12 @@ def test_is_deterministic_for_a_seed(bumpy: dict) -> None:
     vehicle = build_vehicle(None, None)
     again = run_controlled(a, vehicle, build_road("bumpy", None, None, vehicle, a.rate, a.seed))
     assert again["metrics"] == bumpy["metrics"]
+
+
+def test_black_box_route_keeps_peak_mu_below_one_on_the_sedan_bumpy_road() -> None:
+    a = args(method="black-box", seed=0, imu_noise="realistic", campaign_periods=None)
+    vehicle = build_vehicle("paper_sedan", None)
+    out = run_controlled(a, vehicle, build_road("bumpy", None, None, vehicle, a.rate, a.seed))
+    assert max(out["metrics"]["peak_mu"]) < 1.0
+    assert out["design"]["design_peak_mu"] <= 0.85
+    assert out["metrics"]["rms_zddot_m"] < out["passive_metrics"]["rms_zddot_m"]
