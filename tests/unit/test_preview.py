@@ -67,7 +67,7 @@ def test_preview_beats_lqg_on_the_bumpy_road() -> None:
     m = physical_design_model(FullCarParams(), DT)
     w = DesignWeights(mu=0.05)
     W, Rf = _weights_vectors(m, w)
-    plain, g0 = build_lqg(m, NOISE_VAR, W, Rf, w.road_std_vector(), 5000.0)
+    plain, _ = build_lqg(m, NOISE_VAR, W, Rf, w.road_std_vector(), 5000.0)
     prev, g1 = build_preview_lqg(m, NOISE_VAR, W, Rf, w, 5000.0, SPEED)
     assert g1.spectral_radius < 1 and np.max(np.abs(prev.kf.error_poles())) < 1
     q = bumpy_road(500.0, m.wheelbase, speed=SPEED)
