@@ -236,7 +236,7 @@ def _search(model: DesignModel, noise_var: FloatArray, w: DesignWeights, q: Floa
     it = 1
     while best[2] > target and it < max_iter:
         lo = getattr(hi_w, field_name)
-        hi_w = replace(hi_w, **{field_name: getattr(hi_w, field_name) * 4.0})  # type: ignore[arg-type]
+        hi_w = replace(hi_w, **{field_name: getattr(hi_w, field_name) * 4.0})
         best = run(hi_w)
         it += 1
     if lo is not None and best[2] <= target:
