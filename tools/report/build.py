@@ -20,8 +20,7 @@ from tools.report.page import Page
 from tools.report.plan import ROBUSTNESS, TABLE2_ROADS, road_key, settings
 
 NOT_RUN = [
-    "preview/MPC: tools.offline has `--controller preview-lqg` as a name only (the runner "
-    "accepts it but runs the same LQG), so no preview column is shown.",
+    "MPC: not built in controller/, so not shown.",
     "Fig. 5 per single input: the campaign excites all 8 inputs at once on interleaved "
     "multisine lines (not one channel at a time as in the paper), so one response is shown.",
     "The black-box route's oracle (its acceleration-only design on the true model) is not "
@@ -139,7 +138,10 @@ def build_report(results: dict[str, dict[str, Any]], out: Path, *, mode: str, jo
     tables["iso classes"] = tb.iso_classes(results)
     tables["vehicles"] = tb.vehicles(results)
     tables["robustness"] = tb.robustness(results, ran)
-    not_run = list(NOT_RUN) + [f"robustness '{n}': not run in --{mode}" for n in ROBUSTNESS
+    not_run = list(NOT_RUN)
+    if not any(k.startswith("preview-lqg") for k in results):
+        not_run.append(f"preview-LQG: not run in --{mode} (or not available in controller/)")
+    not_run += [f"robustness '{n}': not run in --{mode}" for n in ROBUSTNESS
                                if n not in ran]
 
     page = Page("suspension-bench against Attia et al. 2018")

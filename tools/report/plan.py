@@ -6,7 +6,10 @@ here from the paper (reference data, not a result of ours).
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any
+
+from controller.session import SessionConfig
 
 Spec = dict[str, Any]
 
@@ -34,6 +37,11 @@ ROBUSTNESS: dict[str, dict[str, Any]] = {
     "actuator limit halved (2.5 kN)": {"force_limit": 2500.0},
     "one extra sample of bus delay": {"extra_delay": 1},
 }
+
+
+def preview_available() -> bool:
+    """Whether the controller has the wheelbase-preview LQG (``SessionConfig.preview_speed``)."""
+    return "preview_speed" in {f.name for f in dataclasses.fields(SessionConfig)}
 
 
 def road_key(road: list[Any]) -> str:
@@ -87,6 +95,9 @@ def study_specs(quick: bool, tiny: bool = False) -> list[Spec]:
               for name in s["robustness"] if name != "nominal"]
     specs += [{**grey, "id": f"grey-box seed {seed}", "seed": seed, "roads": [],
                "oracle": False} for seed in s["mc_seeds"]]
+    if preview_available() and not tiny:
+        specs += [{**grey, "id": f"preview-lqg {road}", "roads": [r], "preview_speed": r[1],
+                   "oracle": False} for road, r in TABLE2_ROADS.items()]
     if not quick and not tiny:
         specs.append({**black, "id": "paper IMU noise black-box", "imu_noise": "paper",
                       "roads": main_roads})

@@ -76,9 +76,12 @@ def _plant(spec: Spec, cg_shift: float | None = None) -> Plant:
 
 def _session(spec: Spec, plant: Plant) -> ControllerSession:
     """A session through its campaign on ``plant`` (identified and designed)."""
+    extra: dict[str, Any] = {}
+    if spec.get("preview_speed") is not None:  # wheelbase preview at this road speed
+        extra["preview_speed"] = float(spec["preview_speed"])
     config = SessionConfig(rate_hz=RATE_HZ, method=spec.get("method", "grey-box"),
                            nominal=plant.nominal.params,
-                           force_limit=float(spec.get("force_limit", 5000.0)))
+                           force_limit=float(spec.get("force_limit", 5000.0)), **extra)
     periods = spec.get("campaign_periods")
     seed = int(spec.get("seed", 0))
     plan = (multisine_plan(RATE_HZ, seed=seed) if periods is None

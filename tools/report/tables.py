@@ -100,6 +100,9 @@ def routes(results: Results) -> Table:
         rows += [ratio_row(f"{road}: black-box LQG (paper's route)", b),
                  ratio_row(f"{road}: grey-box LQG", g),
                  ratio_row(f"{road}: oracle (same design, true model)", g, "oracle")]
+        if f"preview-lqg {road}" in results:
+            rows.append(ratio_row(f"{road}: grey-box preview-LQG",
+                                  results[f"preview-lqg {road}"]["roads"][road_key(r)]))
     return _ratio_table("Three routes side by side", rows)
 
 
