@@ -37,11 +37,12 @@ def fig04_excitation(art: R, out: Path) -> Path:
     for j, (lo, lab) in enumerate(((0, "post velocity (m/s)"), (4, "actuator force (N)"))):
         for i in range(4):
             ax[0, j].plot(ex["t"], ex["u"][:, lo + i], lw=0.6, label=IN_NAMES[lo + i])
-            sel = ex["spec_u"][:, lo + i] > 0
-            ax[1, j].semilogy(ex["freqs"][sel], ex["spec_u"][sel, lo + i], ".", ms=2)
+            amp = ex["spec_u"][:, lo + i]
+            sel = amp > 1e-6 * amp.max()  # the excited lines (the rest is rounding noise)
+            ax[1, j].loglog(ex["freqs"][sel], amp[sel], ".", ms=2)
         ax[0, j].set(xlabel="t (s)", ylabel=lab, title=f"{lab.split(' (')[0]}, one period")
         ax[0, j].legend(fontsize=7, ncol=4)
-        ax[1, j].set(xlabel="f (Hz)", ylabel="amplitude", xlim=(0, 1.2 * ex["band_hz"][1]))
+        ax[1, j].set(xlabel="f (Hz)", ylabel="amplitude (excited lines)")
     fig.tight_layout()
     return _save(fig, out, "fig04_excitation")
 
