@@ -39,7 +39,7 @@ import can
 import numpy as np
 
 from bridge import e2e
-from bridge.clock import percentiles_us
+from bridge.clock import DeferredLog, follow_main_priority, percentiles_us
 from bridge.codec import Codec
 from bridge.mcap_log import McapLogger
 from controller.excitation import multisine_plan
@@ -109,7 +109,7 @@ class ControllerNode:
     """The controller on a bus (see the module docstring)."""
 
     def __init__(self, bus: Any, codec: Codec, config: ControllerNodeConfig,
-                 log: McapLogger | None = None,
+                 log: McapLogger | DeferredLog | None = None,
                  on_progress: Callable[[ControllerNode], None] | None = None) -> None:
         self.bus, self.codec, self.cfg, self.log = bus, codec, config, log
         self.rate_hz = config.session.rate_hz
@@ -312,6 +312,7 @@ class ControllerNode:
     def _fit_and_design(self) -> None:
         s = self.session
         assert s is not None
+        follow_main_priority()  # below the loop, above other processes (GIL hand-over)
         try:
             s.identify()
         except (ValueError, np.linalg.LinAlgError, RuntimeError) as exc:

@@ -27,20 +27,22 @@ it (its receive timestamp, the receiver's kernel time on udp_multicast).
 from __future__ import annotations
 
 import contextlib
+import threading
 import time
 from array import array
+from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from typing import Any
 
 import can
 import numpy as np
 
-from bridge.clock import Clock, percentiles_us
+from bridge.clock import Clock, DeferredLog, follow_main_priority, percentiles_us
 from bridge.codec import Codec, Decoded
 from bridge.mcap_log import McapLogger
 from sim.metrics import trace_metrics
-from sim.plant import Plant
+from sim.plant import Plant, PlantTrace
 from sim.roads import ISO_CLASSES, Road, make_road
 from sim.vehicle import VehicleParams
 
@@ -82,11 +84,11 @@ class PlantNode:
         :class:`bridge.clock.RealTimeClock` or :class:`bridge.clock.LockstepClock`.
     vehicle : VehicleParams
     config : PlantNodeConfig
-    log : McapLogger or None
+    log : McapLogger, DeferredLog or None
     """
 
     def __init__(self, bus: Any, codec: Codec, clock: Clock, vehicle: VehicleParams,
-                 config: PlantNodeConfig, log: McapLogger | None = None) -> None:
+                 config: PlantNodeConfig, log: McapLogger | DeferredLog | None = None) -> None:
         self.bus, self.codec, self.clock, self.cfg, self.log = bus, codec, clock, config, log
         self.vehicle = vehicle
         self.plant = Plant(vehicle, rate_hz=config.rate_hz, imu_noise=config.imu_noise,
@@ -115,7 +117,9 @@ class PlantNode:
         self._rt_tick = -1
         self.round_trip = array("d")
         self.sent: dict[str, int] = {}
-        self.stop_requested = False
+        self._done: deque[dict[str, Any]] = deque()
+        self.misses_by_mode: dict[str, int] = {}
+        self.miss_ticks: list[tuple[str, int]] = []
 
     # -- receive -----------------------------------------------------------------------------
     def poll(self, timeout: float) -> None:
@@ -292,6 +296,8 @@ class PlantNode:
     def tick(self) -> None:
         """One plant tick (the module docstring)."""
         self._apply_pending()
+        if self._done:
+            self._publish_results()
         k = self.k
         forces = self._forces()
         q = self._road_input()
@@ -320,14 +326,28 @@ class PlantNode:
                                                                              "campaign")
 
     def _finish_road(self) -> None:
-        metrics = trace_metrics(self.plant.trace(), self.plant.params, self.cfg.rate_hz)
-        result = {**self.test_info, "metrics": metrics}
-        self.results.append(result)
-        self._event("road_test_result", **result)
-        self._send_result(metrics)
+        """Metrics in a helper thread (tens of ms: many ticks); sent by the loop when ready."""
+        n, info, plant = self.road.v.shape[0] if self.road is not None else 0, self.test_info, \
+            self.plant
         self.mode, self.road = "idle", None
 
-    def _send_result(self, m: dict[str, Any]) -> None:
+        def work() -> None:
+            follow_main_priority()
+            tr = plant.trace()
+            tr = PlantTrace(**{f.name: getattr(tr, f.name)[:n] for f in fields(PlantTrace)})
+            self._done.append({**info, "metrics": trace_metrics(tr, plant.params,
+                                                                self.cfg.rate_hz)})
+
+        threading.Thread(target=work, name="metrics", daemon=True).start()
+
+    def _publish_results(self) -> None:
+        while self._done:
+            result = self._done.popleft()
+            self.results.append(result)
+            self._event("road_test_result", **result)
+            self._send_result(result["metrics"], int(result["test_id"]))
+
+    def _send_result(self, m: dict[str, Any], test_id: int) -> None:
         loads = np.asarray(self.plant.params.static_wheel_loads()) * np.asarray(m["rms_eta"])
         rows = [("HeaveAccPeak", m["peak_zddot_m"], "HeaveAccRms", m["rms_zddot_m"]),
                 ("PitchAccPeak", m["peak_thetaddot"], "PitchAccRms", m["rms_thetaddot"]),
@@ -337,7 +357,7 @@ class PlantNode:
                 ("PeakMu1", m["peak_mu"][0], "PeakMu2", m["peak_mu"][1]),
                 ("PeakMu3", m["peak_mu"][2], "PeakMu4", m["peak_mu"][3])]
         for idx, (a, va, b, vb) in enumerate(rows):
-            self._send("PLANT_Result", {"Index": idx, "TestId": self.test_id, a: va, b: vb})
+            self._send("PLANT_Result", {"Index": idx, "TestId": test_id, a: va, b: vb})
 
     # -- the loop ----------------------------------------------------------------------------
     def run(self, should_stop: Callable[[], bool]) -> None:
@@ -348,15 +368,30 @@ class PlantNode:
         try:
             while not should_stop():
                 self.clock.wait(self.poll, self.ready)
+                misses, mode, k = self.clock.misses, self.mode, self.k
                 self.tick()
                 self.clock.done()
+                if self.clock.misses != misses:
+                    self.misses_by_mode[mode] = self.misses_by_mode.get(mode, 0) + 1
+                    if len(self.miss_ticks) < 1000:
+                        self.miss_ticks.append((mode, k))
         finally:
+            self._wait_results()
             self.applied[:] = 0.0
             self.cmd_force[:] = 0.0
             self.mode = "idle"
             self._event("plant_stop", ticks=self.clock.ticks, misses=self.clock.misses)
             with contextlib.suppress(can.CanError, OSError):
                 self._status()
+
+    def _wait_results(self, timeout: float = 2.0) -> None:
+        """Publish results still being computed (at stop)."""
+        end = time.monotonic() + timeout
+        while threading.active_count() > 1 and time.monotonic() < end and any(
+                t.name == "metrics" for t in threading.enumerate()):
+            time.sleep(0.01)
+        with contextlib.suppress(can.CanError, OSError):
+            self._publish_results()
 
     def stats(self) -> dict[str, Any]:
         """Frames, latency, clock and results for the run summary."""
@@ -365,6 +400,7 @@ class PlantNode:
         errors = {n: s.crc_error + s.repeated + s.wrong_length + s.decode_error
                   for n, s in st.messages.items() if s.frames}
         return {"node": "plant", "clock": self.clock.summary(),
+                "misses_by_mode": self.misses_by_mode, "miss_ticks": self.miss_ticks,
                 "round_trip_us": percentiles_us(self.round_trip, (50, 99, 99.9)),
                 "frames": {"sent": dict(self.sent), "received": received,
                            "e2e_errors": errors, "lost": {n: s.lost for n, s in

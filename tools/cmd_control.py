@@ -17,6 +17,7 @@ import numpy as np
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TaskID, TextColumn
 
+from bridge.clock import DeferredLog
 from bridge.codec import Codec
 from bridge.mcap_log import McapLogger
 from bridge.replay import realtime
@@ -122,7 +123,7 @@ class ProgressView:
 
 def run(args: argparse.Namespace) -> int:
     rate = check_rate(args.rate)
-    sys.setswitchinterval(2e-4)  # the worker thread must not hold the GIL for 5 ms at a time
+    sys.setswitchinterval(1e-4)  # the worker thread must not hold the GIL for 5 ms at a time
     cfg = ControllerNodeConfig(
         session=session_config(args, rate), plan_seed=args.plan_seed, clock=args.clock,
         plant_timeout_s=args.plant_timeout,
@@ -132,11 +133,11 @@ def run(args: argparse.Namespace) -> int:
     codec = Codec(node="CONTROLLER")
     view = ProgressView(not args.no_progress)
     bus = open_node_bus(args, codec)
-    log: McapLogger | None = None
+    log: DeferredLog | None = None
     node: ControllerNode | None = None
     rc = 0
     try:
-        log = McapLogger(args.mcap) if args.mcap else None
+        log = DeferredLog(McapLogger(args.mcap, flush_interval=None)) if args.mcap else None
         node = ControllerNode(bus, codec, cfg, log, view)
         if log is not None:
             log.metadata("controller", {

@@ -65,6 +65,9 @@ def add_subparser(subparsers: Any) -> None:
                    help="skip the campaign: the controller starts from this saved model")
     p.add_argument("--roads", default="bumpy,iso-C",
                    help="comma-separated paper roads to test (default bumpy,iso-C)")
+    p.add_argument("--no-realtime", action="store_true",
+                   help="do not ask for SCHED_FIFO for the two nodes (asked by default; "
+                   "refused quietly without root/CAP_SYS_NICE)")
     p.add_argument("--start-timeout", type=float, default=30.0, metavar="S",
                    help="wait this long for both nodes to appear (default 30 s)")
     p.set_defaults(func=run)
@@ -155,7 +158,7 @@ def _common_args(args: argparse.Namespace) -> list[str]:
             out += [flag, str(value)]
     if args.fd:
         out.append("--fd")
-    if args.realtime:
+    if not args.no_realtime:
         out.append("--realtime")
     return out
 

@@ -11,7 +11,7 @@ import sys
 import time
 from typing import Any
 
-from bridge.clock import LockstepClock, RealTimeClock
+from bridge.clock import DeferredLog, LockstepClock, RealTimeClock
 from bridge.codec import Codec
 from bridge.mcap_log import McapLogger
 from bridge.replay import realtime
@@ -52,6 +52,7 @@ def add_subparser(subparsers: Any) -> None:
 
 def run(args: argparse.Namespace) -> int:
     rate = check_rate(args.rate)
+    sys.setswitchinterval(1e-4)  # helper threads hand the GIL back to the loop quickly
     vehicle = build_vehicle(args.vehicle, args.imu_noise)
     cfg = PlantNodeConfig(rate_hz=rate, imu_noise=args.imu_noise, seed=args.seed,
                           cg_shift=args.cg_shift, force_limit=args.force_limit,
@@ -61,7 +62,7 @@ def run(args: argparse.Namespace) -> int:
     bus = open_node_bus(args, codec)
     clock = (LockstepClock(rate, args.lockstep_timeout) if args.clock == "lockstep"
              else RealTimeClock(rate))
-    log = McapLogger(args.mcap) if args.mcap else None
+    log = DeferredLog(McapLogger(args.mcap, flush_interval=None)) if args.mcap else None
     node = PlantNode(bus, codec, clock, vehicle, cfg, log)
     t_end = None if args.duration is None else time.monotonic() + args.duration
 

@@ -75,7 +75,31 @@ def open_node_bus(args: argparse.Namespace, codec: Codec) -> NodeBus:
         bus = bus_from_args(args, **extra)
     except Exception as exc:  # BusOpenError and friends: one line
         raise BenchError(str(exc)) from None
+    enlarge_receive_buffer(bus)
     return NodeBus.for_node(bus, codec)
+
+
+def enlarge_receive_buffer(bus: Any, size: int = 8 << 20) -> int | None:
+    """Give a udp_multicast bus an ``size``-byte receive buffer; returns what the kernel set.
+
+    Three nodes each receive every frame (~5,500 frames/s at 500 Hz); the default buffer holds
+    ~30 ms of them, so a node preempted longer loses frames. SO_RCVBUFFORCE (root) goes past
+    ``net.core.rmem_max``; else SO_RCVBUF up to it. Other interfaces: nothing (None).
+    """
+    import socket
+
+    sock = getattr(getattr(bus, "_multicast", None), "_socket", None)
+    if sock is None:
+        return None
+    for opt in (getattr(socket, "SO_RCVBUFFORCE", None), socket.SO_RCVBUF):
+        if opt is None:
+            continue
+        try:
+            sock.setsockopt(socket.SOL_SOCKET, opt, size)
+            break
+        except OSError:
+            continue
+    return int(sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF))
 
 
 def bus_description(bus: NodeBus) -> dict[str, Any]:
