@@ -20,7 +20,8 @@ def main(argv: list[str]) -> int:
     wanted = argv or names
     unknown = sorted(set(wanted) - set(names))
     if unknown:
-        print(f"bench_suite: unknown benchmark(s) {unknown}; expected some of {names}", file=sys.stderr)
+        print(f"bench_suite: unknown benchmark(s) {unknown}; expected some of {names}",
+              file=sys.stderr)
         return 2
     failed = 0
     for name in wanted:

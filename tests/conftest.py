@@ -25,7 +25,8 @@ def in_hostlocal_namespace() -> bool:
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     if in_hostlocal_namespace():
         return
-    skip = pytest.mark.skip(reason="opens a udp_multicast bus: run under scripts/hostlocal (make test)")
+    skip = pytest.mark.skip(
+        reason="opens a udp_multicast bus: run under scripts/hostlocal (make test)")
     for item in items:
         if "bus" in item.keywords:
             item.add_marker(skip)
