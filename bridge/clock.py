@@ -300,6 +300,16 @@ class DeferredLog:
     def metadata(self, name: str, data: Any) -> None:
         self._put("metadata", name, data)
 
+    def throttle(self, high: int = 20_000, low: int = 5_000) -> float:
+        """Block while more than ``high`` items wait, until ``low`` are left; returns the s
+        waited. For loops without deadlines (lockstep), so the log keeps up with them."""
+        if len(self._q) <= high or not self._thread.is_alive():
+            return 0.0
+        t0 = time.monotonic()
+        while len(self._q) > low and self._thread.is_alive():
+            time.sleep(0.002)
+        return time.monotonic() - t0
+
     @property
     def backlog(self) -> int:
         """Items not written yet."""

@@ -98,6 +98,7 @@ class ControllerNodeConfig:
 
     session: SessionConfig
     plan_seed: int = 0
+    campaign_periods: int | None = None
     clock: str = "realtime"
     plant_timeout_s: float = 2.0
     status_hz: float = 10.0
@@ -141,6 +142,7 @@ class ControllerNode:
         self.campaign_ticks = 0
         self.samples = 0
         self._post_hold = _ZERO4.copy()
+        self._throttle = config.clock == "lockstep" and isinstance(log, DeferredLog)
 
     # -- sending -----------------------------------------------------------------------------
     def _send_fast(self, name: str, signals: dict[str, float]) -> can.Message:
@@ -221,6 +223,8 @@ class ControllerNode:
             self.log.log_frame(msg, "rx", d.verdict.value)
             for m in sent:
                 self.log.log_tx(m)
+            if sent and self._throttle:
+                self.log.throttle()  # type: ignore[union-attr]
 
     def _on_imu(self, name: str, sig: dict[str, float], t_rx: float) -> list[can.Message]:
         seq = int(sig["Seq"])
@@ -287,8 +291,10 @@ class ControllerNode:
         s = self.session
         if plant_mode == PLANT_CAMPAIGN and (s is None or s.phase == "waiting"):
             cfg = replace(self.cfg.session, autostart=False, auto_advance=False)
-            s = self.session = ControllerSession(cfg, multisine_plan(cfg.rate_hz,
-                                                                     seed=self.cfg.plan_seed))
+            extra = ({} if self.cfg.campaign_periods is None
+                     else {"n_periods": int(self.cfg.campaign_periods)})
+            plan = multisine_plan(cfg.rate_hz, seed=self.cfg.plan_seed, **extra)  # type: ignore[arg-type]
+            s = self.session = ControllerSession(cfg, plan)
             s.start()
             self._set_phase("calibrating", campaign_s=s.plan.n_samples / cfg.rate_hz)
         elif plant_mode == PLANT_ROAD and s is not None and s.phase == "closed_loop":

@@ -118,6 +118,7 @@ class PlantNode:
         self.round_trip = array("d")
         self.sent: dict[str, int] = {}
         self._done: deque[dict[str, Any]] = deque()
+        self._throttle = clock.kind == "lockstep" and isinstance(log, DeferredLog)
         self.misses_by_mode: dict[str, int] = {}
         self.miss_ticks: list[tuple[str, int]] = []
 
@@ -371,6 +372,8 @@ class PlantNode:
                 misses, mode, k = self.clock.misses, self.mode, self.k
                 self.tick()
                 self.clock.done()
+                if self._throttle:
+                    self.log.throttle()  # type: ignore[union-attr]
                 if self.clock.misses != misses:
                     self.misses_by_mode[mode] = self.misses_by_mode.get(mode, 0) + 1
                     if len(self.miss_ticks) < 1000:

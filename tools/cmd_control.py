@@ -61,6 +61,8 @@ def add_session_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--method", default="grey-box", choices=("grey-box", "black-box"))
     p.add_argument("--plan-seed", type=int, default=0, help="multisine phase seed (default 0)")
     p.add_argument("--force-limit", type=float, default=5000.0, metavar="N")
+    p.add_argument("--campaign-periods", type=int, default=None, metavar="N",
+                   help="multisine periods averaged (default the plan's 6; >= 2)")
 
 
 def session_config(args: argparse.Namespace, rate: float) -> SessionConfig:
@@ -126,6 +128,7 @@ def run(args: argparse.Namespace) -> int:
     sys.setswitchinterval(1e-4)  # the worker thread must not hold the GIL for 5 ms at a time
     cfg = ControllerNodeConfig(
         session=session_config(args, rate), plan_seed=args.plan_seed, clock=args.clock,
+        campaign_periods=args.campaign_periods,
         plant_timeout_s=args.plant_timeout,
         model_in=None if args.model is None else Path(args.model),
         model_out=None if args.save_model is None else Path(args.save_model))
@@ -143,7 +146,8 @@ def run(args: argparse.Namespace) -> int:
             log.metadata("controller", {
                 "rate_hz": str(rate), "method": args.method, "plan_seed": str(args.plan_seed),
                 "vehicle": str(args.vehicle or "paper_sedan"), "clock": args.clock,
-                "force_limit": str(args.force_limit), "model_in": str(args.model)})
+                "force_limit": str(args.force_limit), "model_in": str(args.model),
+                "campaign_periods": str(args.campaign_periods)})
         print(f"bench control: controller at {rate:g} Hz ({args.clock}) on "
               f"{bus_description(bus)}", file=sys.stderr, flush=True)
         with realtime(args.realtime) as rt:

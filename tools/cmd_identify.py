@@ -108,11 +108,14 @@ def run(args: argparse.Namespace) -> int:
         args.method = meta.get("method", args.method)
         args.plan_seed = int(meta.get("plan_seed", args.plan_seed))
         args.force_limit = float(meta.get("force_limit", args.force_limit))
+        if meta.get("campaign_periods", "None") != "None" and args.campaign_periods is None:
+            args.campaign_periods = int(meta["campaign_periods"])
         if args.vehicle is None and meta.get("vehicle") not in (None, "paper_sedan"):
             args.vehicle = meta["vehicle"]
     out = Path(args.out) if args.out else path.with_name(path.stem + ".identified.npz")
     cfg = ControllerNodeConfig(session=session_config(args, rate), plan_seed=args.plan_seed,
-                               clock="lockstep", model_out=out)
+                               campaign_periods=args.campaign_periods, clock="lockstep",
+                               model_out=out)
     node = identify_log(path, cfg)
     s = node.session
     assert s is not None and s.identified is not None

@@ -64,7 +64,9 @@ def add_subparser(subparsers: Any) -> None:
     p.add_argument("--model", default=None, metavar="FILE",
                    help="skip the campaign: the controller starts from this saved model")
     p.add_argument("--roads", default="bumpy,iso-C",
-                   help="comma-separated paper roads to test (default bumpy,iso-C)")
+                   help="comma-separated paper roads to test (default bumpy,iso-C; '' none)")
+    p.add_argument("--campaign-periods", type=int, default=None, metavar="N",
+                   help="multisine periods of the campaign (default the plan's 6; >= 2)")
     p.add_argument("--no-realtime", action="store_true",
                    help="do not ask for SCHED_FIFO for the two nodes (asked by default; "
                    "refused quietly without root/CAP_SYS_NICE)")
@@ -103,9 +105,13 @@ class Rig:
             if left <= 0:
                 return
             msg = self.bus.recv(min(left, 0.05))
-            while msg is not None:
+            n = 0
+            while msg is not None:  # drain, but never for ever: lockstep floods the bus
                 if msg.arbitration_id in WATCH:
                     self._handle(msg)
+                n += 1
+                if n >= 2000:
+                    break
                 msg = self.bus.recv(0.0)
 
     def _handle(self, msg: Any) -> None:
@@ -170,12 +176,15 @@ def start_nodes(args: argparse.Namespace, folder: Path) -> tuple[dict[str, subpr
     cmds = {
         "plant": ["sim", *common, *vehicle, "--seed", str(args.seed), "--mcap",
                   str(folder / "plant.mcap"), "--stats", str(folder / "plant.json")],
-        "controller": ["control", *common, *vehicle, "--mcap", str(folder / "controller.mcap"),
+        "controller": ["control", *common, *vehicle, "--plan-seed", str(args.seed),
+                       "--mcap", str(folder / "controller.mcap"),
                        "--stats", str(folder / "controller.json"), "--no-progress",
                        "--save-model", str(folder / "model.npz"), "--plant-timeout", "5"],
     }
     if args.model:
         cmds["controller"] += ["--model", args.model]
+    if args.campaign_periods is not None:
+        cmds["controller"] += ["--campaign-periods", str(args.campaign_periods)]
     procs, logs = {}, {}
     for name, argv in cmds.items():
         logs[name] = folder / f"{name}.log"
