@@ -1,7 +1,7 @@
-"""Which studies a report runs (quick or full), and the paper's Table 2 active column.
+"""Which studies a report runs (quick or full).
 
-The passive column of Table 2 is ``sim.metrics.PAPER_PASSIVE``; the active column is typed in
-here from the paper (reference data, not a result of ours).
+The paper's Table 2 (reference data, not results of ours) is ``sim.metrics.PAPER_PASSIVE`` and
+``sim.metrics.PAPER_ACTIVE``.
 """
 
 from __future__ import annotations
@@ -13,19 +13,6 @@ from controller.session import SessionConfig
 
 Spec = dict[str, Any]
 
-#: Table 2 of Attia et al. 2018, active columns (bumpy road at 20 m/s, ISO class C at 10 m/s).
-PAPER_ACTIVE: dict[str, dict[str, float | list[float]]] = {
-    "bumpy": {
-        "peak_zddot_m": 0.662, "rms_zddot_m": 0.302, "peak_thetaddot": 0.215,
-        "rms_thetaddot": 0.107, "peak_phiddot": 0.089, "rms_phiddot": 0.043,
-        "rms_eta": [0.067, 0.021, 0.029, 0.042], "peak_mu": [0.802, 0.747, 0.854, 0.865],
-    },
-    "iso-C": {
-        "peak_zddot_m": 0.624, "rms_zddot_m": 0.193, "peak_thetaddot": 0.563,
-        "rms_thetaddot": 0.164, "peak_phiddot": 0.740, "rms_phiddot": 0.225,
-        "rms_eta": [0.115, 0.128, 0.092, 0.095], "peak_mu": [0.252, 0.379, 0.310, 0.372],
-    },
-}
 #: The paper's two roads as ``[name, speed m/s, duration s, road seed]``.
 TABLE2_ROADS = {"bumpy": ["bumpy", 20.0, 4.3, 0], "iso-C": ["iso-C", 10.0, 10.0, 0]}
 SHIFTS = [0.0, 0.05, 0.1, 0.15, 0.2]

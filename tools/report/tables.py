@@ -11,8 +11,8 @@ from typing import Any
 
 import numpy as np
 
-from sim.metrics import PAPER_PASSIVE
-from tools.report.plan import PAPER_ACTIVE, ROBUSTNESS, TABLE2_ROADS, road_key
+from sim.metrics import PAPER_ACTIVE, PAPER_PASSIVE
+from tools.report.plan import ROBUSTNESS, TABLE2_ROADS, road_key
 
 Table = dict[str, Any]
 Results = dict[str, dict[str, Any]]
