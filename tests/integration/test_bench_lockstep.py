@@ -1,0 +1,60 @@
+"""Lockstep over the udp bus gives the offline ``bench simulate --controller lqg`` metrics.
+
+Same vehicle, seed (road, IMU noise, multisine phases) and campaign length; the only differences
+are the DBC quantisation on the bus (IMU 0.0025 m/s^2 and 4e-5 rad/s, forces 0.25 N, post
+velocity 2e-4 m/s). Tolerance: passive metrics equal to 1e-9 (the same plant and road, zero
+force), active metrics within 2 % relative (measured: ~0.05 %).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from tools.cmd_simulate import build_road, build_vehicle
+from tools.offline import run_controlled
+
+ROOT = Path(__file__).resolve().parents[2]
+PORT = 44100 + os.getpid() % 500
+ACTIVE_RTOL = 0.02
+
+
+def _scalars(m: dict) -> dict[str, float]:
+    out = {}
+    for k, v in m.items():
+        if isinstance(v, list):
+            out.update({f"{k}[{i}]": float(x) for i, x in enumerate(v)})
+        else:
+            out[k] = float(v)
+    return out
+
+
+@pytest.mark.bus
+def test_lockstep_over_the_bus_matches_offline(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    proc = subprocess.run(
+        [sys.executable, "-m", "tools.cli", "run", "--clock", "lockstep", "--campaign-periods",
+         "2", "--roads", "bumpy", "--seed", "3", "--port", str(PORT), "--out", str(out),
+         "--json", "-"], cwd=ROOT, capture_output=True, text=True, timeout=240)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    bus = json.loads(proc.stdout)
+    vehicle = build_vehicle(None)
+    road = build_road("bumpy", None, None, vehicle, 500.0, 3)
+    args = argparse.Namespace(rate=500.0, seed=3, imu_noise=None, cg_shift=0.0,
+                              method="grey-box", controller="lqg", campaign_periods=2)
+    off = run_controlled(args, vehicle, road)
+    assert bus["campaign_s"] == pytest.approx(off["identification"]["campaign_s"])
+    passive_bus = _scalars(bus["roads"]["bumpy"]["passive"])
+    for k, v in _scalars(off["passive_metrics"]).items():
+        assert passive_bus[k] == pytest.approx(v, rel=1e-9, abs=1e-12), k
+    active_bus = _scalars(bus["roads"]["bumpy"]["active"])
+    for k, v in _scalars(off["metrics"]).items():
+        assert active_bus[k] == pytest.approx(v, rel=ACTIVE_RTOL, abs=1e-3), k
+    # and the loop really works: much less body acceleration than passive
+    assert active_bus["rms_zddot_m"] < 0.5 * passive_bus["rms_zddot_m"]

@@ -1,0 +1,176 @@
+"""Safe states: the plant goes passive when the controller is killed, the controller zeroes its
+forces and exits when the plant stops, and Ctrl-C on ``bench run`` leaves readable MCAP files."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+
+from bridge.bus import NodeBus, open_bus
+from bridge.codec import Codec
+from controller.excitation import multisine_plan
+from controller.session import ControllerSession, SessionConfig
+from sim.plant import Plant
+from sim.vehicle import resolve_vehicle
+from tools.offline import run_campaign
+
+ROOT = Path(__file__).resolve().parents[2]
+BASE_PORT = 45200 + os.getpid() % 300
+
+
+@pytest.fixture(scope="module")
+def model(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A saved controller model from a short offline campaign."""
+    vehicle = resolve_vehicle(None)
+    session = ControllerSession(SessionConfig(nominal=vehicle.params),
+                                multisine_plan(500.0, n_periods=2))
+    run_campaign(session, Plant(vehicle, seed=1))
+    path = tmp_path_factory.mktemp("model") / "model.npz"
+    session.save_model(path)
+    return path
+
+
+def _node(*argv: str, log: Path) -> subprocess.Popen[bytes]:
+    fh = log.open("wb")
+    return subprocess.Popen([sys.executable, "-m", "tools.cli", *argv], cwd=ROOT, stdout=fh,
+                            stderr=subprocess.STDOUT)
+
+
+def _rig(port: int) -> tuple[NodeBus, Codec]:
+    codec = Codec(node="RIG")
+    return NodeBus.for_node(open_bus("udp_multicast", port=port), codec), codec
+
+
+def _wait(bus: NodeBus, codec: Codec, pred, timeout: float) -> dict:  # type: ignore[no-untyped-def]
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        msg = bus.recv(0.05)
+        if msg is None:
+            continue
+        d = codec.decode(msg)
+        if d.valid and pred(d):
+            return d.signals
+    raise AssertionError("timed out")
+
+
+def _events(path: Path) -> list[dict]:
+    with path.open("rb") as fh:
+        return [json.loads(m.data) for _, _, m in make_reader(fh).iter_messages(
+            topics=["/events"])]
+
+
+@pytest.mark.bus
+def test_plant_goes_passive_within_3_cycles_when_controller_killed(tmp_path: Path,
+                                                                   model: Path) -> None:
+    port = BASE_PORT
+    common = ["--port", str(port), "--realtime"]
+    plant = _node("sim", *common, "--mcap", str(tmp_path / "plant.mcap"), log=tmp_path / "p.log")
+    ctrl = _node("control", *common, "--model", str(model), "--no-progress",
+                 log=tmp_path / "c.log")
+    bus, codec = _rig(port)
+    try:
+        _wait(bus, codec, lambda d: d.name == "CTRL_Status" and d.signals["Phase"] == 5, 20)
+        bus.send(codec.encode("BENCH_Command", {"Command": 1, "RoadId": 3, "Speed": 10.0,
+                                                "Duration": 30.0, "Seed": 0,
+                                                "ControllerMode": 1}))
+        time.sleep(1.5)
+        ctrl.send_signal(signal.SIGKILL)
+        ctrl.wait(5)
+        st = _wait(bus, codec, lambda d: d.name == "PLANT_Status"
+                   and int(d.signals["FaultFlags"]) & 0x0F == 0x0F, 3)
+        assert st["Mode"] == 2  # still running the road test, passive
+        time.sleep(0.5)
+    finally:
+        plant.send_signal(signal.SIGINT)
+        assert plant.wait(10) == 0
+        bus.shutdown()
+    events = _events(tmp_path / "plant.mcap")
+    kinds = [e["kind"] for e in events]
+    assert "road_test_start" in kinds and kinds[-1] == "plant_stop"
+    start = kinds.index("road_test_start")
+    timeouts = {e["actuator"] for e in events[start:] if e["kind"] == "actuator_timeout"}
+    assert timeouts == {"FL", "FR", "RL", "RR"}
+    with (tmp_path / "plant.mcap").open("rb") as fh:
+        rows = [json.loads(m.data) for _, _, m in make_reader(fh).iter_messages(
+            topics=["/plant/truth"])]
+    forces = np.array([r["forces"] for r in rows if r["mode"] == 2])
+    assert np.abs(forces[:500]).max() > 1.0  # the loop was active before the kill
+    nonzero = np.flatnonzero(np.any(forces != 0.0, axis=1))
+    last = nonzero[-1]
+    assert last < len(forces) - 100  # passive to the end
+    held = 1
+    while held < 10 and np.array_equal(forces[last - held], forces[last]):
+        held += 1
+    assert held <= 3, f"stale force held {held} ticks"
+
+
+@pytest.mark.bus
+def test_controller_goes_safe_and_exits_when_plant_stops(tmp_path: Path, model: Path) -> None:
+    port = BASE_PORT + 1
+    common = ["--port", str(port)]
+    plant = _node("sim", *common, log=tmp_path / "p.log")
+    ctrl = _node("control", *common, "--model", str(model), "--no-progress", "--plant-timeout",
+                 "1", "--mcap", str(tmp_path / "c.mcap"), log=tmp_path / "c.log")
+    bus, codec = _rig(port)
+    try:
+        _wait(bus, codec, lambda d: d.name == "CTRL_Status" and d.signals["Phase"] == 5, 20)
+        time.sleep(0.5)
+        plant.send_signal(signal.SIGKILL)
+        plant.wait(5)
+        t_kill = time.monotonic()
+        after: list[dict] = []
+        flags = 0
+        while ctrl.poll() is None and time.monotonic() - t_kill < 6:
+            msg = bus.recv(0.05)
+            if msg is None:
+                continue
+            d = codec.decode(msg)
+            if d.name == "ACT_FL" and d.valid and time.monotonic() - t_kill > 0.05:
+                after.append(d.signals)
+            if d.name == "CTRL_Status" and d.valid:
+                flags |= int(d.signals["FaultFlags"])
+        assert ctrl.wait(5) == 3
+    finally:
+        for p in (plant, ctrl):
+            if p.poll() is None:
+                p.kill()
+        bus.shutdown()
+    assert after, "the controller must keep commanding (zero) after the plant stopped"
+    assert all(s["Force"] == 0.0 and s["Mode"] == 0 for s in after)
+    assert flags & 1  # IMU timeout announced
+    assert "no IMU frame" in (tmp_path / "c.log").read_text()
+    kinds = [e["kind"] for e in _events(tmp_path / "c.mcap")]
+    assert "imu_timeout" in kinds and "plant_gone" in kinds
+
+
+@pytest.mark.bus
+def test_ctrl_c_on_bench_run_leaves_readable_mcap_files(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "tools.cli", "run", "--campaign-periods", "2",
+                             "--port", str(BASE_PORT + 2), "--out", str(out)], cwd=ROOT,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                            start_new_session=True)
+    time.sleep(8.0)  # inside the campaign
+    os.killpg(proc.pid, signal.SIGINT)  # what a terminal's Ctrl-C does
+    _, err = proc.communicate(timeout=40)
+    assert proc.returncode == 130, err[-2000:]
+    codes = json.loads((out / "summary.json").read_text())["exit_codes"]
+    assert codes == {"plant": 0, "controller": 0}
+    for name in ("plant.mcap", "controller.mcap"):
+        with (out / name).open("rb") as fh:
+            reader = make_reader(fh)
+            assert reader.get_summary() is not None
+            assert sum(1 for _ in reader.iter_messages(topics=["/can/frames"])) > 1000
+    kinds = [e["kind"] for e in _events(out / "plant.mcap")]
+    assert kinds[-1] == "plant_stop"
+    ckinds = [e.get("phase") for e in _events(out / "controller.mcap") if e["kind"] == "phase"]
+    assert ckinds[-1] == "stopped"

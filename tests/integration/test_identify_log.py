@@ -1,0 +1,60 @@
+"""``bench identify`` on a recorded campaign reproduces the live model.
+
+One lockstep ``bench run`` with a short campaign and no road test; then the identification is
+re-run from the controller's MCAP (must be bit-identical), the plant's MCAP and a candump copy of
+the controller's frames (bridge.logs writers).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import can
+import numpy as np
+import pytest
+
+from bridge.logs import iter_frames
+
+ROOT = Path(__file__).resolve().parents[2]
+PORT = 44600 + os.getpid() % 300
+
+
+def _identify(log: Path, model: Path, out: Path) -> dict:
+    proc = subprocess.run([sys.executable, "-m", "tools.cli", "identify", str(log), "--out",
+                           str(out), "--compare", str(model), "--campaign-periods", "2",
+                           "--json", "-"], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    return json.loads(proc.stdout)
+
+
+@pytest.mark.bus
+def test_identify_from_logs_reproduces_the_live_model(tmp_path: Path) -> None:
+    run = tmp_path / "run"
+    proc = subprocess.run(
+        [sys.executable, "-m", "tools.cli", "run", "--clock", "lockstep", "--campaign-periods",
+         "2", "--roads", "", "--port", str(PORT), "--out", str(run), "--json", "-"],
+        cwd=ROOT, capture_output=True, text=True, timeout=200)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    model = run / "model.npz"
+    assert model.is_file()
+    res = _identify(run / "controller.mcap", model, tmp_path / "c.npz")
+    assert res["compare"]["max_abs_diff"] == 0.0
+    with np.load(model) as a, np.load(tmp_path / "c.npz") as b:
+        np.testing.assert_array_equal(a["K"], b["K"])
+        np.testing.assert_array_equal(a["model_A"], b["model_A"])
+    # the plant's log: the same frames unless the bus lost some (none expected on lo)
+    res = _identify(run / "plant.mcap", model, tmp_path / "p.npz")
+    with np.load(model) as a, np.load(tmp_path / "p.npz") as b:
+        np.testing.assert_allclose(b["K"], a["K"], rtol=1e-6, atol=1e-9)
+    # a candump log of the controller's received frames
+    dump = tmp_path / "campaign.log"
+    with can.Logger(str(dump)) as writer:
+        for msg in iter_frames(run / "controller.mcap"):
+            if msg.is_rx:
+                writer.on_message_received(msg)
+    res = _identify(dump, model, tmp_path / "d.npz")
+    assert res["compare"]["max_abs_diff"] < 1e-9
