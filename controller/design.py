@@ -33,6 +33,7 @@ from controller.design_model import (  # noqa: F401  (re-exported)
     DesignModel,
     blackbox_design_model,
     physical_design_model,
+    road_state_model,
 )
 from controller.design_road import (  # noqa: F401  (re-exported)
     BLACKBOX_DEFLECTION_HIGHPASS_HZ,
@@ -89,6 +90,12 @@ class DesignWeights:
         (:mod:`controller.preview`).
     preview_corr_s : float
         Preview LQG: correlation time of the front road-velocity model, s.
+    road_corr_s : float
+        Plain LQG: correlation time of a Gauss-Markov road-velocity state per corner in the
+        design model (:func:`controller.design_model.road_state_model`), s; 0: none (the road
+        velocity is white process noise only).
+    road_gm_std : float
+        Std per sample of that state's driving noise, m/s.
     """
 
     acc: tuple[float, float, float] = (1.0, 1.0, 4.0)
@@ -104,11 +111,18 @@ class DesignWeights:
     blackbox_target_peak_mu: float = 0.85
     preview_std: float = 0.1
     preview_corr_s: float = 0.5
+    road_corr_s: float = 0.0
+    road_gm_std: float = 0.0
 
     def road_std_vector(self) -> FloatArray:
         """Observer road-velocity std per corner (FL FR RL RR), m/s."""
         r = self.road_std_rear_ratio
         return self.road_std * np.array([1.0, 1.0, r, r])
+
+
+#: The default design (see :func:`default_weights` and docs/control.md). The weights are the
+#: earlier defaults; what changed is the saturation (the H-metric projection of :class:`Lqg`).
+TUNED_WEIGHTS = DesignWeights()
 
 
 @dataclass(frozen=True)
@@ -130,11 +144,18 @@ class Lqg:
     Call :meth:`on_measurement` with each sample ``y_k`` (bias removed, (3,)) and the force
     ``F_k`` that acted at tick k; it returns the clipped ``F_k+1``. :meth:`on_missing` advances
     the estimator by a tick without a measurement.
+
+    Saturation: with ``H`` (the LQR's Hessian in the force, ``R + Bf' S Bf``, (4, 4)) a force
+    vector outside the box is replaced by the box point nearest to it in the ``H`` metric (the
+    minimiser of the LQR's one-step cost-to-go over the admissible forces), not clipped per
+    actuator: clipping one corner changes the direction of the force vector and mostly spends
+    the roll and pitch moments. Without ``H``: per-actuator clipping.
     """
 
     kf: SteadyStateKalman
     K: FloatArray
     force_limit: float
+    H: FloatArray | None = None
     x_prior: FloatArray = field(init=False)
     x_post: FloatArray = field(init=False)
 
@@ -158,28 +179,61 @@ class Lqg:
         self.x_prior = self.kf.predict(self.x_prior, F)
 
     def command(self) -> FloatArray:
-        """The clipped force for the predicted state, N (4,)."""
-        return np.clip(-self.K @ self.x_prior, -self.force_limit, self.force_limit)
+        """The admissible force for the predicted state, N (4,)."""
+        F = -self.K @ self.x_prior
+        lim = self.force_limit
+        if self.H is None or np.max(np.abs(F)) <= lim:
+            return np.clip(F, -lim, lim)
+        return box_project(F, self.H, lim)
 
     def output_estimate(self, F: FloatArray) -> FloatArray:
         """Filtered IMU output estimate ``C x_k|k + Df F_k`` (3,)."""
         return self.kf.output(self.x_post, F)
 
 
+def box_project(F: FloatArray, H: FloatArray, limit: float, sweeps: int = 40) -> FloatArray:
+    """The point of the box ``|F_i| <= limit`` nearest to ``F`` in the metric ``H`` (SPD).
+
+    ``argmin (G - F)' H (G - F)`` over the box, by projected coordinate descent (exact for each
+    coordinate; converges for SPD ``H``; 4 unknowns, a few sweeps).
+    """
+    G = np.clip(F, -limit, limit)
+    d = np.diag(H)
+    for _ in range(sweeps):
+        moved = 0.0
+        for i in range(G.shape[0]):
+            gi = float(H[i] @ (G - F))
+            new = min(max(G[i] - gi / d[i], -limit), limit)
+            moved = max(moved, abs(new - G[i]))
+            G[i] = new
+        if moved < 1e-6 * limit:
+            break
+    return G
+
+
 def build_lqg(model: DesignModel, noise_var: FloatArray, W: FloatArray, Rf: FloatArray,
-              road_std: float | FloatArray, force_limit: float, state_noise: float = 0.0
-              ) -> tuple[Lqg, LqrGain]:
+              road_std: float | FloatArray, force_limit: float, state_noise: float = 0.0,
+              road_corr_s: float = 0.0, road_gm_std: float = 0.0) -> tuple[Lqg, LqrGain]:
     """The LQG for output weights ``W`` (r,) and force weights ``Rf`` (4,) on ``model``.
 
-    ``road_std``: observer road-velocity std per sample, m/s (a scalar or one per corner).
+    ``road_std``: observer road-velocity std per sample, m/s (a scalar or one per corner),
+    white. ``road_corr_s > 0`` adds a Gauss-Markov road-velocity state per corner
+    (:func:`controller.design_model.road_state_model`, driving std ``road_gm_std``) to the
+    observer *and* the regulator (whose gain on it is a feed-forward of the estimated road).
     """
-    Q, R, N = output_cost(model.Cz, model.Dz, W, Rf)
-    gain = dlqr_gain(model.A, model.Bf, Q, R, N)
     std = np.broadcast_to(np.asarray(road_std, dtype=float), (4,))
-    kf = design_kalman(model.A, model.Bf, model.Bq, model.C, model.Df,
-                       np.diag(std**2), np.asarray(noise_var, dtype=float),
-                       state_noise=state_noise)
-    return Lqg(kf=kf, K=gain.K, force_limit=force_limit), gain
+    if road_corr_s > 0:
+        aug = road_state_model(model, road_corr_s)
+        Bw = np.hstack([np.vstack([model.Bq, np.zeros((4, 4))]), aug.Bq])
+        Qw = np.diag(np.concatenate([std**2, np.full(4, road_gm_std**2)]))
+    else:
+        aug, Bw, Qw = model, model.Bq, np.diag(std**2)
+    Q, R, N = output_cost(aug.Cz, aug.Dz, W, Rf)
+    gain = dlqr_gain(aug.A, aug.Bf, Q, R, N)
+    kf = design_kalman(aug.A, aug.Bf, Bw, aug.C, aug.Df, Qw,
+                       np.asarray(noise_var, dtype=float), state_noise=state_noise)
+    H = R + aug.Bf.T @ gain.S @ aug.Bf
+    return Lqg(kf=kf, K=gain.K, force_limit=force_limit, H=0.5 * (H + H.T)), gain
 
 
 def _weights_vectors(model: DesignModel, w: DesignWeights) -> tuple[FloatArray, FloatArray]:
@@ -201,7 +255,8 @@ Builder = Callable[[DesignModel, FloatArray, FloatArray, FloatArray, DesignWeigh
 
 def _plain_builder(model: DesignModel, noise_var: FloatArray, W: FloatArray, Rf: FloatArray,
                    w: DesignWeights, force_limit: float) -> tuple[Lqg, LqrGain]:
-    return build_lqg(model, noise_var, W, Rf, w.road_std_vector(), force_limit, w.state_noise)
+    return build_lqg(model, noise_var, W, Rf, w.road_std_vector(), force_limit, w.state_noise,
+                     w.road_corr_s, w.road_gm_std)
 
 
 def _evaluate(model: DesignModel, noise_var: FloatArray, w: DesignWeights, q: FloatArray,
@@ -338,9 +393,13 @@ def default_weights(noise_var: FloatArray) -> DesignWeights:
     """Default design weights for the calibrated IMU noise variance ``[az, q, p]`` (3,).
 
     The controller knows its sensor's noise from the calibration, so it may pick its weights
-    from it (the truth is never used).
+    from it (the truth is never used). The same set serves both noise profiles of the bench
+    (``realistic`` and ``paper``): no noise-dependent set found in the study
+    (``bench_suite.control_study``, docs/control.md) beat it on the real plant with the 5 kN
+    limit; the deflection-weight search adapts it to each car's rattle space.
     """
-    return DesignWeights()
+    del noise_var
+    return TUNED_WEIGHTS
 
 
 def _report(model: DesignModel, w: DesignWeights, peak_mu: float, sim: dict[str, FloatArray],

@@ -109,3 +109,37 @@ def blackbox_design_model(A: FloatArray, B: FloatArray, C: FloatArray, D: FloatA
         A=A, Bq=B[:, :4], Bf=B[:, 4:], C=C, Dq=D[:, :4], Df=D[:, 4:], Cz=Cz, Dz=Dz,
         z_names=("az", "thdd", "phdd"), dt=dt, wheelbase=wheelbase,
     )
+
+
+def road_state_model(model: DesignModel, corr_s: float) -> DesignModel:
+    """``model`` with a first-order (Gauss-Markov) road-velocity state per corner.
+
+    The road vertical velocity at each corner is modelled as ``r+ = alpha r + w`` with
+    ``alpha = exp(-dt / corr_s)`` (a stochastic model of roads in general, not of any given
+    road). States ``[x (n), r (4)]``: ``x+ = A x + Bq r + Bf F``, ``y = C x + Dq r + Df F``.
+    ``Bq`` of the result (n + 4, 4) is where the driving noise ``w`` enters; ``Dq`` is zero
+    (the road is a state); ``Cz`` is padded with zeros.
+
+    Parameters
+    ----------
+    model : DesignModel
+        Road inputs as velocities, one per corner (FL FR RL RR).
+    corr_s : float
+        Correlation time, s (> 0).
+    """
+    if not corr_s > 0:
+        raise ValueError(f"road correlation time={corr_s!r}: expected > 0 s")
+    n = model.n_states
+    na = n + 4
+    A = np.zeros((na, na))
+    A[:n, :n] = model.A
+    A[:n, n:] = model.Bq
+    A[n:, n:] = np.exp(-model.dt / corr_s) * np.eye(4)
+    Bw = np.zeros((na, 4))
+    Bw[n:] = np.eye(4)
+    Bf = np.vstack([model.Bf, np.zeros((4, 4))])
+    C = np.hstack([model.C, model.Dq])
+    Cz = np.hstack([model.Cz, np.zeros((model.Cz.shape[0], 4))])
+    return DesignModel(A=A, Bq=Bw, Bf=Bf, C=C, Dq=np.zeros_like(model.Dq), Df=model.Df,
+                       Cz=Cz, Dz=model.Dz, z_names=model.z_names, dt=model.dt,
+                       wheelbase=model.wheelbase)

@@ -118,7 +118,8 @@ def build_preview_lqg(model: DesignModel, noise_var: FloatArray, W: FloatArray, 
     std = np.array([weights.preview_std] * 2 + [weights.road_std] * 2)
     kf = design_kalman(aug.A, aug.Bf, Bw, aug.C, model.Df, np.diag(std**2),
                        np.asarray(noise_var, dtype=float), state_noise=weights.state_noise)
-    return Lqg(kf=kf, K=gain.K, force_limit=force_limit), gain
+    H = R + aug.Bf.T @ gain.S @ aug.Bf
+    return Lqg(kf=kf, K=gain.K, force_limit=force_limit, H=0.5 * (H + H.T)), gain
 
 
 def preview_builder(speed: float) -> Callable[..., tuple[Lqg, LqrGain]]:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import control
 import numpy as np
+import pytest
 
 from controller.design import physical_design_model
 from controller.kalman import design_kalman, road_velocity_variance
@@ -49,3 +50,25 @@ def test_converges_from_a_wrong_initial_state() -> None:
 def test_road_velocity_variance_of_iso_c() -> None:
     v = road_velocity_variance(256e-6, 10.0, 500.0)
     assert 0.2 < v < 0.3  # (2 pi 0.1)^2 * 256e-6 * 10 * 250
+
+
+def test_road_state_model_is_the_car_on_a_held_road() -> None:
+    from controller.design_model import physical_design_model, road_state_model
+    from fullcar import FullCarParams
+
+    m = physical_design_model(FullCarParams(), 1 / 500)
+    aug = road_state_model(m, corr_s=1e12)  # alpha ~ 1: the road state holds its value
+    rng = np.random.default_rng(2)
+    x, xa = np.zeros(m.n_states), np.zeros(aug.n_states)
+    err = 0.0
+    for _ in range(300):
+        q = rng.normal(0, 0.1, 4)
+        F = rng.normal(0, 300, 4)
+        xa[m.n_states:] = q
+        err = max(err, float(np.max(np.abs((m.C @ x + m.Dq @ q + m.Df @ F)
+                                           - (aug.C @ xa + aug.Df @ F)))))
+        x = m.A @ x + m.Bq @ q + m.Bf @ F
+        xa = aug.A @ xa + aug.Bf @ F
+    assert err < 1e-9
+    with pytest.raises(ValueError, match="correlation"):
+        road_state_model(m, corr_s=0.0)

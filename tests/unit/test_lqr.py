@@ -64,3 +64,21 @@ def test_design_meets_its_peak_mu_target() -> None:
     _, report = design_lqg(physical_design_model(FullCarParams(), DT), NOISE_VAR)
     assert report.peak_mu <= 0.9
     assert report.spectral_radius < 1
+
+
+def test_box_projection_is_the_nearest_admissible_force_in_the_lqr_metric() -> None:
+    from controller.design import box_project
+
+    rng = np.random.default_rng(4)
+    for _ in range(20):
+        G = rng.normal(size=(4, 4))
+        H = G @ G.T + 0.1 * np.eye(4)
+        F = rng.normal(0, 2.0, 4)
+        P = box_project(F, H, 1.0)
+        assert np.all(np.abs(P) <= 1.0 + 1e-12)
+        cost = float((P - F) @ H @ (P - F))
+        trials = np.clip(P + rng.normal(0, 0.05, (400, 4)), -1.0, 1.0)
+        d = trials - F
+        assert cost <= float(np.min(np.einsum("ij,jk,ik->i", d, H, d))) + 1e-9
+        inside = np.clip(F, -0.5, 0.5)
+        assert np.allclose(box_project(inside, H, 1.0), inside)
