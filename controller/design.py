@@ -191,24 +191,32 @@ class Lqg:
         return self.kf.output(self.x_post, F)
 
 
-def box_project(F: FloatArray, H: FloatArray, limit: float, sweeps: int = 40) -> FloatArray:
+def box_project(F: FloatArray, H: FloatArray, limit: float) -> FloatArray:
     """The point of the box ``|F_i| <= limit`` nearest to ``F`` in the metric ``H`` (SPD).
 
-    ``argmin (G - F)' H (G - F)`` over the box, by projected coordinate descent (exact for each
-    coordinate; converges for SPD ``H``; 4 unknowns, a few sweeps).
+    ``argmin (G - F)' H (G - F)`` over the box, by a primal active-set method (4 unknowns: a
+    few small solves).
     """
+    F = np.asarray(F, dtype=float)
     G = np.clip(F, -limit, limit)
-    d = np.diag(H)
-    for _ in range(sweeps):
-        moved = 0.0
-        for i in range(G.shape[0]):
-            gi = float(H[i] @ (G - F))
-            new = min(max(G[i] - gi / d[i], -limit), limit)
-            moved = max(moved, abs(new - G[i]))
-            G[i] = new
-        if moved < 1e-6 * limit:
+    fixed = np.abs(F) > limit
+    for _ in range(2 * F.shape[0] + 2):  # active set: a few 4x4 solves
+        free = ~fixed
+        if free.any():
+            rhs = H[np.ix_(free, fixed)] @ (G[fixed] - F[fixed])
+            G[free] = F[free] - np.linalg.solve(H[np.ix_(free, free)], rhs)
+        over = free & (np.abs(G) > limit * (1 + 1e-12))
+        if over.any():
+            i = int(np.argmax(np.where(over, np.abs(G), 0.0)))
+            G[i] = np.sign(G[i]) * limit
+            fixed[i] = True
+            continue
+        grad = H @ (G - F)  # KKT at a bound: moving inwards must not lower the cost
+        wrong = fixed & (np.sign(G) * grad > 1e-12 * limit * np.max(np.abs(np.diag(H))))
+        if not wrong.any():
             break
-    return G
+        fixed[int(np.argmax(np.where(wrong, np.abs(grad), 0.0)))] = False
+    return np.clip(G, -limit, limit)
 
 
 def build_lqg(model: DesignModel, noise_var: FloatArray, W: FloatArray, Rf: FloatArray,
