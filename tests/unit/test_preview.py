@@ -61,8 +61,10 @@ def test_preview_closed_loop_is_stable_and_fast() -> None:
     assert (time.perf_counter() - t0) / 200 < 2e-3  # loose: the real figure is in the docs
 
 
-@pytest.mark.xfail(strict=True, reason="known shortfall: the preview LQG does not yet beat the "
-                   "plain LQG on the bumpy road (docs/control.md)")
+@pytest.mark.xfail(strict=True, reason="known shortfall (docs/control.md): sedan bumpy, realistic "
+                   "IMU, ratios heave/pitch/roll/eta1-4: preview .351 .200 .238 .456 .529 .188 "
+                   ".172 (peak_mu .70) vs LQG .231 .237 .291 .370 .365 .219 .142 (.88); "
+                   "changing the deflection weight does not close the gap")
 def test_preview_beats_lqg_on_the_bumpy_road() -> None:
     m = physical_design_model(FullCarParams(), DT)
     w = DesignWeights(mu=0.05)
