@@ -321,6 +321,8 @@ class ControllerSession:
         }
         for name in ("A", "Bf", "C", "Df", "M", "L", "P"):
             data[f"kf_{name}"] = getattr(self.lqg.kf, name)
+        if self.lqg.H is not None:  # the saturation metric (see Lqg)
+            data["lqr_H"] = self.lqg.H
         if self.identified is not None:
             data.update(self.identified.arrays())
         if self.frf is not None:
@@ -346,6 +348,7 @@ class ControllerSession:
                 cal = NoiseCalibration(np.array(z["bias"]), np.array(z["noise_variance"]),
                                        int(z["calibration_samples"]))
                 method = str(z["method"])
+                H = np.array(z["lqr_H"]) if "lqr_H" in z.files else None
             except KeyError as exc:
                 raise ValueError(f"controller model {str(src)!r}: missing {exc}") from None
         base = config or SessionConfig(rate_hz=rate, method=method)
@@ -354,7 +357,7 @@ class ControllerSession:
                              f"{base.rate_hz} Hz")
         session = cls(base, plan=None)
         session.calibration = cal
-        session.engage(Lqg(kf=kf, K=K, force_limit=limit))
+        session.engage(Lqg(kf=kf, K=K, force_limit=limit, H=H))
         return session
 
 

@@ -104,6 +104,16 @@ def test_save_and_restart_from_model(run: dict, tmp_path: Path) -> None:
         y = np.r_[0, 0, 9.81, 0, 0, 0] + rng.normal(0, 0.01, 6)
         a, b = s.on_sample(k, y), loaded.on_sample(k, y)
         assert np.allclose(a.forces, b.forces)
+    # the saturation metric survives the file: saturated commands agree too
+    assert s.lqg is not None and loaded.lqg is not None
+    assert s.lqg.H is not None and np.allclose(s.lqg.H, loaded.lqg.H)
+    saturated = 0
+    for k in range(50, 80):
+        y = np.r_[0, 0, 9.81 + 30.0 * np.sin(k), 0, 0.5 * np.cos(k), 0.5 * np.sin(k)]
+        a, b = s.on_sample(k, y), loaded.on_sample(k, y)
+        assert np.allclose(a.forces, b.forces)
+        saturated += int(np.max(np.abs(a.forces)) >= s.lqg.force_limit - 1e-6)
+    assert saturated > 0
     with pytest.raises(FileNotFoundError):
         ControllerSession.from_model(tmp_path / "nope.npz")
 
