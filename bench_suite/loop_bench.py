@@ -1,0 +1,222 @@
+"""Closed-loop timing over the udp bus: the bench's nodes against a bare two-process baseline.
+
+Per rate (500 Hz and 1 kHz), in one call, under SCHED_FIFO where allowed:
+
+- ``baseline``: two processes, one sends a frame per tick (:class:`bridge.clock.RealTimeClock`),
+  the other answers each with four prebuilt frames at once (no decode, no compute);
+- ``closed_loop``: ``bench sim`` + ``bench control --model`` (an offline-identified model), an
+  active ISO-C road test for the whole run, both nodes logging to MCAP (the rig that started
+  the test leaves the bus, so two receivers as in the baseline);
+- ``closed_loop_nolog``: the same without MCAP (what logging costs in deadline misses).
+
+Reported: controller compute-and-send and plant round trip p50/p99/max (us), deadline misses,
+and the goals' ratios to the baseline. Length per run: ``LOOP_BENCH_S`` seconds (default 60).
+Must run under ``scripts/hostlocal`` (``make bench`` does).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from array import array
+from pathlib import Path
+from typing import Any
+
+import can
+
+ROOT = Path(__file__).resolve().parents[1]
+RATES = (500.0, 1000.0)
+
+
+def _duration() -> float:
+    return float(os.environ.get("LOOP_BENCH_S", "60"))
+
+
+# -- baseline roles (run as ``python -m bench_suite.loop_bench ROLE RATE SECONDS PORT``) ------
+def _role(role: str, rate: float, seconds: float, port: int) -> dict[str, Any]:
+    from bridge.bus import open_bus
+    from bridge.clock import RealTimeClock, percentiles_us
+    from bridge.replay import realtime
+
+    bus = open_bus("udp_multicast", port=port)
+    out: dict[str, Any]
+    with realtime(True) as rt:
+        if role == "plant":
+            clock = RealTimeClock(rate)
+            sent_at: dict[int, float] = {}
+            rtt = array("d")
+            answers: dict[int, int] = {}
+
+            def poll(timeout: float) -> None:
+                msg = bus.recv(timeout)
+                while msg is not None:
+                    if msg.arbitration_id == 16:
+                        seq = msg.data[0]
+                        answers[seq] = answers.get(seq, 0) + 1
+                        if answers[seq] == 4 and seq in sent_at:
+                            rtt.append(msg.timestamp - sent_at.pop(seq))
+                    msg = bus.recv(0.0)
+
+            clock.start()
+            n = int(seconds * rate)
+            for k in range(n):
+                clock.wait(poll)
+                seq = k & 0xFF
+                answers[seq] = 0
+                bus.send(can.Message(arbitration_id=24, data=bytes([seq, 0, 0, 0, 0, 0, 0, 0]),
+                                     is_extended_id=False))
+                sent_at[seq] = time.time()
+                clock.done()
+            out = {"clock": clock.summary(), "round_trip_us": percentiles_us(rtt, (50, 99))}
+        else:
+            lat = array("d")
+            end = time.monotonic() + seconds + 3.0
+            frames = [can.Message(arbitration_id=16, data=bytes(8), is_extended_id=False)
+                      for _ in range(4)]
+            while time.monotonic() < end:
+                msg = bus.recv(0.1)
+                if msg is None or msg.arbitration_id != 24:
+                    continue
+                t0 = time.perf_counter()
+                for f in frames:
+                    f.data[0] = msg.data[0]
+                    bus.send(f)
+                lat.append(time.perf_counter() - t0)
+            out = {"send_us": percentiles_us(lat, (50, 99))}
+    bus.shutdown()
+    out["sched_fifo"] = rt
+    return out
+
+
+def _baseline(rate: float, seconds: float, port: int) -> dict[str, Any]:
+    cmd = [sys.executable, "-m", "bench_suite.loop_bench"]
+    ctrl = subprocess.Popen([*cmd, "controller", str(rate), str(seconds), str(port)], cwd=ROOT,
+                            stdout=subprocess.PIPE, text=True)
+    time.sleep(1.0)
+    plant = subprocess.run([*cmd, "plant", str(rate), str(seconds), str(port)], cwd=ROOT,
+                           capture_output=True, text=True, timeout=seconds + 60)
+    c_out, _ = ctrl.communicate(timeout=30)
+    p = json.loads(plant.stdout)
+    c = json.loads(c_out)
+    return {"controller_send_us": c["send_us"], "round_trip_us": p["round_trip_us"],
+            "misses": p["clock"]["misses"], "ticks": p["clock"]["ticks"],
+            "sched_fifo": p["sched_fifo"]}
+
+
+# -- the bench's nodes ------------------------------------------------------------------------
+def _model(rate: float, folder: Path) -> Path:
+    from controller.excitation import multisine_plan
+    from controller.session import ControllerSession, SessionConfig
+    from sim.plant import Plant
+    from sim.vehicle import resolve_vehicle
+    from tools.offline import run_campaign
+
+    vehicle = resolve_vehicle(None)
+    session = ControllerSession(SessionConfig(rate_hz=rate, nominal=vehicle.params),
+                                multisine_plan(rate, n_periods=2))
+    run_campaign(session, Plant(vehicle, rate_hz=rate))
+    return session.save_model(folder / f"model_{rate:g}.npz")
+
+
+def _closed_loop(rate: float, seconds: float, port: int, model: Path, folder: Path,
+                 log: bool) -> dict[str, Any]:
+    from bridge.bus import NodeBus, open_bus
+    from bridge.codec import Codec
+
+    tag = f"{rate:g}_{'log' if log else 'nolog'}"
+    common = ["--rate", repr(rate), "--port", str(port), "--realtime"]
+    mcap = (lambda name: ["--mcap", str(folder / f"{name}_{tag}.mcap")]) if log else (
+        lambda name: [])
+    cli = [sys.executable, "-m", "tools.cli"]
+    p_stats, c_stats = folder / f"plant_{tag}.json", folder / f"ctrl_{tag}.json"
+    plant = subprocess.Popen([*cli, "sim", *common, *mcap("plant"), "--stats", str(p_stats)],
+                             cwd=ROOT, stderr=subprocess.DEVNULL)
+    ctrl = subprocess.Popen([*cli, "control", *common, *mcap("controller"), "--model",
+                             str(model), "--no-progress", "--stats", str(c_stats)], cwd=ROOT,
+                            stderr=subprocess.DEVNULL)
+    codec = Codec(node="RIG")
+    bus = NodeBus.for_node(open_bus("udp_multicast", port=port), codec)
+    try:
+        end = time.monotonic() + 30
+        while time.monotonic() < end:  # wait for closed loop
+            msg = bus.recv(0.1)
+            if msg is not None and msg.arbitration_id == 257:
+                d = codec.decode(msg)
+                if d.valid and d.signals["Phase"] == 5:
+                    break
+        bus.send(codec.encode("BENCH_Command", {
+            "Command": 1, "RoadId": 3, "Speed": 10.0, "Duration": min(seconds, 800.0),
+            "Seed": 0, "ControllerMode": 1}))
+        bus.shutdown()  # like the baseline: no third receiver on the bus during the run
+        time.sleep(seconds)
+    finally:
+        for proc in (ctrl, plant):
+            proc.send_signal(2)
+            proc.wait(30)
+        with contextlib.suppress(Exception):
+            bus.shutdown()
+    p, c = json.loads(p_stats.read_text()), json.loads(c_stats.read_text())
+    return {"controller_us": c["latency_us_by_phase"].get("closed_loop_active",
+                                                          c["latency_us"]),
+            "round_trip_us": p["round_trip_us"], "misses": p["clock"]["misses"],
+            "ticks": p["clock"]["ticks"], "misses_by_mode": p.get("misses_by_mode"),
+            "jitter_us": p["clock"]["jitter_us"], "mcap": log}
+
+
+def _ratios(base: dict[str, Any], loop: dict[str, Any], nolog: dict[str, Any],
+            rate: float) -> dict[str, Any]:
+    def r(a: float | None, b: float | None) -> float | None:
+        return None if not a or not b else a / b
+
+    c, bs = loop["controller_us"], base["controller_send_us"]
+    miss = loop["misses"] / max(1, loop["ticks"])
+    return {
+        "controller_p50_vs_baseline_send": r(c["p50"], bs["p50"]),
+        "controller_p99_vs_baseline_send": r(c["p99"], bs["p99"]),
+        "round_trip_p99_vs_baseline": r(loop["round_trip_us"]["p99"],
+                                        base["round_trip_us"]["p99"]),
+        "round_trip_p99_below_tick": loop["round_trip_us"]["p99"] < 1e6 / rate,
+        "miss_fraction": miss,
+        "mcap_extra_misses": loop["misses"] - nolog["misses"],
+        "goals_met": {
+            "controller_within_2x": (r(c["p50"], bs["p50"]) or 9) <= 2 and (
+                r(c["p99"], bs["p99"]) or 9) <= 2,
+            "round_trip_within_1.5x": (r(loop["round_trip_us"]["p99"],
+                                         base["round_trip_us"]["p99"]) or 9) <= 1.5,
+            "misses_le_0.1pct": miss <= 1e-3,
+            "mcap_no_extra_misses": loop["misses"] <= nolog["misses"]},
+    }
+
+
+def run() -> dict[str, Any]:
+    seconds = _duration()
+    out: dict[str, Any] = {"seconds_per_run": seconds, "rates": {}}
+    port = 46000 + os.getpid() % 500
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = Path(tmp)
+        for rate in RATES:
+            model = _model(rate, folder)
+            base = _baseline(rate, seconds, port)
+            loop = _closed_loop(rate, seconds, port + 1, model, folder, log=True)
+            nolog = _closed_loop(rate, seconds, port + 2, model, folder, log=False)
+            out["rates"][f"{rate:g}"] = {"baseline": base, "closed_loop": loop,
+                                         "closed_loop_nolog": nolog,
+                                         "ratios": _ratios(base, loop, nolog, rate)}
+            print(json.dumps({rate: out["rates"][f"{rate:g}"]["ratios"]}), flush=True)
+    return out
+
+
+if __name__ == "__main__":
+    if len(sys.argv) == 5 and sys.argv[1] in ("plant", "controller"):
+        print(json.dumps(_role(sys.argv[1], float(sys.argv[2]), float(sys.argv[3]),
+                               int(sys.argv[4]))))
+    else:
+        from bench_suite import write_result
+
+        result = run()
+        print(f"-> {write_result('loop', result)}")
