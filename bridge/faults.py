@@ -29,13 +29,13 @@ import can
 
 SYNTAX = (
     "comma-separated key=value: drop|dup|corrupt|stale|dlc|unknown|reorder=P (0..1 or N%), "
-    "delay|jitter|hold=D (e.g. 2ms, 500us, 0.1s), burst=L@T (e.g. 50ms@1s), "
+    "delay|jitter|hold|fail=D (e.g. 2ms, 500us, 0.1s), burst=L@T (e.g. 50ms@1s), "
     "ids=A-B|C (e.g. 0x100-0x10F|0x18), direction=tx|rx|both, seed=N, unknown_id=0x7FF"
 )
 RATE_KINDS = ("drop", "dup", "corrupt", "stale", "dlc", "unknown", "reorder")
 #: Every counter in :attr:`FaultyBus.stats`.
 STAT_KINDS = (
-    "frames", "unaffected", "delivered", "burst", "delay", "discarded", *RATE_KINDS,
+    "frames", "unaffected", "delivered", "burst", "delay", "discarded", "fail", *RATE_KINDS,
 )
 _FD_LENGTHS = (0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64)
 _UNITS = {"us": 1e-6, "ms": 1e-3, "s": 1.0}
@@ -100,6 +100,7 @@ class FaultSpec:
     delay: float = 0.0
     jitter: float = 0.0
     hold: float = 0.020
+    fail: float = 0.0  # > 0: the bus is gone that long after opening (every call raises)
     burst: tuple[float, float] | None = None
     ids: tuple[tuple[int, int], ...] | None = None
     direction: str = "both"
@@ -122,7 +123,7 @@ class FaultSpec:
                 raise ValueError(f"fault spec: {key} given twice; syntax: {SYNTAX}")
             if key in RATE_KINDS:
                 values[key] = _prob(key, value)
-            elif key in ("delay", "jitter", "hold"):
+            elif key in ("delay", "jitter", "hold", "fail"):
                 values[key] = _duration(key, value)
             elif key == "burst":
                 length, at, period = value.partition("@")
@@ -152,7 +153,7 @@ class FaultSpec:
             v = getattr(self, f.name)
             if v == f.default:
                 continue
-            if f.name in ("delay", "jitter", "hold"):
+            if f.name in ("delay", "jitter", "hold", "fail"):
                 parts.append(f"{f.name}={v * 1e3:g}ms")
             elif f.name == "burst":
                 parts.append(f"burst={v[0] * 1e3:g}ms@{v[1] * 1e3:g}ms")
@@ -258,6 +259,7 @@ class FaultyBus(can.BusABC):
         """Send ``msg`` through the faults (``tx``); delayed frames leave on a later call."""
         with self._lock:
             now = self.clock()
+            self._check_gone(now)
             self._ingest(msg, "tx", now)
             self._flush(now, timeout)
 
@@ -266,6 +268,7 @@ class FaultyBus(can.BusABC):
         while True:
             with self._lock:
                 now = self.clock()
+                self._check_gone(now)
                 self._flush(now)
                 if self._ready:
                     return self._ready.popleft(), False
@@ -314,6 +317,14 @@ class FaultyBus(can.BusABC):
         self.inner.shutdown()
 
     # -- fault machinery --------------------------------------------------------------------
+    def _check_gone(self, now: float) -> None:
+        """``fail=D``: from D after opening, act like an interface that went down."""
+        if self.spec.fail > 0.0 and now - self._t0 >= self.spec.fail:
+            if not self.stats["fail"]:
+                self._event("fail", "both", now, can.Message(arbitration_id=0))
+            raise can.CanOperationError(f"bus gone: injected failure {self.spec.fail:g} s "
+                                        "after opening (fault spec fail=)")
+
     def _hit(self, kind: str) -> bool:
         rate = getattr(self.spec, kind)
         return rate > 0.0 and self._rng[kind].random() < rate

@@ -143,11 +143,15 @@ class ControllerNode:
         self.samples = 0
         self._post_hold = _ZERO4.copy()
         self._throttle = config.clock == "lockstep" and isinstance(log, DeferredLog)
+        self.rx_frames = 0  # every frame handed to the node (for the log-completeness check)
+        self.sign: Callable[[can.Message], can.Message] | None = None  # SecOC of ACT_*
 
     # -- sending -----------------------------------------------------------------------------
     def _send_fast(self, name: str, signals: dict[str, float]) -> can.Message:
         msg = self._enc[name].encode(signals)
         msg.timestamp = time.time()
+        if self.sign is not None:
+            msg = self.sign(msg)
         self.bus.send(msg)
         self.sent[name] = self.sent.get(name, 0) + 1
         return msg
@@ -204,6 +208,7 @@ class ControllerNode:
 
     # -- receiving ---------------------------------------------------------------------------
     def _handle(self, msg: can.Message, t_rx: float) -> None:
+        self.rx_frames += 1
         d = self.codec.decode(msg)
         name = d.name
         sent: list[can.Message] = []
@@ -423,6 +428,7 @@ class ControllerNode:
         errors = {n: s.crc_error + s.repeated + s.wrong_length + s.decode_error
                   for n, s in st.messages.items() if s.frames}
         return {"node": "controller", "phase": self.phase, "error": self.error,
+                "rx_frames": self.rx_frames,
                 "samples": self.samples, "campaign_ticks": self.campaign_ticks,
                 "campaign_s": self.campaign_ticks / self.rate_hz,
                 "latency_us": percentiles_us(self.latency, (50, 99, 99.9)),

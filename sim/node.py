@@ -121,6 +121,8 @@ class PlantNode:
         self._throttle = clock.kind == "lockstep" and isinstance(log, DeferredLog)
         self.misses_by_mode: dict[str, int] = {}
         self.miss_ticks: list[tuple[str, int]] = []
+        self.rx_frames = 0  # every frame handed to the node (for the log-completeness check)
+        self.secoc: Any = None  # tools.nodeguard.ActVerifier: authenticated ACT_* frames
 
     # -- receive -----------------------------------------------------------------------------
     def poll(self, timeout: float) -> None:
@@ -135,7 +137,18 @@ class PlantNode:
         return all(self.answered)
 
     def _handle(self, msg: can.Message) -> None:
-        d = self.codec.decode(msg)
+        self.rx_frames += 1
+        plain = msg
+        if self.secoc is not None:
+            checked, reason, act = self.secoc.check(msg)
+            if checked is None:  # forged, replayed or unsigned: as if no frame came
+                self._fault_seen |= BIT_E2E
+                if self.log is not None:
+                    self.log.log_frame(msg, "rx", f"secoc_{reason}")
+                    self.log.log_event("secoc_reject", tick=self.k, frame=act, reason=reason)
+                return
+            plain = checked
+        d = self.codec.decode(plain)
         if self.log is not None:
             self.log.log_frame(msg, "rx", d.verdict.value)
         name = d.name
@@ -402,7 +415,7 @@ class PlantNode:
         received = {n: s.frames for n, s in st.messages.items() if s.frames}
         errors = {n: s.crc_error + s.repeated + s.wrong_length + s.decode_error
                   for n, s in st.messages.items() if s.frames}
-        return {"node": "plant", "clock": self.clock.summary(),
+        return {"node": "plant", "clock": self.clock.summary(), "rx_frames": self.rx_frames,
                 "misses_by_mode": self.misses_by_mode, "miss_ticks": self.miss_ticks,
                 "round_trip_us": percentiles_us(self.round_trip, (50, 99, 99.9)),
                 "frames": {"sent": dict(self.sent), "received": received,

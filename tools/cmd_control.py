@@ -3,7 +3,8 @@
 Waits for the plant, runs the campaign when the rig commands it (``bench run`` does), identifies
 and designs in a worker thread, saves the model, then answers every IMU sample in closed loop
 until Ctrl-C / SIGTERM. ``--model FILE`` starts in closed loop from a saved model.
-Exit codes: 0 on a signal, 3 when the plant is gone (no IMU frames), 2 on a bad option.
+Exit codes: 0 on a signal, 3 when the plant is gone (no IMU frames), 4 when the bus fails while
+running, 2 on a bad option. ``--faults`` / ``--secoc``: :mod:`tools.nodeguard`.
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+import can
 import numpy as np
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TaskID, TextColumn
@@ -24,6 +26,15 @@ from bridge.replay import realtime
 from controller.node import ControllerNode, ControllerNodeConfig, PlantGoneError
 from controller.session import SessionConfig
 from sim.vehicle import resolve_vehicle
+from tools.nodeguard import (
+    EXIT_BUS_GONE,
+    ActSigner,
+    FaultRecorder,
+    add_guard_arguments,
+    bus_gone_message,
+    guard_stats,
+    secoc_key,
+)
 from tools.runfiles import (
     StopFlag,
     add_node_arguments,
@@ -42,6 +53,7 @@ def add_subparser(subparsers: Any) -> None:
                               description="Campaign, identification, LQG closed loop over CAN.")
     add_session_arguments(p)
     add_node_arguments(p)
+    add_guard_arguments(p)
     p.add_argument("--model", default=None, metavar="FILE",
                    help="start in closed loop from this saved model (skips the campaign)")
     p.add_argument("--save-model", default=None, metavar="FILE",
@@ -132,22 +144,28 @@ def run(args: argparse.Namespace) -> int:
         plant_timeout_s=args.plant_timeout,
         model_in=None if args.model is None else Path(args.model),
         model_out=None if args.save_model is None else Path(args.save_model))
+    key = secoc_key(args)
     stop = StopFlag().install()
     codec = Codec(node="CONTROLLER")
     view = ProgressView(not args.no_progress)
-    bus = open_node_bus(args, codec)
+    recorder = FaultRecorder()
+    bus = open_node_bus(args, codec, recorder)
+    signer = None if key is None else ActSigner(key, codec)
     log: DeferredLog | None = None
     node: ControllerNode | None = None
     rc = 0
     try:
         log = DeferredLog(McapLogger(args.mcap, flush_interval=None)) if args.mcap else None
         node = ControllerNode(bus, codec, cfg, log, view)
+        node.sign = signer
+        recorder.log = log
         if log is not None:
             log.metadata("controller", {
                 "rate_hz": str(rate), "method": args.method, "plan_seed": str(args.plan_seed),
                 "vehicle": str(args.vehicle or "paper_sedan"), "clock": args.clock,
                 "force_limit": str(args.force_limit), "model_in": str(args.model),
-                "campaign_periods": str(args.campaign_periods)})
+                "campaign_periods": str(args.campaign_periods), "faults": str(args.faults),
+                "secoc": str(key is not None)})
         print(f"bench control: controller at {rate:g} Hz ({args.clock}) on "
               f"{bus_description(bus)}", file=sys.stderr, flush=True)
         with realtime(args.realtime) as rt:
@@ -161,9 +179,15 @@ def run(args: argparse.Namespace) -> int:
                 if log is not None:
                     log.log_event("plant_gone", message=str(exc))
                 rc = EXIT_PLANT_GONE
+            except (can.CanError, OSError) as exc:  # the bus went away under the loop
+                print(bus_gone_message("control", exc), file=sys.stderr, flush=True)
+                if log is not None:
+                    log.log_event("bus_error", message=str(exc))
+                rc = EXIT_BUS_GONE
     finally:
         view.close()
         stats = node.stats() if node is not None else {}
+        stats.update(guard_stats(bus, codec, signer))
         stats["bus"] = bus_description(bus)
         stats["signal"] = stop.signal
         if log is not None:

@@ -26,6 +26,7 @@ from typing import Any
 from bridge.codec import Codec
 from sim.node import ROAD_NAMES
 from tools.errors import BenchError
+from tools.nodeguard import check_faults, secoc_key
 from tools.runfiles import (
     StopFlag,
     add_node_arguments,
@@ -70,6 +71,14 @@ def add_subparser(subparsers: Any) -> None:
     p.add_argument("--no-realtime", action="store_true",
                    help="do not ask for SCHED_FIFO for the two nodes (asked by default; "
                    "refused quietly without root/CAP_SYS_NICE)")
+    p.add_argument("--plant-faults", default=None, metavar="SPEC",
+                   help="bench sim --faults SPEC (fault injection on the plant's bus)")
+    p.add_argument("--controller-faults", default=None, metavar="SPEC",
+                   help="bench control --faults SPEC (fault injection on the controller's bus)")
+    p.add_argument("--secoc", action="store_true",
+                   help="authenticated ACT_* frames on both nodes (key from the environment)")
+    p.add_argument("--secoc-key-file", default=None, metavar="FILE",
+                   help="authenticated ACT_* frames on both nodes, key from FILE")
     p.add_argument("--start-timeout", type=float, default=30.0, metavar="S",
                    help="wait this long for both nodes to appear (default 30 s)")
     p.set_defaults(func=run)
@@ -185,6 +194,13 @@ def start_nodes(args: argparse.Namespace, folder: Path) -> tuple[dict[str, subpr
         cmds["controller"] += ["--model", args.model]
     if args.campaign_periods is not None:
         cmds["controller"] += ["--campaign-periods", str(args.campaign_periods)]
+    for name, spec in (("plant", args.plant_faults), ("controller", args.controller_faults)):
+        if spec:
+            cmds[name] += ["--faults", spec]
+        if args.secoc_key_file:
+            cmds[name] += ["--secoc-key-file", args.secoc_key_file]
+        elif args.secoc:
+            cmds[name].append("--secoc")
     procs, logs = {}, {}
     for name, argv in cmds.items():
         logs[name] = folder / f"{name}.log"
@@ -246,6 +262,9 @@ def run_tests(rig: Rig, args: argparse.Namespace, roads: list[tuple[str, float, 
 
 def run(args: argparse.Namespace) -> int:
     check_rate(args.rate)
+    check_faults(args.plant_faults)
+    check_faults(args.controller_faults)
+    secoc_key(args)  # a bad key fails here, not in both children
     roads = []
     for name in (r.strip() for r in args.roads.split(",") if r.strip()):
         match = [r for r in PAPER_ROADS if r[0] == name]

@@ -2,6 +2,7 @@
 
 Road tests and campaigns are commanded over the bus (``BENCH_Command`` from the rig, e.g.
 ``bench run``). On exit: forces to zero, a last status, the MCAP closed, ``--stats`` written.
+``--faults`` / ``--secoc``: :mod:`tools.nodeguard`. Exit code 4 when the bus fails while running.
 """
 
 from __future__ import annotations
@@ -11,12 +12,23 @@ import sys
 import time
 from typing import Any
 
+import can
+
 from bridge.clock import DeferredLog, LockstepClock, RealTimeClock
 from bridge.codec import Codec
 from bridge.mcap_log import McapLogger
 from bridge.replay import realtime
 from sim.node import PlantNode, PlantNodeConfig
 from tools.cmd_simulate import build_vehicle
+from tools.nodeguard import (
+    EXIT_BUS_GONE,
+    ActVerifier,
+    FaultRecorder,
+    add_guard_arguments,
+    bus_gone_message,
+    guard_stats,
+    secoc_key,
+)
 from tools.runfiles import (
     StopFlag,
     add_node_arguments,
@@ -31,6 +43,7 @@ def add_subparser(subparsers: Any) -> None:
     p = subparsers.add_parser("sim", help="run the plant node (real-time simulator) on a CAN bus",
                               description="The plant: IMU frames out, actuator forces in.")
     add_node_arguments(p)
+    add_guard_arguments(p)
     p.add_argument("--vehicle", default=None, metavar="FILE",
                    help="vehicle TOML file or built-in name (default paper_sedan)")
     p.add_argument("--imu-noise", default=None, choices=("realistic", "paper", "none"),
@@ -57,32 +70,46 @@ def run(args: argparse.Namespace) -> int:
     cfg = PlantNodeConfig(rate_hz=rate, imu_noise=args.imu_noise, seed=args.seed,
                           cg_shift=args.cg_shift, force_limit=args.force_limit,
                           log_truth=not args.no_truth)
+    key = secoc_key(args)
     stop = StopFlag().install()
     codec = Codec(node="PLANT")
-    bus = open_node_bus(args, codec)
+    recorder = FaultRecorder()
+    bus = open_node_bus(args, codec, recorder)
     clock = (LockstepClock(rate, args.lockstep_timeout) if args.clock == "lockstep"
              else RealTimeClock(rate))
     log = DeferredLog(McapLogger(args.mcap, flush_interval=None)) if args.mcap else None
     node = PlantNode(bus, codec, clock, vehicle, cfg, log)
+    recorder.log = log
+    if key is not None:
+        node.secoc = ActVerifier(key, codec)
     t_end = None if args.duration is None else time.monotonic() + args.duration
 
     def should_stop() -> bool:
         return stop() or (t_end is not None and time.monotonic() >= t_end)
 
+    rc = 0
     try:
         if log is not None:
             log.metadata("plant", {"rate_hz": str(rate), "vehicle": vehicle.name,
                                    "seed": str(args.seed), "clock": args.clock,
                                    "cg_shift": str(args.cg_shift),
-                                   "imu_noise": str(args.imu_noise)})
+                                   "imu_noise": str(args.imu_noise),
+                                   "faults": str(args.faults), "secoc": str(key is not None)})
         print(f"bench sim: plant at {rate:g} Hz ({args.clock}) on {bus_description(bus)}",
               file=sys.stderr, flush=True)
         with realtime(args.realtime) as rt:
             if log is not None:
                 log.log_event("config", sched_fifo=rt, bus=bus_description(bus))
-            node.run(should_stop)
+            try:
+                node.run(should_stop)
+            except (can.CanError, OSError) as exc:  # the bus went away under the loop
+                print(bus_gone_message("sim", exc), file=sys.stderr, flush=True)
+                if log is not None:
+                    log.log_event("bus_error", tick=node.k, message=str(exc))
+                rc = EXIT_BUS_GONE
     finally:
         stats = node.stats()
+        stats.update(guard_stats(bus, codec, node.secoc))
         stats["bus"] = bus_description(bus)
         stats["signal"] = stop.signal
         if log is not None:
@@ -92,4 +119,4 @@ def run(args: argparse.Namespace) -> int:
             write_json(args.stats, stats)
     print(f"bench sim: stopped after {clock.ticks} ticks, {clock.misses} deadline misses",
           file=sys.stderr, flush=True)
-    return 0
+    return rc

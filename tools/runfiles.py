@@ -14,13 +14,22 @@ import math
 import signal
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 from types import FrameType
 from typing import Any
 
-from bridge.bus import UDP_GROUP_IPV4, NodeBus, add_bus_arguments, bus_from_args
+from bridge.bus import (
+    UDP_GROUP_IPV4,
+    NodeBus,
+    add_bus_arguments,
+    bus_echoes_own_frames,
+    bus_from_args,
+)
 from bridge.codec import Codec
+from bridge.faults import wrap_bus
 from tools.errors import BenchError
+from tools.nodeguard import check_faults
 
 
 class StopFlag:
@@ -64,8 +73,11 @@ def check_rate(rate: float) -> float:
     return float(rate)
 
 
-def open_node_bus(args: argparse.Namespace, codec: Codec) -> NodeBus:
-    """The bus of ``args`` wrapped for ``codec.node`` (own frames dropped)."""
+def open_node_bus(args: argparse.Namespace, codec: Codec,
+                  on_fault: Callable[[Any], None] | None = None) -> NodeBus:
+    """The bus of ``args`` wrapped for ``codec.node`` (own frames dropped); with ``--faults``
+    (:mod:`tools.nodeguard`) inside a seeded :class:`bridge.faults.FaultyBus`."""
+    spec = check_faults(getattr(args, "faults", None))
     extra: dict[str, Any] = {}
     if getattr(args, "port", None) is not None:
         if getattr(args, "interface", None) not in (None, "udp_multicast"):
@@ -76,7 +88,8 @@ def open_node_bus(args: argparse.Namespace, codec: Codec) -> NodeBus:
     except Exception as exc:  # BusOpenError and friends: one line
         raise BenchError(str(exc)) from None
     enlarge_receive_buffer(bus)
-    return NodeBus.for_node(bus, codec)
+    echoes = bus_echoes_own_frames(bus)
+    return NodeBus.for_node(wrap_bus(bus, spec, on_fault), codec, echoes=echoes)
 
 
 def enlarge_receive_buffer(bus: Any, size: int = 8 << 20) -> int | None:
@@ -105,6 +118,7 @@ def enlarge_receive_buffer(bus: Any, size: int = 8 << 20) -> int | None:
 def bus_description(bus: NodeBus) -> dict[str, Any]:
     """``{"interface": .., "channel": ..}`` of an open bus (udp_multicast: group and port)."""
     inner = bus.bus
+    inner = getattr(inner, "inner", inner)  # under a FaultyBus
     if type(inner).__name__ == "UdpMulticastBus":
         mc = getattr(inner, "_multicast", None)
         port, group = getattr(mc, "port", None), getattr(mc, "group", None)
