@@ -212,9 +212,13 @@ def iter_frames(
         if fmt == ".mcap":
             scan = McapScan()
             with p.open("rb") as f:
-                for msg in iter_mcap_frames(f, scan):
-                    rep.frames += 1
-                    yield msg
+                try:
+                    for msg in iter_mcap_frames(f, scan):
+                        rep.frames += 1
+                        yield msg
+                except ValueError:
+                    rep.stopped_at = scan.offset  # start of the chunk holding the bad record
+                    raise
             if not scan.complete:
                 rep.complete, rep.error, rep.stopped_at = False, scan.error, scan.offset
         elif fmt == ".blf":

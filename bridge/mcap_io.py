@@ -110,11 +110,59 @@ def scan_mcap(stream: IO[bytes], scan: McapScan) -> Iterator[tuple[Channel, Mess
         scan.offset = counting.count
 
 
+#: ``/can/frames`` fields: JSON types allowed (bool is excluded from the integers).
+_RECORD_TYPES: dict[str, tuple[type, ...]] = {
+    "t_ns": (int,), "id": (int,), "dlc": (int,), "data": (str,), "direction": (str,),
+    "extended": (bool,), "fd": (bool,), "remote": (bool,), "error": (bool,),
+    "brs": (bool,), "esi": (bool,), "channel": (int, str, type(None)),
+}
+_RECORD_OPTIONAL = {"brs", "esi", "channel"}
+
+
+def parse_frame_record(data: bytes) -> can.Message:
+    """A ``/can/frames`` message payload as a well-formed :class:`can.Message`.
+
+    Raises
+    ------
+    ValueError
+        The payload is not JSON, not an object, misses a field or has one of the wrong type or
+        out of range (found by ``tests/fuzz/test_fuzz_mcap.py``: such records used to leak
+        ``KeyError``/``TypeError`` or yield frames with ``None`` ids).
+    """
+    rec = json.loads(data)  # JSONDecodeError and UnicodeDecodeError are ValueErrors
+    if not isinstance(rec, dict):
+        raise ValueError(f"frame record is a JSON {type(rec).__name__}: expected an object")
+    for key, types in _RECORD_TYPES.items():
+        if key not in rec:
+            if key in _RECORD_OPTIONAL:
+                continue
+            raise ValueError(f"frame record has no {key!r} field")
+        value = rec[key]
+        if not isinstance(value, types) or (isinstance(value, bool) and bool not in types):
+            raise ValueError(f"frame record field {key!r} = {value!r:.40}: expected "
+                             + " or ".join(t.__name__ for t in types))
+    if not 0 <= rec["id"] <= 0x1FFFFFFF:
+        raise ValueError(f"frame record id {rec['id']}: expected 0..0x1FFFFFFF")
+    if not 0 <= rec["dlc"] <= 64:
+        raise ValueError(f"frame record dlc {rec['dlc']}: expected 0..64")
+    if rec["direction"] not in ("rx", "tx"):
+        raise ValueError(f"frame record direction {rec['direction']!r:.20}: expected rx or tx")
+    if len(rec["data"]) > 128:
+        raise ValueError(f"frame record data of {len(rec['data']) // 2} bytes: expected <= 64")
+    if abs(rec["t_ns"]) >= 2**63:
+        raise ValueError(f"frame record t_ns {rec['t_ns']}: expected a 64-bit time [ns]")
+    bytes.fromhex(rec["data"])  # ValueError on bad hex
+    return record_to_frame(rec)
+
+
 def iter_mcap_frames(stream: IO[bytes], scan: McapScan) -> Iterator[can.Message]:
-    """The ``/can/frames`` messages of a bench MCAP as :class:`can.Message`, in file order."""
+    """The ``/can/frames`` messages of a bench MCAP as :class:`can.Message`, in file order.
+
+    A malformed record raises ``ValueError`` (:func:`parse_frame_record`).
+    """
     for ch, msg in scan_mcap(stream, scan):
         if ch.topic == FRAMES_TOPIC:
-            yield record_to_frame(json.loads(msg.data))
+            yield parse_frame_record(msg.data)
 
 
 class McapCanWriter(MessageWriter):
