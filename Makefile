@@ -37,8 +37,16 @@ bench: $(STAMP)
 test-vcan: $(STAMP)
 	scripts/vcan-run $(BIN)/python -m pytest tests/vcan -m vcan -rA
 
+# atheris (coverage-guided) is optional: installed here if it can be, else hypothesis only.
 fuzz: $(STAMP)
+	@$(BIN)/python -c "import atheris" 2>/dev/null || $(BIN)/python -m pip install -q atheris \
+	  || echo "make fuzz: atheris did not install; hypothesis harnesses only"
 	$(BIN)/python tests/fuzz/run_fuzz.py --examples 100000 --report bench/results/fuzz.json
+
+# The 1 kHz closed loop for SOAK_SECONDS (default 30 min; CI: make soak SOAK_SECONDS=60).
+SOAK_SECONDS ?= 1800
+soak: $(STAMP)
+	SOAK_SECONDS=$(SOAK_SECONDS) $(HOSTLOCAL) $(BIN)/python -m bench_suite soak
 
 clean:
 	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache
