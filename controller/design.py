@@ -96,6 +96,10 @@ class DesignWeights:
         velocity is white process noise only).
     road_gm_std : float
         Std per sample of that state's driving noise, m/s.
+    road_lr_corr : float
+        Observer: correlation of the road velocity between the left and the right wheel of an
+        axle, in [0, 1) (real tracks are correlated; 0: independent corners). Less left/right
+        difference in the noise model means a smoother roll estimate.
     """
 
     acc: tuple[float, float, float] = (1.0, 1.0, 4.0)
@@ -113,6 +117,7 @@ class DesignWeights:
     preview_corr_s: float = 0.5
     road_corr_s: float = 0.0
     road_gm_std: float = 0.0
+    road_lr_corr: float = 0.0
 
     def road_std_vector(self) -> FloatArray:
         """Observer road-velocity std per corner (FL FR RL RR), m/s."""
@@ -221,21 +226,30 @@ def box_project(F: FloatArray, H: FloatArray, limit: float) -> FloatArray:
 
 def build_lqg(model: DesignModel, noise_var: FloatArray, W: FloatArray, Rf: FloatArray,
               road_std: float | FloatArray, force_limit: float, state_noise: float = 0.0,
-              road_corr_s: float = 0.0, road_gm_std: float = 0.0) -> tuple[Lqg, LqrGain]:
+              road_corr_s: float = 0.0, road_gm_std: float = 0.0,
+              road_lr_corr: float = 0.0) -> tuple[Lqg, LqrGain]:
     """The LQG for output weights ``W`` (r,) and force weights ``Rf`` (4,) on ``model``.
 
     ``road_std``: observer road-velocity std per sample, m/s (a scalar or one per corner),
     white. ``road_corr_s > 0`` adds a Gauss-Markov road-velocity state per corner
     (:func:`controller.design_model.road_state_model`, driving std ``road_gm_std``) to the
     observer *and* the regulator (whose gain on it is a feed-forward of the estimated road).
+    ``road_lr_corr``: left/right correlation of the white road velocity on each axle.
     """
     std = np.broadcast_to(np.asarray(road_std, dtype=float), (4,))
+    if not 0.0 <= road_lr_corr < 1.0:
+        raise ValueError(f"road_lr_corr {road_lr_corr!r}: expected 0 <= value < 1")
+    corr = np.eye(4)
+    corr[0, 1] = corr[1, 0] = corr[2, 3] = corr[3, 2] = road_lr_corr  # FL-FR, RL-RR
+    road_cov = np.outer(std, std) * corr
     if road_corr_s > 0:
         aug = road_state_model(model, road_corr_s)
         Bw = np.hstack([np.vstack([model.Bq, np.zeros((4, 4))]), aug.Bq])
-        Qw = np.diag(np.concatenate([std**2, np.full(4, road_gm_std**2)]))
+        Qw = np.zeros((8, 8))
+        Qw[:4, :4] = road_cov
+        Qw[4:, 4:] = np.diag(np.full(4, road_gm_std**2))
     else:
-        aug, Bw, Qw = model, model.Bq, np.diag(std**2)
+        aug, Bw, Qw = model, model.Bq, road_cov
     Q, R, N = output_cost(aug.Cz, aug.Dz, W, Rf)
     gain = dlqr_gain(aug.A, aug.Bf, Q, R, N)
     kf = design_kalman(aug.A, aug.Bf, Bw, aug.C, aug.Df, Qw,
@@ -264,7 +278,7 @@ Builder = Callable[[DesignModel, FloatArray, FloatArray, FloatArray, DesignWeigh
 def _plain_builder(model: DesignModel, noise_var: FloatArray, W: FloatArray, Rf: FloatArray,
                    w: DesignWeights, force_limit: float) -> tuple[Lqg, LqrGain]:
     return build_lqg(model, noise_var, W, Rf, w.road_std_vector(), force_limit, w.state_noise,
-                     w.road_corr_s, w.road_gm_std)
+                     w.road_corr_s, w.road_gm_std, w.road_lr_corr)
 
 
 def _evaluate(model: DesignModel, noise_var: FloatArray, w: DesignWeights, q: FloatArray,

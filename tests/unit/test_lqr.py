@@ -82,3 +82,23 @@ def test_box_projection_is_the_nearest_admissible_force_in_the_lqr_metric() -> N
         assert cost <= float(np.min(np.einsum("ij,jk,ik->i", d, H, d))) + 1e-9
         inside = np.clip(F, -0.5, 0.5)
         assert np.allclose(box_project(inside, H, 1.0), inside)
+
+
+def test_left_right_road_correlation_lowers_the_roll_estimate_error_only_as_modelled() -> None:
+    from controller.design import TUNED_WEIGHTS, _weights_vectors, build_lqg
+
+    model = physical_design_model(FullCarParams(), DT)
+    W, Rf = _weights_vectors(model, TUNED_WEIGHTS)
+
+    def error_var(rho: float) -> np.ndarray:
+        lqg, _ = build_lqg(model, NOISE_VAR, W, Rf, 0.3, 5000.0, road_lr_corr=rho)
+        P = lqg.kf.P
+        return np.diag(model.C @ P @ model.C.T)
+
+    independent, correlated = error_var(0.0), error_var(0.8)
+    # Less left/right road difference in the noise model: less roll excitation to explain, so
+    # the predicted roll-rate error shrinks far more than the heave one.
+    assert correlated[2] < 0.8 * independent[2]
+    assert correlated[2] / independent[2] < correlated[0] / independent[0]
+    with pytest.raises(ValueError, match="road_lr_corr"):
+        build_lqg(model, NOISE_VAR, W, Rf, 0.3, 5000.0, road_lr_corr=1.0)
