@@ -159,7 +159,17 @@ def test_ctrl_c_on_bench_run_leaves_readable_mcap_files(tmp_path: Path) -> None:
                              "--port", str(BASE_PORT + 2), "--out", str(out)], cwd=ROOT,
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                             start_new_session=True)
-    time.sleep(8.0)  # inside the campaign
+    # Ctrl-C once the campaign runs (not during the children's imports: a loaded CI machine
+    # can take many seconds to get there), then with a little of it recorded.
+    log = out / "controller.log"
+    deadline = time.monotonic() + 90.0
+    while time.monotonic() < deadline and proc.poll() is None:
+        if log.exists() and "phase exciting" in log.read_text(errors="replace"):
+            break
+        time.sleep(0.2)
+    assert proc.poll() is None, "bench run ended before its campaign"
+    assert "phase exciting" in log.read_text(errors="replace"), "no campaign within 90 s"
+    time.sleep(1.0)
     os.killpg(proc.pid, signal.SIGINT)  # what a terminal's Ctrl-C does
     _, err = proc.communicate(timeout=40)
     assert proc.returncode == 130, err[-2000:]

@@ -25,6 +25,10 @@ from tools.report.plan import TABLE2_ROADS, road_key
 from tools.report.studies import run_study
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+# The report's studies run in spawned workers with one BLAS thread, the reruns here with the
+# default pool: summation order differs, and the iterative fits carry that to ~1e-7. 1e-6
+# still catches any number that did not come from the run (the page shows 3-4 digits).
+SAME = 1e-6
 
 
 def _write_run_dir(path: Path) -> dict[str, Any]:
@@ -71,12 +75,12 @@ def test_table2_numbers_are_the_studys_numbers(report: dict[str, Any]) -> None:
         entry = rerun["roads"][road_key(r)]
         row = _row(table, "RMS z''_m (m/s^2)")
         active, passive = entry["active"]["rms_zddot_m"], entry["passive"]["rms_zddot_m"]
-        assert row[_col(table, "ours active")] == pytest.approx(active, rel=1e-9)
-        assert row[_col(table, "ours passive")] == pytest.approx(passive, rel=1e-9)
-        assert row[_col(table, "ours ratio")] == pytest.approx(active / passive, rel=1e-9)
+        assert row[_col(table, "ours active")] == pytest.approx(active, rel=SAME)
+        assert row[_col(table, "ours passive")] == pytest.approx(passive, rel=SAME)
+        assert row[_col(table, "ours ratio")] == pytest.approx(active / passive, rel=SAME)
         oracle = entry["oracle"]["rms_phiddot"] / entry["passive"]["rms_phiddot"]
         assert _row(table, "RMS phi'' (rad/s^2)")[_col(table, "oracle ratio")] == \
-            pytest.approx(oracle, rel=1e-9)
+            pytest.approx(oracle, rel=SAME)
         wk = _row(table, "ISO 2631-1 Wk RMS (m/s^2)")
         assert wk[_col(table, "ours active")] == pytest.approx(entry["active"]["iso2631_wk_rms"])
         # the Markdown shows the same number, formatted by the page's one formatter
@@ -90,7 +94,7 @@ def test_pipeline_matches_the_offline_runner(report: dict[str, Any]) -> None:
     for name in ("rms_zddot_m", "rms_thetaddot"):
         label = {"rms_zddot_m": "RMS z''_m (m/s^2)", "rms_thetaddot": "RMS theta'' (rad/s^2)"}
         assert _row(table, label[name])[_col(table, "ours active")] == \
-            pytest.approx(ref[name], rel=1e-9)
+            pytest.approx(ref[name], rel=SAME)
 
 
 def test_from_run_dir_table(report: dict[str, Any]) -> None:
@@ -112,7 +116,7 @@ def test_black_box_route_and_speeds_rerun(report: dict[str, Any]) -> None:
     for entry in rerun["roads"].values():
         row = _row(table, f"{entry['speed_mps']:g} m/s black-box")
         want = entry["active"]["rms_thetaddot"] / entry["passive"]["rms_thetaddot"]
-        assert row[_col(table, "pitch")] == pytest.approx(want, rel=1e-9)
+        assert row[_col(table, "pitch")] == pytest.approx(want, rel=SAME)
 
 
 def test_observer_numbers_rerun(report: dict[str, Any]) -> None:
