@@ -9,7 +9,8 @@
   never leave the host (see ``docs/bridge-codec.md``; run it under ``scripts/hostlocal`` here).
 
 A udp_multicast bus hands a node its own frames back. :class:`NodeBus` is a thin wrapper that
-drops them (see its docstring for the rule).
+drops them (see its docstring for the rule). :func:`subscribe` narrows a bus to a node's
+receive IDs (:func:`node_receive_ids`) with python-can's ``can_filters``.
 """
 
 from __future__ import annotations
@@ -168,6 +169,49 @@ def bus_echoes_own_frames(bus: can.BusABC) -> bool:
 
 def _key(msg: can.Message) -> int:
     return msg.arbitration_id | (0x8000_0000 if msg.is_extended_id else 0)
+
+
+def node_receive_ids(codec: Any) -> frozenset[int]:
+    """IDs of the messages ``codec.node`` receives per the DBC (extended IDs with bit 31 set).
+
+    Empty for a passive codec (``node=None``): a monitor wants everything.
+    """
+    node = codec.node
+    if node is None:
+        return frozenset()
+    return frozenset(
+        s.frame_id | (0x8000_0000 if s.is_extended_id else 0)
+        for s in codec.specs.values()
+        if node in s.receivers
+    )
+
+
+def receive_filters(ids: Iterable[int]) -> list[dict[str, Any]]:
+    """python-can ``can_filters`` passing exactly ``ids`` (bit 31 set = extended ID).
+
+    Each filter names its frame format, so a standard 0x10 does not pass an extended 0x10.
+    """
+    out: list[dict[str, Any]] = []
+    for key in sorted(set(ids)):
+        ext = bool(key & 0x8000_0000)
+        out.append({"can_id": key & 0x1FFF_FFFF, "can_mask": 0x1FFF_FFFF if ext else 0x7FF,
+                    "extended": ext})
+    return out
+
+
+def subscribe(bus: can.BusABC, ids: Iterable[int]) -> list[dict[str, Any]] | None:
+    """Let ``bus`` receive only the frames with these IDs; returns the filters set.
+
+    python-can installs them in the kernel on socketcan (``CAN_RAW_FILTER``: other frames never
+    reach the process) and in the adapter or driver where it can; elsewhere (udp_multicast,
+    virtual) its ``recv`` drops the other frames in software. No IDs: nothing is changed
+    (None), the bus receives everything.
+    """
+    filters = receive_filters(ids)
+    if not filters:
+        return None
+    bus.set_filters(filters)  # type: ignore[arg-type]
+    return filters
 
 
 class NodeBus:

@@ -43,7 +43,7 @@ from tools.runfiles import (
 PAPER_ROADS = (("bumpy", 20.0, 4.3), ("iso-C", 10.0, 10.0))
 PHASES = ("waiting", "calibrating", "exciting", "identifying", "designing", "closed_loop",
           "stopped", "fault")
-WATCH = {256, 257, 512}  # PLANT_Status, CTRL_Status, PLANT_Result
+WATCH = frozenset({256, 257, 512})  # PLANT_Status, CTRL_Status, PLANT_Result
 
 
 class InterruptedRunError(Exception):
@@ -280,7 +280,7 @@ def run(args: argparse.Namespace) -> int:
 
     stop = StopFlag().install()
     codec = Codec(node="RIG")
-    bus = open_node_bus(args, codec)
+    bus = open_node_bus(args, codec, receive_ids=WATCH)  # the console reads only these
     bus_info = bus_description(bus)
     t_start = time.monotonic()
     procs, logs = start_nodes(args, folder)

@@ -14,7 +14,7 @@ import math
 import signal
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from pathlib import Path
 from types import FrameType
 from typing import Any
@@ -25,6 +25,8 @@ from bridge.bus import (
     add_bus_arguments,
     bus_echoes_own_frames,
     bus_from_args,
+    node_receive_ids,
+    subscribe,
 )
 from bridge.codec import Codec
 from bridge.faults import wrap_bus
@@ -74,9 +76,15 @@ def check_rate(rate: float) -> float:
 
 
 def open_node_bus(args: argparse.Namespace, codec: Codec,
-                  on_fault: Callable[[Any], None] | None = None) -> NodeBus:
+                  on_fault: Callable[[Any], None] | None = None,
+                  receive_ids: Iterable[int] | None = None) -> NodeBus:
     """The bus of ``args`` wrapped for ``codec.node`` (own frames dropped); with ``--faults``
-    (:mod:`tools.nodeguard`) inside a seeded :class:`bridge.faults.FaultyBus`."""
+    (:mod:`tools.nodeguard`) inside a seeded :class:`bridge.faults.FaultyBus`.
+
+    The bus receives only ``receive_ids`` (default: the DBC messages the node receives,
+    :func:`bridge.bus.node_receive_ids`) through python-can filters: in the kernel on socketcan,
+    in software elsewhere. Injected faults act after the filter (they are the node's view).
+    """
     spec = check_faults(getattr(args, "faults", None))
     extra: dict[str, Any] = {}
     if getattr(args, "port", None) is not None:
@@ -88,6 +96,7 @@ def open_node_bus(args: argparse.Namespace, codec: Codec,
     except Exception as exc:  # BusOpenError and friends: one line
         raise BenchError(str(exc)) from None
     enlarge_receive_buffer(bus)
+    subscribe(bus, node_receive_ids(codec) if receive_ids is None else receive_ids)
     echoes = bus_echoes_own_frames(bus)
     return NodeBus.for_node(wrap_bus(bus, spec, on_fault), codec, echoes=echoes)
 
