@@ -17,7 +17,6 @@ against. Verdict: :mod:`bench_suite.soak_analysis`. Result: ``bench/results/soak
 
 from __future__ import annotations
 
-import contextlib
 import json
 import os
 import re
@@ -34,6 +33,7 @@ from bench_suite import soak_analysis as sa
 
 ROOT = Path(__file__).resolve().parents[1]
 RATE = 1000.0
+STOP_TIMEOUT_S = 1200.0  # Ctrl-C to exit: the nodes first write what their logs still hold
 ROAD_S = 30.0  # one road test; the plant's trace (for metrics) is freed at the next one
 ACT_IDS = (16, 17, 18, 19)
 IMU_Z = 26
@@ -140,12 +140,14 @@ def scan_controller(path: Path, t0_ns: int) -> dict[str, Any]:
     return {"lat_t": lat_t, "lat": lat, "rec_t": rec_t, "frames": frames}
 
 
-def _rig_command(port: int, duration: float, wait_ready: bool) -> None:
-    """Join the bus, (wait for the controller's closed loop,) command one road test, leave."""
-    from bridge.bus import NodeBus, open_bus
-    from bridge.codec import Codec
+def _rig_command(codec: Any, port: int, duration: float, wait_ready: bool) -> None:
+    """Join the bus, (wait for the controller's closed loop,) command one road test, leave.
 
-    codec = Codec(node="RIG")
+    One ``codec`` for every command: its E2E counter must move on (a fresh codec would repeat
+    counter 0 and the plant would drop the command as a repeated frame).
+    """
+    from bridge.bus import NodeBus, open_bus
+
     bus = NodeBus.for_node(open_bus("udp_multicast", port=port), codec)
     try:
         end = time.monotonic() + 60
@@ -179,8 +181,13 @@ def _soak(seconds: float, folder: Path, port: int, model: Path) -> dict[str, Any
     }
     samples: dict[str, list[Any]] = {"t": [], "load1": [], **{f"rss_{n}": [] for n in procs},
                                      **{f"size_{n}": [] for n in procs}}
+    from bridge.codec import Codec
+
+    rig = Codec(node="RIG")
+    tests = 0
     try:
-        _rig_command(port, ROAD_S, wait_ready=True)
+        _rig_command(rig, port, ROAD_S, wait_ready=True)
+        tests += 1
         t0 = time.monotonic()
         t0_ns = time.time_ns()
         next_cmd = t0 + ROAD_S + 1.0
@@ -194,19 +201,31 @@ def _soak(seconds: float, folder: Path, port: int, model: Path) -> dict[str, Any
                 if p.poll() is not None:
                     raise RuntimeError(f"soak: {n} node exited early ({p.returncode}); see "
                                        f"its stderr: {folder / (n + '.err')}")
-            if now >= next_cmd and now + ROAD_S < t0 + seconds + ROAD_S:
-                _rig_command(port, ROAD_S, wait_ready=False)
+            if now >= next_cmd:
+                _rig_command(rig, port, ROAD_S, wait_ready=False)
+                tests += 1
                 next_cmd = now + ROAD_S + 1.0
             time.sleep(max(0.0, 1.0 - (time.monotonic() - now)))
     finally:
+        stopped = time.monotonic()
         for p in procs.values():
             p.send_signal(2)
-        for p in procs.values():
-            with contextlib.suppress(subprocess.TimeoutExpired):
-                p.wait(60)
+        exit_s: dict[str, float | None] = {}
+        for n, p in procs.items():  # a node exits once its MCAP backlog is written
+            try:
+                p.wait(max(1.0, STOP_TIMEOUT_S - (time.monotonic() - stopped)))
+                exit_s[n] = round(time.monotonic() - stopped, 1)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
+                exit_s[n] = None
         for f in errs.values():
             f.close()
-    return {"samples": samples, "t0_ns": t0_ns, "paths": paths,
+    if None in exit_s.values():
+        raise RuntimeError(f"soak: node(s) still writing their MCAP {STOP_TIMEOUT_S:g} s after "
+                           f"Ctrl-C, killed: {exit_s}")
+    return {"samples": samples, "t0_ns": t0_ns, "road_tests": tests, "exit_s": exit_s,
+            "paths": paths,
             "stats": {n: json.loads(s.read_text()) for n, s in stats.items()}}
 
 
@@ -244,7 +263,12 @@ def analyse(seconds: float, raw: dict[str, Any]) -> dict[str, Any]:
                    "lag_s_max": round(float(lag.max()), 2) if lag.size else 0.0,
                    "lag_s_end": round(float(lag[-1]), 2) if lag.size else 0.0}
     clock = st["plant"]["clock"]
-    check = {"misses_from_stats": clock["misses"], "misses_from_mcap": len(miss_t),
+    check = {"seconds_from_ctrl_c_to_exit": raw["exit_s"],
+             "road_tests_commanded": raw["road_tests"],
+             "road_tests_run": len(st["plant"].get("results", [])),
+             "misses_from_stats": clock["misses"], "misses_from_mcap": len(miss_t),
+             "misses_by_mode_from_stats": st["plant"].get("misses_by_mode"),
+             "slips_from_stats": clock.get("slips"),
              "ticks_from_stats": clock["ticks"], "truth_ticks_in_mcap": len(plant["ticks"]),
              "round_trip_us_from_stats": st["plant"]["round_trip_us"],
              "controller_latency_us_from_stats": st["controller"]["latency_us"]}
