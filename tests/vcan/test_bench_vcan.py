@@ -1,0 +1,129 @@
+"""The two-process bench on SocketCAN ``vcan0``: ``bench run -i socketcan -c vcan0``.
+
+``bench run`` starts ``bench sim`` and ``bench control`` as processes on vcan0 (lockstep clock,
+so the result does not depend on how slowly the UML guest runs), runs a two-period campaign,
+identifies, designs and closes the loop on the bumpy road. At 100 Hz: the campaign is the same
+25.9 s of plant time in 5x fewer ticks (identification and LQG hold up there offline: fit >99 %,
+active/passive RMS body acceleration 0.21), which keeps the test near a minute inside UML.
+
+Meanwhile this process sends frames with IDs no DBC message has (standard and extended) onto
+vcan0: every node subscribes only to its own receive IDs with kernel filters
+(``bridge.bus.subscribe``), so no node's codec may count a single unknown ID, and the controller
+never sees a message it does not receive per the DBC (PLANT_Result, its own frames).
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import can
+import pytest
+from conftest import OpenBus
+
+from bridge.bus import subscribe
+from bridge.codec import Codec
+
+pytestmark = pytest.mark.vcan
+
+ROOT = Path(__file__).resolve().parents[2]
+EXT = 0x8000_0000
+# no message of either DBC profile has these IDs (0x18 extended: IMU_X's number, other format)
+FOREIGN = (0x7FF, 0x555, 0x1B, 0x18 | EXT, 0x1ABCDEF | EXT)
+CONTROLLER_RX = {"IMU_X", "IMU_Y", "IMU_Z", "BENCH_Command", "PLANT_Status"}
+
+
+class ForeignTraffic:
+    """A thread sending the FOREIGN IDs in turn every ``period_s`` s, and one counting them.
+
+    The witness bus passes only the FOREIGN IDs (kernel filter) and is read while the bench
+    runs, so its receive buffer never overflows.
+    """
+
+    def __init__(self, tx: can.BusABC, witness: can.BusABC, period_s: float = 0.02) -> None:
+        self.tx, self.witness, self.period_s = tx, witness, period_s
+        subscribe(witness, FOREIGN)
+        self.sent = self.seen = 0
+        self._stop, self._done = threading.Event(), threading.Event()
+        self._threads = [threading.Thread(target=self._send, daemon=True),
+                         threading.Thread(target=self._count, daemon=True)]
+
+    def __enter__(self) -> ForeignTraffic:
+        for t in self._threads:
+            t.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._stop.set()
+        self._threads[0].join(5)
+        self._done.set()  # the sender is done: the counter drains what is left, then stops
+        self._threads[1].join(5)
+
+    def _send(self) -> None:
+        i = 0
+        while not self._stop.wait(self.period_s):
+            key = FOREIGN[i % len(FOREIGN)]
+            try:
+                self.tx.send(can.Message(arbitration_id=key & 0x1FFF_FFFF,
+                                         is_extended_id=bool(key & EXT),
+                                         data=bytes([i & 0xFF]) * 8))
+                self.sent += 1
+            except can.CanError:  # a full queue under load: the next one goes
+                pass
+            i += 1
+
+    def _count(self) -> None:
+        while True:
+            msg = self.witness.recv(0.2)
+            if msg is not None:
+                self.seen += 1
+            elif self._done.is_set():
+                return
+
+
+def test_bench_run_campaign_and_closed_loop_on_vcan0(open_bus: OpenBus, tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    t0 = time.monotonic()
+    with ForeignTraffic(open_bus("vcan0"), open_bus("vcan0")) as foreign:
+        proc = subprocess.run(
+            [sys.executable, "-m", "tools.cli", "run", "-i", "socketcan", "-c", "vcan0",
+             "--rate", "100", "--clock", "lockstep", "--campaign-periods", "2",
+             "--roads", "bumpy", "--no-realtime", "--start-timeout", "300", "--out", str(out),
+             "--json", "-"],
+            cwd=ROOT, capture_output=True, text=True, timeout=800)
+    wall = time.monotonic() - t0
+    print(f"bench run on vcan0: {wall:.1f} s wall", file=sys.stderr)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    s = json.loads(proc.stdout)
+    assert s["bus"]["channel"] == "vcan0" and "socketcan" in s["bus"]["interface"].lower()
+    # the campaign ran and identified the vehicle
+    assert s["campaign_s"] == pytest.approx(25.88, abs=0.05)
+    assert len(s["identification"]["fit_percent"]) == 3
+    assert min(s["identification"]["fit_percent"]) > 90.0
+    # the closed loop ran: the controller's forces cut the body acceleration
+    bumpy = s["roads"]["bumpy"]
+    assert max(bumpy["passive"]["peak_force_n"]) == 0.0
+    assert max(bumpy["active"]["peak_force_n"]) > 0.0
+    for key in ("rms_zddot_m", "rms_thetaddot", "rms_phiddot"):
+        assert bumpy["active"][key] < 0.6 * bumpy["passive"][key], key
+    # nothing lost or corrupted on the way
+    for node in ("plant", "controller"):
+        frames = s["frames"][node]
+        assert frames["received"], node
+        assert set(frames["e2e_errors"].values()) == {0}, (node, frames["e2e_errors"])
+        assert frames["lost"] == {}, node
+    # kernel filters: the foreign frames were on vcan0, yet no node saw one
+    assert foreign.sent > 100 and foreign.seen == foreign.sent
+    for name in ("plant.json", "controller.json"):
+        stats = json.loads((out / name).read_text())
+        assert stats["verdicts"]["unknown_ids"] == 0, name
+    ctrl = json.loads((out / "controller.json").read_text())
+    assert set(ctrl["frames"]["received"]) == CONTROLLER_RX
+    codec = Codec(node="PLANT")
+    plant = json.loads((out / "plant.json").read_text())
+    assert set(plant["frames"]["received"]) <= {
+        n for n, sp in codec.specs.items() if "PLANT" in sp.receivers}
