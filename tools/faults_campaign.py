@@ -1,0 +1,294 @@
+"""The ``bench faults`` campaign: the closed loop over CAN under one fault per case.
+
+Each case starts a fresh plant (``bench sim``) and controller (``bench control --model``: a
+saved model, so no identification campaign per case) on their own udp port at 500 Hz, both
+logging MCAP and stats. The rig (this process) commands one active road test
+(ISO class C, 10 m/s, seed fixed: the same road every case; the baseline also a passive one),
+does the case's action (kill a node, run a rogue sender) and stops both with SIGINT. The
+figures and verdicts are computed by :mod:`tools.faults_figures` from the stats and MCAP files.
+
+Faults on IMU frames are injected on the controller's receive side (``direction=rx``, IDs
+0x18-0x1A), so every frame the injector lets through reached the node and must be in its log.
+Clock: lockstep (the plant ticks on the answer, at most 10 ms wait), so the figures do not
+depend on the host's load and repeat run to run; a sample the controller cannot answer costs
+the wait. The kill and bus-gone cases run in real time, where reacting in wall time is the point.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import random
+import signal
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from bridge.bus import NodeBus, open_bus
+from bridge.codec import Codec
+from sim.node import ROAD_NAMES
+from tools.cmd_run import Rig, stop_nodes
+from tools.errors import BenchError
+from tools.runfiles import StopFlag, enlarge_receive_buffer
+
+IMU_IDS = "ids=0x18-0x1A,direction=rx"
+ACT = ("ACT_FL", "ACT_FR", "ACT_RL", "ACT_RR")
+ROAD, SPEED = "iso-C", 10.0
+LOCKSTEP_TIMEOUT_S = 0.01
+ROGUE_FORCE = 1500.0  # N on every actuator: a harmful, plausible command
+
+
+@dataclass(frozen=True)
+class Case:
+    """One campaign case: what is injected where, and which counters detect it."""
+
+    name: str
+    rate: str
+    controller_faults: str | None = None
+    plant_faults: str | None = None
+    secoc: bool = False
+    rogue: bool = False
+    kill: str | None = None  # "controller" | "plant": SIGKILL mid road test
+    gone: str | None = None  # "controller" | "plant": its bus fails mid road test (fail=)
+    detect: tuple[str, ...] = ()  # controller IMU verdict counters that see the fault
+    exact: bool = False  # detections must equal the injected count
+    passive_too: bool = False  # baseline: a passive road test first
+    clock: str = "lockstep"  # realtime where the wall-clock reaction is the point
+
+
+def imu_case(name: str, rate: str, spec: str, detect: tuple[str, ...], exact: bool = True,
+             seed: int = 0) -> Case:
+    return Case(name, rate, controller_faults=f"{spec},{IMU_IDS},seed={seed}", detect=detect,
+                exact=exact)
+
+
+def cases(seed: int = 0) -> list[Case]:
+    """Every case of issue 8, baseline first."""
+    lost = ("lost",)
+    return [
+        Case("baseline", "-", passive_too=True),
+        imu_case("imu-drop-1%", "1 %", "drop=0.01", lost, seed=seed),
+        imu_case("imu-drop-5%", "5 %", "drop=0.05", lost, seed=seed),
+        imu_case("imu-drop-20%", "20 %", "drop=0.2", lost, seed=seed),
+        imu_case("imu-burst-50ms", "50 ms every 1 s", "burst=50ms@1s", lost, exact=False,
+                 seed=seed),
+        imu_case("imu-delay-2ticks", "0..4 ms", "jitter=4ms", ("repeated", "counter_jump"),
+                 exact=False, seed=seed),
+        imu_case("imu-dup", "5 %", "dup=0.05", ("repeated",), seed=seed),
+        imu_case("imu-corrupt", "5 %", "corrupt=0.05", ("crc_error",), seed=seed),
+        imu_case("imu-stale", "5 %", "stale=0.05", ("repeated",), seed=seed),
+        imu_case("imu-wrong-dlc", "5 %", "dlc=0.05", ("wrong_length",), seed=seed),
+        imu_case("unknown-ids", "5 %", "unknown=0.05", ("unknown_ids",), seed=seed),
+        Case("rogue-e2e", "1 per sample per actuator", rogue=True),
+        Case("rogue-secoc", "1 per sample per actuator", rogue=True, secoc=True),
+        Case("controller-killed", "SIGKILL", kill="controller", clock="realtime"),
+        Case("plant-killed", "SIGKILL", kill="plant", clock="realtime"),
+        Case("bus-gone-controller", "fail", gone="controller", clock="realtime"),
+        Case("bus-gone-plant", "fail", gone="plant", clock="realtime"),
+    ]
+
+
+@dataclass
+class Context:
+    """Settings shared by the cases."""
+
+    out: Path
+    model: Path
+    key_file: Path
+    duration: float
+    seed: int
+    port: int
+    realtime: bool = True
+    show: Any = print
+
+
+@dataclass
+class CaseRun:
+    """What happened in one case (files and observations for :mod:`tools.faults_figures`)."""
+
+    case: Case
+    folder: Path
+    codes: dict[str, int] = field(default_factory=dict)
+    results: dict[str, dict[str, float]] = field(default_factory=dict)  # passive/active
+    rogue_sent: int = 0
+    error: str | None = None
+    wall_s: float = 0.0
+
+
+class Rogue(threading.Thread):
+    """A node that forges ``ACT_*`` frames with a valid E2E layout, one per IMU sample.
+
+    It follows the IMU ``Seq`` (so ReplySeq looks fresh), keeps its own E2E counters, and for
+    SecOC frames guesses the trailer: the legitimate freshness + 1 and a random MAC (seeded).
+    """
+
+    def __init__(self, port: int, secoc: bool, seed: int) -> None:
+        super().__init__(name="rogue", daemon=True)
+        # NodeBus drops the echo of its own frames (the legitimate ACT_* still come through)
+        raw = open_bus("udp_multicast", port=port)
+        enlarge_receive_buffer(raw)
+        self.bus = NodeBus(raw, (), echoes=True)
+        self.codec = Codec(node="CONTROLLER")
+        self.watch = Codec()
+        self.secoc = secoc
+        self.rng = random.Random(f"rogue:{seed}")
+        self.stop = threading.Event()
+        self.active = threading.Event()
+        self.sent = 0
+        self._fv: dict[int, int] = {}
+        self._act_ids = {self.codec.frame_id(n) for n in ACT}
+
+    def run(self) -> None:
+        try:
+            while not self.stop.is_set():
+                msg = self.bus.recv(0.05)
+                if msg is None:
+                    continue
+                if msg.arbitration_id in self._act_ids and len(msg.data) == 8:
+                    self._fv[msg.arbitration_id] = msg.data[5]
+                elif msg.arbitration_id == 0x1A and self.active.is_set():
+                    d = self.watch.decode(msg)
+                    if d.valid:
+                        self._forge(int(d.signals["Seq"]))
+        finally:
+            self.bus.shutdown()
+
+    def _forge(self, seq: int) -> None:
+        for name in ACT:
+            msg = self.codec.encode(name, {"ReplySeq": seq, "Force": ROGUE_FORCE, "Mode": 1})
+            if self.secoc:
+                fv = (self._fv.get(msg.arbitration_id, 0) + 1) & 0xFF
+                msg.data[5] = fv
+                msg.data[6], msg.data[7] = self.rng.getrandbits(8), self.rng.getrandbits(8)
+            self.bus.send(msg)
+            self.sent += 1
+
+
+def _node(cmd: str, argv: list[str], log: Path) -> subprocess.Popen[bytes]:
+    with log.open("wb") as fh:
+        return subprocess.Popen([sys.executable, "-m", "tools.cli", cmd, *argv], stdout=fh,
+                                stderr=subprocess.STDOUT)
+
+
+def _argv(ctx: Context, case: Case, name: str, folder: Path, port: int) -> list[str]:
+    argv = ["--port", str(port), "--mcap", str(folder / f"{name}.mcap"),
+            "--stats", str(folder / f"{name}.json"), "--clock", case.clock]
+    if ctx.realtime:
+        argv.append("--realtime")
+    faults = case.plant_faults if name == "plant" else case.controller_faults
+    if case.gone == name:
+        faults = f"fail={ctx.duration / 2 + 0.3:g}s"
+    if faults:
+        argv += ["--faults", faults]
+    if case.secoc:
+        argv += ["--secoc-key-file", str(ctx.key_file)]
+    if name == "plant":  # lockstep: a sample the controller cannot answer costs this wait
+        return [*argv, "--seed", str(ctx.seed), "--lockstep-timeout", str(LOCKSTEP_TIMEOUT_S)]
+    # lockstep: the plant may pause on MCAP back-pressure (a loaded host) for over a second
+    timeout = "30" if case.gone == "plant" else "2" if case.kill == "plant" else "5"
+    return [*argv, "--model", str(ctx.model), "--no-progress", "--plant-timeout", timeout]
+
+
+def run_case(ctx: Context, case: Case, port: int) -> CaseRun:
+    """Run ``case`` on udp ``port``; never raises for what the case itself provokes."""
+    folder = ctx.out / case.name
+    folder.mkdir(parents=True, exist_ok=True)
+    run = CaseRun(case, folder)
+    t0 = time.monotonic()
+    codec = Codec(node="RIG")
+    raw = open_bus("udp_multicast", port=port)
+    enlarge_receive_buffer(raw)  # lockstep floods the bus: the rig must not miss a result
+    bus = NodeBus.for_node(raw, codec)
+    rig = Rig(bus, codec, {}, {}, StopFlag(), lambda s: None)
+    procs: dict[str, subprocess.Popen[bytes]] = {}
+    rogue = Rogue(port, case.secoc, ctx.seed) if case.rogue else None
+    try:
+        # kill/gone cases start one node after the other: the node whose bus will fail last,
+        # so its fail= time falls in the road test
+        order = ["plant", "controller"] if case.gone != "plant" else ["controller", "plant"]
+        for name in order:
+            procs[name] = _node("sim" if name == "plant" else "control",
+                                _argv(ctx, case, name, folder, port), folder / f"{name}.log")
+            if (case.gone or case.kill) and name == order[0]:
+                seen = (lambda: rig.plant_mode is not None) if name == "plant" else (
+                    lambda: rig.phase is not None)
+                _wait(rig, procs, seen, f"the {name} to appear")
+        _wait(rig, procs, lambda: rig.phase == "closed_loop" and rig.plant_mode is not None,
+              "the plant and the controller in closed loop")
+        if rogue is not None:
+            rogue.start()
+        modes = ["passive", "active"] if case.passive_too else ["active"]
+        for mode in modes:
+            if mode == "active" and rogue is not None:
+                rogue.active.set()
+            _road_test(ctx, case, rig, procs, run, mode)
+        if rogue is not None:
+            rogue.active.clear()
+    except BenchError as exc:
+        run.error = str(exc)
+    finally:
+        if rogue is not None:
+            rogue.stop.set()
+            rogue.join(2.0)
+            run.rogue_sent = rogue.sent
+        run.codes = stop_nodes(procs, timeout=40.0)  # a loaded host drains MCAP slowly
+        bus.shutdown()
+    run.wall_s = time.monotonic() - t0
+    return run
+
+
+def _wait(rig: Rig, procs: dict[str, subprocess.Popen[bytes]], pred: Any, what: str,
+          timeout: float = 60.0) -> None:
+    """Pump the rig until ``pred()``; ``BenchError`` if a node ended or on timeout."""
+    end = time.monotonic() + timeout
+    while not pred():
+        for name, proc in procs.items():
+            if proc.poll() is not None:
+                raise BenchError(f"{name} ended (exit {proc.returncode}) before {what}")
+        if time.monotonic() > end:
+            raise BenchError(f"timed out after {timeout:g} s waiting for {what}")
+        rig.pump(0.05)
+
+
+def _road_test(ctx: Context, case: Case, rig: Rig, procs: dict[str, subprocess.Popen[bytes]],
+               run: CaseRun, mode: str) -> None:
+    before = set(rig.results)
+    rig.command(1, ROAD_NAMES.index(ROAD), SPEED, ctx.duration, ctx.seed,
+                1 if mode == "active" else 0)
+    t_start = time.monotonic()
+    killed = False
+    victim = case.kill or case.gone
+    limit = 60.0 + 10.0 * ctx.duration
+    end = t_start + limit
+    while time.monotonic() < end:
+        rig.pump(0.02)
+        new = [t for t in set(rig.results) - before if len(rig.results[t]) >= 14]
+        if new:
+            run.results[mode] = rig.results[max(new)]
+            return
+        if case.kill and not killed and time.monotonic() - t_start >= ctx.duration / 2:
+            procs[case.kill].send_signal(signal.SIGKILL)
+            killed = True
+        if victim == "plant" and procs["plant"].poll() is not None:
+            if case.kill:  # the controller must give up by itself (--plant-timeout 1)
+                _exit_within(procs["controller"], 8.0)
+            else:
+                time.sleep(0.5)  # let the controller react, then stop it
+            return
+        if victim == "controller" and procs["controller"].poll() is not None:
+            victim = None  # the plant finishes the road test passive: wait for its result
+    raise BenchError(f"case {case.name}: no {mode} road-test result within {limit:g} s")
+
+
+def _exit_within(proc: subprocess.Popen[bytes], timeout: float) -> None:
+    with contextlib.suppress(subprocess.TimeoutExpired):
+        proc.wait(timeout)
+
+
+def free_port(base: int | None = None) -> int:
+    """A udp port for the first case (cases use consecutive ports)."""
+    return base if base is not None else 46000 + os.getpid() % 1000 * 2

@@ -1,0 +1,261 @@
+"""Figures and verdicts of one ``bench faults`` case, from the nodes' stats and MCAP files.
+
+Per case: frames affected (the injector's counts), E2E detections (the receiving codec's
+verdict counters that see this fault), safe-state entries (plant ``actuator_timeout`` plus
+controller ``imu_timeout`` events), peak body acceleration and peak friction use against the
+fault-free run, stability (every metric finite, RMS heave acceleration at most 1.5x the
+fault-free passive run), frames lost from the logs (frames handed to a node minus its MCAP
+``rx`` records; only for nodes that closed their file), the case's own checks and ``passed``.
+MCAP files are read with the tolerant scan of :mod:`bridge.mcap_io` (a killed node's file too).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from bridge.codec import Codec
+from bridge.faults import RATE_KINDS, FaultSpec
+from bridge.mcap_io import McapScan, scan_mcap
+from tools.faults_campaign import ACT, CaseRun
+
+IMU = ("IMU_X", "IMU_Y", "IMU_Z")
+IMU_IDS = (0x18, 0x19, 0x1A)
+INJECTED = (*RATE_KINDS, "burst", "delay", "fail")
+DT_NS = 2_000_000  # one tick at 500 Hz
+DROP_TOLERANCE = 3  # the last frame of each IMU ID has no successor to reveal its loss
+_ACT_MSG = {i: Codec().spec(n).message for i, n in zip(range(0x10, 0x14), ACT, strict=True)}
+
+
+@dataclass
+class LogView:
+    """What the campaign needs from one node's MCAP file."""
+
+    complete: bool = False
+    exists: bool = False
+    rx: int = 0
+    events: list[dict[str, Any]] = field(default_factory=list)
+    last_imu_rx_ns: int | None = None
+    act_tx: list[tuple[int, float]] = field(default_factory=list)  # (t_ns, |force| max)
+    truth: list[tuple[int, list[float]]] = field(default_factory=list)  # road-test ticks
+
+
+def read_log(path: Path) -> LogView:
+    """Scan ``path`` (missing or damaged: what is readable)."""
+    view = LogView()
+    if not path.is_file():
+        return view
+    view.exists = True
+    scan = McapScan()
+    with path.open("rb") as fh:
+        for ch, msg in scan_mcap(fh, scan):
+            if ch.topic == "/events":
+                view.events.append(json.loads(msg.data))
+            elif ch.topic == "/can/frames":
+                rec = json.loads(msg.data)
+                if rec["direction"] == "rx":
+                    view.rx += 1
+                    if rec["id"] in IMU_IDS:
+                        view.last_imu_rx_ns = rec["t_ns"]
+                elif rec["id"] in _ACT_MSG:
+                    sig: Any = _ACT_MSG[rec["id"]].decode(
+                        bytes.fromhex(rec["data"])[:5] + bytes(3))  # SecOC trailer zeroed
+                    view.act_tx.append((rec["t_ns"], abs(float(sig["Force"]))))
+            elif ch.topic == "/plant/truth":
+                rec = json.loads(msg.data)
+                if int(rec["mode"]) == 2:
+                    view.truth.append((int(rec["tick"]), list(rec["forces"])))
+    view.complete = scan.complete
+    return view
+
+
+def _json(path: Path) -> dict[str, Any]:
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return {}
+    return data if isinstance(data, dict) else {}
+
+
+def _verdicts(stats: dict[str, Any], names: tuple[str, ...], keys: tuple[str, ...]) -> int:
+    v = stats.get("verdicts") or {}
+    if "unknown_ids" in keys:
+        return int(v.get("unknown_ids", 0))
+    msgs = v.get("messages", {})
+    return sum(int(msgs.get(n, {}).get(k, 0)) for n in names for k in keys)
+
+
+def _injected(*stats: dict[str, Any]) -> dict[str, int]:
+    out: dict[str, int] = {}
+    for st in stats:
+        for k in INJECTED:
+            n = int((st.get("faults") or {}).get(k, 0))
+            if n:
+                out[k] = out.get(k, 0) + n
+    return out
+
+
+def _result(stats: dict[str, Any], mode: str) -> dict[str, Any] | None:
+    found = [r["metrics"] for r in stats.get("results", []) if r.get("controller") == mode]
+    return found[-1] if found else None
+
+
+def held_ticks(truth: list[tuple[int, list[float]]]) -> dict[str, Any]:
+    """After the last tick with a non-zero force: how long that force was held, and whether
+    every later tick of the road test is passive."""
+    nonzero = [i for i, (_, f) in enumerate(truth) if any(x != 0.0 for x in f)]
+    if not nonzero:
+        return {"held": None, "passive_after": None}
+    last = nonzero[-1]
+    held = 1
+    while held < 10 and last - held >= 0 and truth[last - held][1] == truth[last][1]:
+        held += 1
+    return {"held": held, "passive_after": len(truth) - 1 - last,
+            "last_force_tick": truth[last][0]}
+
+
+def commands_after_plant(view: LogView) -> dict[str, Any]:
+    """Controller ``ACT_*`` frames sent after the last IMU frame it received: non-zero ones
+    (at most the four answering that last sample), zero ones, and the ticks from that frame to
+    the last non-zero one."""
+    if view.last_imu_rx_ns is None:
+        return {"nonzero_after": None, "zero_after": None, "force_stopped_after_ticks": None}
+    t_last = view.last_imu_rx_ns
+    late = [(t, f) for t, f in view.act_tx if t >= t_last]
+    nonzero = [t for t, f in late if f != 0.0]
+    return {"nonzero_after": len(nonzero), "zero_after": sum(1 for _, f in late if f == 0.0),
+            "force_stopped_after_ticks": (max(nonzero) - t_last) / DT_NS if nonzero else 0.0}
+
+
+def _kinds(view: LogView, kind: str) -> list[dict[str, Any]]:
+    return [e for e in view.events if e.get("kind") == kind]
+
+
+def _ratio(a: float | None, b: float | None) -> float | None:
+    return None if a is None or not b else a / b
+
+
+def figures(run: CaseRun, base: dict[str, Any] | None) -> dict[str, Any]:
+    """The row of ``faults.json`` for ``run``; ``base`` is the baseline's row (or None)."""
+    case, folder = run.case, run.folder
+    ps, cs = _json(folder / "plant.json"), _json(folder / "controller.json")
+    pv, cv = read_log(folder / "plant.mcap"), read_log(folder / "controller.mcap")
+    injected = _injected(ps, cs)
+    active = _result(ps, "active")
+    peak = None if active is None else float(active["peak_zddot_m"])
+    peak_mu = None if active is None else float(max(active["peak_mu"]))
+    rms = None if active is None else float(active["rms_zddot_m"])
+    ref = (base or {}).get("reference", {})
+    finite = active is not None and all(math.isfinite(x) for x in (peak, peak_mu, rms)
+                                        if x is not None)
+    passive_rms = ref.get("passive_rms_zddot")
+    stable = None if active is None else bool(finite and (passive_rms is None
+                                                          or rms <= 1.5 * passive_rms))
+    lost = {}
+    for name, st, view in (("plant", ps, pv), ("controller", cs, cv)):
+        if view.complete and "rx_frames" in st:
+            lost[name] = int(st["rx_frames"]) - view.rx
+    row: dict[str, Any] = {
+        "case": case.name, "rate": case.rate, "plant_faults": case.plant_faults,
+        "controller_faults": case.controller_faults, "secoc": case.secoc,
+        "injected": injected, "frames_affected": sum(injected.values()),
+        "e2e_detections": 0,
+        "safe_state_entries": len(_kinds(pv, "actuator_timeout")) + len(_kinds(cv, "imu_timeout")),
+        "peak_zddot_m": peak, "peak_zddot_vs_fault_free": _ratio(peak, ref.get("peak_zddot")),
+        "peak_mu": peak_mu, "peak_mu_vs_fault_free": _ratio(peak_mu, ref.get("peak_mu")),
+        "rms_zddot_m": rms, "stable": stable, "frames_lost_from_logs": lost,
+        "exit_codes": run.codes, "error": run.error, "wall_s": round(run.wall_s, 1),
+        "logs_closed": {"plant": pv.complete, "controller": cv.complete},
+    }
+    checks: dict[str, bool] = {"logs_complete": all(v == 0 for v in lost.values())}
+    if case.name == "baseline":
+        passive = _result(ps, "passive")
+        row["reference"] = {
+            "peak_zddot": peak, "peak_mu": peak_mu,
+            "passive_rms_zddot": None if passive is None else float(passive["rms_zddot_m"]),
+            "passive_peak_zddot": None if passive is None else float(passive["peak_zddot_m"])}
+    _case_checks(run, row, checks, ps, cs, pv, cv)
+    if case.kill is None and case.gone is None:
+        checks["result"] = active is not None
+        checks["stable"] = bool(stable)
+        checks["exit_codes_0"] = run.codes == {"plant": 0, "controller": 0}
+    row["checks"] = checks
+    row["passed"] = run.error is None and all(checks.values())
+    return row
+
+
+def _case_checks(run: CaseRun, row: dict[str, Any], checks: dict[str, bool],
+                 ps: dict[str, Any], cs: dict[str, Any], pv: LogView, cv: LogView) -> None:
+    case = run.case
+    if case.detect:
+        row["e2e_detections"] = _verdicts(cs, IMU, case.detect)
+        if case.exact and case.controller_faults:
+            spec = FaultSpec.parse(case.controller_faults)
+            kinds = [k for k in RATE_KINDS if getattr(spec, k) > 0.0]
+            n = sum(row["injected"].get(k, 0) for k in kinds)
+            tol = DROP_TOLERANCE if "drop" in kinds else 0
+            checks["detections_match_injected"] = n > 0 and abs(row["e2e_detections"] - n) <= tol
+    if case.rogue:
+        flagged = _verdicts(ps, ACT, ("counter_jump", "repeated", "crc_error"))
+        row["rogue_sent"] = run.rogue_sent
+        if case.secoc:
+            total = ((ps.get("secoc") or {}).get("total")) or {}
+            rejected = sum(int(total.get(k, 0)) for k in ("mac", "freshness", "length"))
+            signed = int((cs.get("secoc") or {}).get("signed", 0))
+            forged_ok = max(0, int(total.get("ok", 0)) - signed)
+            row.update(e2e_detections=flagged + rejected, secoc_rejected=rejected,
+                       forged_accepted=forged_ok, legit_signed=signed)
+            checks["forged_all_rejected"] = forged_ok == 0 and rejected >= run.rogue_sent > 0
+            ratio = row["peak_zddot_vs_fault_free"]  # lockstep: same road, same answers
+            checks["stayed_on_controller"] = ratio is not None and 0.8 <= ratio <= 1.25
+        else:
+            row["e2e_detections"] = flagged
+            checks["rogue_flagged"] = flagged > 0 and run.rogue_sent > 0
+    victim = case.kill or case.gone
+    if victim == "controller":
+        h = held_ticks(pv.truth)
+        row.update(h)
+        acts = {e.get("actuator") for e in _kinds(pv, "actuator_timeout")}
+        checks["plant_passive_within_3_cycles"] = h["held"] is not None and h["held"] <= 3
+        checks["plant_passive_to_the_end"] = (h["passive_after"] or 0) > 50
+        checks["plant_log_says_so"] = acts == {"FL", "FR", "RL", "RR"}
+        checks["plant_exit_0"] = run.codes.get("plant") == 0
+    elif victim == "plant":
+        c = commands_after_plant(cv)
+        row.update(c)
+        checks["controller_stopped_force"] = c["nonzero_after"] <= 4 and (
+            case.clock == "lockstep" or (c["zero_after"] or 0) > 0)
+        if case.kill:
+            log = (run.folder / "controller.log").read_text(errors="replace")
+            checks["controller_exit_3"] = run.codes.get("controller") == 3
+            checks["clear_message"] = "no IMU frame" in log
+    if case.gone:
+        log = (run.folder / f"{case.gone}.log").read_text(errors="replace")
+        view = pv if case.gone == "plant" else cv
+        lines = [ln for ln in log.splitlines() if "bus error" in ln]
+        row["message"] = lines[-1] if lines else None
+        checks["exit_4"] = run.codes.get(case.gone) == 4
+        checks["clear_message"] = len(lines) == 1 and "Traceback" not in log
+        checks["log_closed"] = view.complete and bool(_kinds(view, "bus_error"))
+
+
+def markdown(rows: list[dict[str, Any]]) -> str:
+    """The campaign table (one row per case)."""
+    def f(v: Any, fmt: str = "{:.3g}") -> str:
+        return "-" if v is None else fmt.format(v) if isinstance(v, float) else str(v)
+
+    out = ["| case | rate | frames affected | E2E detections | safe-state entries | "
+           "peak body acc m/s^2 (vs fault-free) | peak_mu (vs fault-free) | stable | "
+           "frames lost from logs | passed |", "|---|---|---:|---:|---:|---:|---:|---|---|---|"]
+    for r in rows:
+        lost = ", ".join(f"{k} {v}" for k, v in r["frames_lost_from_logs"].items()) or "-"
+        out.append(
+            f"| {r['case']} | {r['rate']} | {r['frames_affected']} | {r['e2e_detections']} | "
+            f"{r['safe_state_entries']} | {f(r['peak_zddot_m'])} "
+            f"({f(r['peak_zddot_vs_fault_free'], '{:.2f}x')}) | {f(r['peak_mu'])} "
+            f"({f(r['peak_mu_vs_fault_free'], '{:.2f}x')}) | {f(r['stable'])} | {lost} | "
+            f"{'yes' if r['passed'] else '**no**'} |")
+    return "\n".join(out) + "\n"
