@@ -28,23 +28,35 @@ USER_ERRORS = (BenchError, BridgeError, ValueError, FileNotFoundError, IsADirect
                PermissionError)
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """Build the top-level parser with every discovered subcommand."""
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """Build the top-level parser with every discovered subcommand, or only ``command``'s.
+
+    ``bench sim ...`` imports only ``tools.cmd_sim``: every subcommand module imports its own
+    heavy dependencies (scipy, python-control, matplotlib), and importing all of them made each
+    node process start twice as slowly (13.6 s against 6.7 s for both nodes' modules on a loaded
+    host; far more under User-Mode Linux, where every file lookup is a trapped system call).
+    """
     parser = argparse.ArgumentParser(
         prog="bench",
         description="suspension-bench: full-car active suspension HIL bench over CAN",
     )
     subparsers = parser.add_subparsers(title="subcommands", dest="command", metavar="COMMAND")
-    for info in sorted(pkgutil.iter_modules(tools.__path__), key=lambda m: m.name):
-        if info.name.startswith("cmd_"):
-            module = importlib.import_module(f"tools.{info.name}")
-            module.add_subparser(subparsers)
+    names = sorted(m.name for m in pkgutil.iter_modules(tools.__path__)
+                   if m.name.startswith("cmd_"))
+    if command is not None and f"cmd_{command}" in names:
+        names = [f"cmd_{command}"]
+    for name in names:
+        importlib.import_module(f"tools.{name}").add_subparser(subparsers)
+    if command is not None and len(names) == 1 and command not in subparsers.choices:
+        return build_parser()  # the module registers another name: build them all
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the CLI; returns the process exit code."""
-    parser = build_parser()
+    argv = list(sys.argv[1:] if argv is None else argv)
+    first = argv[0] if argv and not argv[0].startswith("-") else None
+    parser = build_parser(first)
     args = parser.parse_args(argv)
     if not hasattr(args, "func"):
         parser.print_help()
