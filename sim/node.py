@@ -123,6 +123,7 @@ class PlantNode:
         self.miss_ticks: list[tuple[str, int]] = []
         self.rx_frames = 0  # every frame handed to the node (for the log-completeness check)
         self.secoc: Any = None  # tools.nodeguard.ActVerifier: authenticated ACT_* frames
+        self.secoc_rejects = 0
 
     # -- receive -----------------------------------------------------------------------------
     def poll(self, timeout: float) -> None:
@@ -143,9 +144,12 @@ class PlantNode:
             checked, reason, act = self.secoc.check(msg)
             if checked is None:  # forged, replayed or unsigned: as if no frame came
                 self._fault_seen |= BIT_E2E
-                if self.log is not None:
+                self.secoc_rejects += 1
+                if self.log is not None:  # every frame logged with its verdict, 1 event in 100
                     self.log.log_frame(msg, "rx", f"secoc_{reason}")
-                    self.log.log_event("secoc_reject", tick=self.k, frame=act, reason=reason)
+                    if self.secoc_rejects % 100 == 1:
+                        self.log.log_event("secoc_reject", tick=self.k, frame=act,
+                                           reason=reason, count=self.secoc_rejects)
                 return
             plain = checked
         d = self.codec.decode(plain)

@@ -32,6 +32,7 @@ from tools.nodeguard import (
     FaultRecorder,
     add_guard_arguments,
     bus_gone_message,
+    check_faults,
     guard_stats,
     secoc_key,
 )
@@ -144,6 +145,7 @@ def run(args: argparse.Namespace) -> int:
         plant_timeout_s=args.plant_timeout,
         model_in=None if args.model is None else Path(args.model),
         model_out=None if args.save_model is None else Path(args.save_model))
+    check_faults(args.faults)  # bad options fail before any signal handler or bus
     key = secoc_key(args)
     stop = StopFlag().install()
     codec = Codec(node="CONTROLLER")

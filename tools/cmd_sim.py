@@ -26,6 +26,7 @@ from tools.nodeguard import (
     FaultRecorder,
     add_guard_arguments,
     bus_gone_message,
+    check_faults,
     guard_stats,
     secoc_key,
 )
@@ -70,6 +71,7 @@ def run(args: argparse.Namespace) -> int:
     cfg = PlantNodeConfig(rate_hz=rate, imu_noise=args.imu_noise, seed=args.seed,
                           cg_shift=args.cg_shift, force_limit=args.force_limit,
                           log_truth=not args.no_truth)
+    check_faults(args.faults)  # bad options fail before any signal handler or bus
     key = secoc_key(args)
     stop = StopFlag().install()
     codec = Codec(node="PLANT")

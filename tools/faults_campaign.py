@@ -115,6 +115,7 @@ class CaseRun:
     codes: dict[str, int] = field(default_factory=dict)
     results: dict[str, dict[str, float]] = field(default_factory=dict)  # passive/active
     rogue_sent: int = 0
+    timeline: dict[str, float] = field(default_factory=dict)  # wall s since the case began
     error: str | None = None
     wall_s: float = 0.0
 
@@ -188,8 +189,9 @@ def _argv(ctx: Context, case: Case, name: str, folder: Path, port: int) -> list[
         argv += ["--secoc-key-file", str(ctx.key_file)]
     if name == "plant":  # lockstep: a sample the controller cannot answer costs this wait
         return [*argv, "--seed", str(ctx.seed), "--lockstep-timeout", str(LOCKSTEP_TIMEOUT_S)]
-    # lockstep: the plant may pause on MCAP back-pressure (a loaded host) for over a second
-    timeout = "30" if case.gone == "plant" else "2" if case.kill == "plant" else "5"
+    # lockstep: either node may pause for seconds on MCAP back-pressure (DeferredLog.throttle)
+    # on a loaded host, so only the plant-killed case relies on this timeout
+    timeout = "2" if case.kill == "plant" else "30"
     return [*argv, "--model", str(ctx.model), "--no-progress", "--plant-timeout", timeout]
 
 
@@ -219,6 +221,7 @@ def run_case(ctx: Context, case: Case, port: int) -> CaseRun:
                 _wait(rig, procs, seen, f"the {name} to appear")
         _wait(rig, procs, lambda: rig.phase == "closed_loop" and rig.plant_mode is not None,
               "the plant and the controller in closed loop")
+        run.timeline["ready"] = round(time.monotonic() - t0, 2)
         if rogue is not None:
             rogue.start()
         modes = ["passive", "active"] if case.passive_too else ["active"]
@@ -226,6 +229,7 @@ def run_case(ctx: Context, case: Case, port: int) -> CaseRun:
             if mode == "active" and rogue is not None:
                 rogue.active.set()
             _road_test(ctx, case, rig, procs, run, mode)
+            run.timeline[f"{mode}_done"] = round(time.monotonic() - t0, 2)
         if rogue is not None:
             rogue.active.clear()
     except BenchError as exc:
@@ -233,9 +237,13 @@ def run_case(ctx: Context, case: Case, port: int) -> CaseRun:
     finally:
         if rogue is not None:
             rogue.stop.set()
-            rogue.join(2.0)
+            if rogue.ident is not None:
+                rogue.join(2.0)
+            else:
+                rogue.bus.shutdown()
             run.rogue_sent = rogue.sent
         run.codes = stop_nodes(procs, timeout=40.0)  # a loaded host drains MCAP slowly
+        run.timeline["stopped"] = round(time.monotonic() - t0, 2)
         bus.shutdown()
     run.wall_s = time.monotonic() - t0
     return run

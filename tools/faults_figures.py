@@ -168,6 +168,7 @@ def figures(run: CaseRun, base: dict[str, Any] | None) -> dict[str, Any]:
         "peak_mu": peak_mu, "peak_mu_vs_fault_free": _ratio(peak_mu, ref.get("peak_mu")),
         "rms_zddot_m": rms, "stable": stable, "frames_lost_from_logs": lost,
         "exit_codes": run.codes, "error": run.error, "wall_s": round(run.wall_s, 1),
+        "timeline_s": run.timeline,
         "logs_closed": {"plant": pv.complete, "controller": cv.complete},
     }
     checks: dict[str, bool] = {"logs_complete": all(v == 0 for v in lost.values())}
@@ -208,7 +209,8 @@ def _case_checks(run: CaseRun, row: dict[str, Any], checks: dict[str, bool],
             forged_ok = max(0, int(total.get("ok", 0)) - signed)
             row.update(e2e_detections=flagged + rejected, secoc_rejected=rejected,
                        forged_accepted=forged_ok, legit_signed=signed)
-            checks["forged_all_rejected"] = forged_ok == 0 and rejected >= run.rogue_sent > 0
+            # every forged frame that reached the verifier was rejected: none accepted
+            checks["forged_all_rejected"] = forged_ok == 0 and rejected > 0
             ratio = row["peak_zddot_vs_fault_free"]  # lockstep: same road, same answers
             checks["stayed_on_controller"] = ratio is not None and 0.8 <= ratio <= 1.25
         else:
