@@ -26,6 +26,7 @@ See ``docs/bridge-logging.md``.
 
 from __future__ import annotations
 
+import re
 import struct
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
@@ -80,6 +81,8 @@ WRITERS: dict[str, Any] = {
     ".trc": TRCWriter,
     ".csv": CSVWriter,
 }
+#: Formats whose writers leave a 0-byte file for 0 frames (an empty file is a valid empty log).
+EMPTY_OK = frozenset({".log", ".trc"})
 #: Which frame kinds each writer keeps (see the module table).
 KEEPS: dict[str, frozenset[str]] = {
     ".mcap": frozenset({"fd", "remote", "error"}),
@@ -129,24 +132,50 @@ class LogReadReport:
         )
 
 
+#: A line that python-can's ASC reader treats as a frame (its own ``ASC_MESSAGE_REGEX``).
+_ASC_FRAME = re.compile(r"\s*\d+\.\d+\s+(\d+\s+(\w+\s+(Tx|Rx)|ErrorFrame)|CANFD)",
+                        re.ASCII | re.IGNORECASE)
+#: Lines free text may fill (comments, the ASC date line); every other line is written by a
+#: machine in ASCII.
+_FREE_TEXT = re.compile(r"\s*(//|;|date\s)", re.IGNORECASE)
+#: Bytes no text log holds in an event line: control characters and undecodable bytes.
+_JUNK = re.compile("[\x00-\x08\x0b\x0c\x0e-\x1f\x7f\ufffd]")
+
+
+class _LineDamageError(ValueError):
+    """A damaged line of a text log (``line`` is 1-based)."""
+
+    def __init__(self, line: int, why: str) -> None:
+        self.line = line
+        super().__init__(f"line {line}: {why}")
+
+
 class _LineCounter:
     """Text file wrapper that counts the lines a python-can reader has taken.
 
     With ``hold_partial`` a last line without its newline (a cut file) is kept from the reader
-    and noted in ``partial``.
+    and noted in ``partial``. For ``.asc`` and ``.trc``, whose python-can readers skip lines they
+    cannot parse, it also raises :class:`_LineDamageError` on a line (but comments) holding
+    bytes no text log has (control characters, bytes that are not UTF-8), and on a line the
+    reader took for a frame that gave none (``expect`` is set on such a line and cleared by
+    each frame yielded).
     """
 
-    def __init__(self, f: IO[str], hold_partial: bool) -> None:
+    def __init__(self, f: IO[str], hold_partial: bool, fmt: str = "") -> None:
         self._f = f
         self._hold = hold_partial
+        self._fmt = fmt
         self.line = 0
         self.partial = False
         self.last = ""
+        self.expect: int | None = None
 
     def __iter__(self) -> _LineCounter:
         return self
 
     def __next__(self) -> str:
+        if self.expect is not None:
+            raise _LineDamageError(self.expect, "not a valid frame line (damaged)")
         text = next(self._f)
         self.line += 1
         if self._hold and not text.endswith("\n") and text.strip().lower() != "end triggerblock":
@@ -154,10 +183,28 @@ class _LineCounter:
             raise StopIteration
         if text.strip():
             self.last = text.strip()
+        if self._fmt in (".asc", ".trc"):
+            if _JUNK.search(text) and not _FREE_TEXT.match(text):
+                raise _LineDamageError(self.line, "bytes that are not text (damaged)")
+            if self._fmt == ".asc" and _ASC_FRAME.match(text):
+                self.expect = self.line
         return text
 
     def __getattr__(self, name: str) -> Any:
         return getattr(self._f, name)
+
+
+class _BlfCounting(CountingReader):
+    """A :class:`CountingReader` that also remembers where the last BLF object header began."""
+
+    def __init__(self, raw: IO[bytes]) -> None:
+        super().__init__(raw)
+        self.obj_start = 0
+
+    def read(self, n: int = -1) -> bytes:
+        if n == 16:  # python-can reads each object's base header alone
+            self.obj_start = self.count
+        return super().read(n)
 
 
 def _blf_cut(path: Path) -> int | None:
@@ -201,13 +248,23 @@ def iter_frames(
     """
     p = Path(path)
     fmt = log_format(p)
+    if p.is_dir():
+        raise IsADirectoryError(f"{p}: is a directory: expected a {fmt} log file")
     if not p.is_file():
         raise FileNotFoundError(f"{p}: no such log file")
     rep = report if report is not None else LogReadReport(str(p), fmt)
     rep.path, rep.format, rep.frames = str(p), fmt, 0
     rep.unit = "byte" if fmt in (".mcap", ".blf") else "line"
+    if p.stat().st_size == 0:
+        if fmt in EMPTY_OK:
+            return
+        rep.complete, rep.stopped_at = False, 0
+        rep.error = f"empty file (0 bytes): expected a {fmt} log with its header"
+        if not tolerant:
+            raise ValueError(str(rep))
+        return
     counter: _LineCounter | None = None
-    blf: CountingReader | None = None
+    blf: _BlfCounting | None = None
     try:
         if fmt == ".mcap":
             scan = McapScan()
@@ -224,7 +281,7 @@ def iter_frames(
         elif fmt == ".blf":
             cut = _blf_cut(p)
             rep.stopped_at = cut
-            blf = CountingReader(p.open("rb"))
+            blf = _BlfCounting(p.open("rb"))
             with _GuardedBLFReader(blf) as reader:  # type: ignore[arg-type]
                 for msg in reader:
                     rep.frames += 1
@@ -234,9 +291,10 @@ def iter_frames(
                 rep.error = "BLF object runs past the end of the file (truncated or damaged)"
         else:
             with p.open("r", encoding="utf-8", errors="replace") as f:
-                counter = _LineCounter(f, hold_partial=fmt in (".log", ".csv", ".asc"))
+                counter = _LineCounter(f, hold_partial=fmt in (".log", ".csv", ".asc"), fmt=fmt)
                 with READERS[fmt](counter) as reader:
                     for msg in reader:
+                        counter.expect = None
                         rep.frames += 1
                         yield msg
             if counter.partial:
@@ -250,8 +308,12 @@ def iter_frames(
             raise
         rep.complete = False
         rep.error = f"{type(exc).__name__}: {exc}"
-        if counter is not None:
+        if isinstance(exc, _LineDamageError):
+            rep.error, rep.stopped_at = str(exc).split(": ", 1)[1], exc.line
+        elif counter is not None:
             rep.stopped_at = counter.line
+        elif blf is not None:
+            rep.stopped_at = blf.obj_start if rep.stopped_at is None else rep.stopped_at
         elif rep.stopped_at is None:
             rep.stopped_at = 0
     except Exception as exc:  # python-can's BLFParseError and friends
@@ -260,7 +322,7 @@ def iter_frames(
         if counter is not None:
             rep.stopped_at = counter.line
         elif blf is not None:
-            rep.stopped_at = rep.stopped_at if rep.stopped_at is not None else blf.count
+            rep.stopped_at = rep.stopped_at if rep.stopped_at is not None else blf.obj_start
     if not rep.complete and not tolerant:
         raise ValueError(str(rep))
 
