@@ -312,6 +312,7 @@ def iter_frames(
             rep.error, rep.stopped_at = str(exc).split(": ", 1)[1], exc.line
         elif counter is not None:
             rep.stopped_at = counter.line
+            rep.error = f"not a valid {fmt} frame line ({type(exc).__name__}: {exc})"
         elif blf is not None:
             rep.stopped_at = blf.obj_start if rep.stopped_at is None else rep.stopped_at
         elif rep.stopped_at is None:

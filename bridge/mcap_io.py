@@ -89,7 +89,8 @@ def scan_mcap(stream: IO[bytes], scan: McapScan) -> Iterator[tuple[Channel, Mess
         except Exception as exc:  # the mcap package raises struct/EndOfFile/CRC/zstd errors
             scan.error = f"{type(exc).__name__}: {exc}"
             if type(exc).__name__ == "EndOfFile" or isinstance(exc, struct.error):
-                scan.error = f"file ends inside a record (truncated): {exc}"
+                scan.error = "file ends inside a record (truncated)" + (
+                    f": {exc}" if str(exc) else "")
             return
         for rec in inner:
             if isinstance(rec, Schema):

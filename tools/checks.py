@@ -1,0 +1,84 @@
+"""Checks of command-line values made before a command does any work or opens a bus.
+
+Each raises :class:`tools.errors.BenchError` (or ``FileNotFoundError`` / ``IsADirectoryError``)
+with one line naming the option, the value and what was expected, so ``tools.cli`` prints it
+with exit code 2. Output paths are checked up front so that a long run never ends with an
+unwritable file, and nothing existing is touched by a command that fails.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from pathlib import Path
+
+from tools.errors import BenchError
+
+
+def number(value: float | None, what: str, *, lo: float | None = None,
+           hi: float | None = None, lo_open: bool = True, unit: str = "") -> float:
+    """``value`` as a finite float in ``(lo, hi]`` (``[lo, hi]`` with ``lo_open=False``).
+
+    Raises
+    ------
+    BenchError
+        ``"<what> <value>: expected ..."``.
+    """
+    u = f" {unit}" if unit else ""
+    lo_txt = "" if lo is None else (f"> {lo:g}" if lo_open else f">= {lo:g}")
+    hi_txt = "" if hi is None else f"<= {hi:g}"
+    want = " and ".join(t for t in (lo_txt, hi_txt) if t) or "a number"
+    try:
+        v = float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        raise BenchError(f"{what} {value!r}: expected a finite number {want}{u}") from None
+    if not math.isfinite(v) or (lo is not None and (v <= lo if lo_open else v < lo)) or (
+            hi is not None and v > hi):
+        raise BenchError(f"{what} {value!r}: expected a finite number {want}{u}")
+    return v
+
+
+def input_file(path: str | Path, what: str) -> Path:
+    """An existing regular file (``what`` names it: ``"log"``, ``"--model"``...)."""
+    p = Path(path)
+    if p.is_dir():
+        raise IsADirectoryError(f"{what} {str(p)!r}: is a directory: expected a file")
+    if not p.is_file():
+        raise FileNotFoundError(f"{what} {str(p)!r}: no such file")
+    return p
+
+
+def output_file(path: str | Path | None, what: str) -> Path | None:
+    """A path a file can be written to (``None`` and ``"-"`` pass as they are).
+
+    Raises
+    ------
+    BenchError
+        When it is a directory, or its folder does not exist or is not writable.
+    """
+    if path is None or str(path) == "-":
+        return None
+    p = Path(path)
+    if p.is_dir():
+        raise BenchError(f"{what} {str(p)!r}: is a directory: expected a file name")
+    parent = p.parent if str(p.parent) else Path(".")
+    if not parent.is_dir():
+        raise BenchError(f"{what} {str(p)!r}: folder {str(parent)!r} does not exist")
+    if not os.access(parent, os.W_OK) or (p.exists() and not os.access(p, os.W_OK)):
+        raise BenchError(f"{what} {str(p)!r}: not writable")
+    return p
+
+
+def output_dir(path: str | Path | None, what: str) -> Path | None:
+    """A folder that exists or can be made (``None`` passes)."""
+    if path is None:
+        return None
+    p = Path(path)
+    if p.exists() and not p.is_dir():
+        raise BenchError(f"{what} {str(p)!r}: is a file: expected a folder")
+    ancestor = p
+    while not ancestor.exists():
+        ancestor = ancestor.parent
+    if not ancestor.is_dir() or not os.access(ancestor, os.W_OK):
+        raise BenchError(f"{what} {str(p)!r}: cannot create it under {str(ancestor)!r}")
+    return p
