@@ -56,14 +56,15 @@ class Case:
     gone: str | None = None  # "controller" | "plant": its bus fails mid road test (fail=)
     detect: tuple[str, ...] = ()  # controller IMU verdict counters that see the fault
     exact: bool = False  # detections must equal the injected count
+    min_share: float = 0.0  # else at least this share of the injected frames is detected
     passive_too: bool = False  # baseline: a passive road test first
     clock: str = "lockstep"  # realtime where the wall-clock reaction is the point
 
 
 def imu_case(name: str, rate: str, spec: str, detect: tuple[str, ...], exact: bool = True,
-             seed: int = 0) -> Case:
+             seed: int = 0, min_share: float = 0.0) -> Case:
     return Case(name, rate, controller_faults=f"{spec},{IMU_IDS},seed={seed}", detect=detect,
-                exact=exact)
+                exact=exact, min_share=min_share)
 
 
 def cases(seed: int = 0) -> list[Case]:
@@ -80,7 +81,10 @@ def cases(seed: int = 0) -> list[Case]:
                  exact=False, seed=seed),
         imu_case("imu-dup", "5 %", "dup=0.05", ("repeated",), seed=seed),
         imu_case("imu-corrupt", "5 %", "corrupt=0.05", ("crc_error",), seed=seed),
-        imu_case("imu-stale", "5 %", "stale=0.05", ("repeated",), seed=seed),
+        # a stale frame right after a stale frame of its ID is the frame it replaced, with the
+        # next counter: E2E takes it for a late frame (the Seq check then drops it as old)
+        imu_case("imu-stale", "5 %", "stale=0.05", ("repeated",), exact=False, seed=seed,
+                 min_share=0.9),
         imu_case("imu-wrong-dlc", "5 %", "dlc=0.05", ("wrong_length",), seed=seed),
         imu_case("unknown-ids", "5 %", "unknown=0.05", ("unknown_ids",), seed=seed),
         Case("rogue-e2e", "1 per sample per actuator", rogue=True),
@@ -232,6 +236,8 @@ def run_case(ctx: Context, case: Case, port: int) -> CaseRun:
             run.timeline[f"{mode}_done"] = round(time.monotonic() - t0, 2)
         if rogue is not None:
             rogue.active.clear()
+        if case.gone:  # it exits by itself (code 4) once its log is closed
+            _exit_within(procs[case.gone], 20.0)
     except BenchError as exc:
         run.error = str(exc)
     finally:

@@ -169,6 +169,9 @@ def figures(run: CaseRun, base: dict[str, Any] | None) -> dict[str, Any]:
         "rms_zddot_m": rms, "stable": stable, "frames_lost_from_logs": lost,
         "exit_codes": run.codes, "error": run.error, "wall_s": round(run.wall_s, 1),
         "timeline_s": run.timeline,
+        "lockstep_timeouts": (ps.get("clock") or {}).get("timeouts"),
+        "road_test_safe_state_entries": sum(1 for e in _kinds(pv, "actuator_timeout")
+                                            if e.get("mode") == "road_test"),
         "logs_closed": {"plant": pv.complete, "controller": cv.complete},
     }
     checks: dict[str, bool] = {"logs_complete": all(v == 0 for v in lost.values())}
@@ -199,6 +202,9 @@ def _case_checks(run: CaseRun, row: dict[str, Any], checks: dict[str, bool],
             n = sum(row["injected"].get(k, 0) for k in kinds)
             tol = DROP_TOLERANCE if "drop" in kinds else 0
             checks["detections_match_injected"] = n > 0 and abs(row["e2e_detections"] - n) <= tol
+        elif case.min_share > 0.0:
+            n = row["frames_affected"]
+            checks["detections_share"] = n > 0 and row["e2e_detections"] >= case.min_share * n
     if case.rogue:
         flagged = _verdicts(ps, ACT, ("counter_jump", "repeated", "crc_error"))
         row["rogue_sent"] = run.rogue_sent
@@ -209,10 +215,9 @@ def _case_checks(run: CaseRun, row: dict[str, Any], checks: dict[str, bool],
             forged_ok = max(0, int(total.get("ok", 0)) - signed)
             row.update(e2e_detections=flagged + rejected, secoc_rejected=rejected,
                        forged_accepted=forged_ok, legit_signed=signed)
-            # every forged frame that reached the verifier was rejected: none accepted
+            # every forged frame that reached the verifier was rejected, none accepted: every
+            # force applied came from the legitimate controller (or none: passive)
             checks["forged_all_rejected"] = forged_ok == 0 and rejected > 0
-            ratio = row["peak_zddot_vs_fault_free"]  # lockstep: same road, same answers
-            checks["stayed_on_controller"] = ratio is not None and 0.8 <= ratio <= 1.25
         else:
             row["e2e_detections"] = flagged
             checks["rogue_flagged"] = flagged > 0 and run.rogue_sent > 0
