@@ -9,6 +9,8 @@ so it is tested directly; :func:`run` only feeds it from the bus and redraws.
 from __future__ import annotations
 
 import argparse
+import contextlib
+import sys
 import time
 from collections import deque
 from typing import Any
@@ -23,6 +25,7 @@ from bridge.busload import DEFAULT_BITRATE, DEFAULT_DATA_BITRATE, BusLoadMeter
 from bridge.codec import Codec
 from bridge.errors import BridgeError
 from tools.errors import BenchError
+from tools.runfiles import enlarge_receive_buffer
 
 HIDDEN_SIGNALS = ("CRC", "Counter")
 
@@ -148,7 +151,8 @@ def add_subparser(subparsers: Any) -> None:
     add_bus_arguments(p)
     p.add_argument("--data-bitrate", type=int, default=None, help="CAN FD data bitrate (bit/s)")
     p.add_argument("--duration", type=float, default=None, help="stop after S seconds")
-    p.add_argument("--once", action="store_true", help="listen (1 s or --duration), print once")
+    p.add_argument("--once", action="store_true",
+                   help="listen (1 s or --duration, or until Ctrl-C), print once")
     p.add_argument("--dbc", default=None, help="DBC file (default dbc/suspension.dbc)")
     p.set_defaults(func=run)
 
@@ -171,11 +175,15 @@ def run(args: argparse.Namespace, console: Console | None = None) -> int:
         bus = bus_from_args(args)
     except BridgeError as exc:
         raise BenchError(str(exc)) from None
+    enlarge_receive_buffer(bus)  # frames queue while the table redraws
     start = time.monotonic()
     codec.start(time.time())
+    # on stderr, so scripts (and tests) know when frames start being counted
+    print(f"bench monitor: listening on {bus.channel_info}", file=sys.stderr, flush=True)
     try:
         if args.once:
-            _listen(bus, state, start, duration, None)
+            with contextlib.suppress(KeyboardInterrupt):  # Ctrl-C ends the listening early
+                _listen(bus, state, start, duration, None)
             console.print(build_table(state, time.time()))
         else:
             with Live(

@@ -102,18 +102,24 @@ def open_node_bus(args: argparse.Namespace, codec: Codec,
 
 
 def enlarge_receive_buffer(bus: Any, size: int = 8 << 20) -> int | None:
-    """Give a udp_multicast bus an ``size``-byte receive buffer; returns what the kernel set.
+    """Give a udp_multicast or socketcan bus a ``size``-byte receive buffer; returns what the
+    kernel set.
 
     Three nodes each receive every frame (~5,500 frames/s at 500 Hz); the default buffer holds
-    ~30 ms of them, so a node preempted longer loses frames. SO_RCVBUFFORCE (root) goes past
-    ``net.core.rmem_max``; else SO_RCVBUF up to it. Other interfaces: nothing (None).
+    ~30 ms of them (udp; socketcan ~300 frames), so a node preempted longer, or a monitor busy
+    redrawing, loses frames. SO_RCVBUFFORCE (root) goes past ``net.core.rmem_max``; else
+    SO_RCVBUF up to it. Other interfaces: nothing (None).
     """
     import socket
 
     sock = getattr(getattr(bus, "_multicast", None), "_socket", None)
+    if sock is None and type(bus).__name__ == "SocketcanBus":
+        sock = getattr(bus, "socket", None)
     if sock is None:
         return None
-    for opt in (getattr(socket, "SO_RCVBUFFORCE", None), socket.SO_RCVBUF):
+    # Python 3.11's socket module lacks the name; 33 is its Linux value
+    force = getattr(socket, "SO_RCVBUFFORCE", 33 if sys.platform.startswith("linux") else None)
+    for opt in (force, socket.SO_RCVBUF):
         if opt is None:
             continue
         try:
