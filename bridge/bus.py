@@ -105,6 +105,10 @@ def open_bus(
     BusOpenError
         One line naming interface, channel, reason and fix.
     """
+    if bitrate is not None and not (isinstance(bitrate, int) and 0 < bitrate <= 10_000_000):
+        raise BusOpenError(interface, channel, f"bitrate {bitrate!r} bit/s is impossible",
+                           "give the bus's nominal bitrate, e.g. -b 500000 (at most 1 Mbit/s "
+                           "classic)")
     given: dict[str, Any] = {k: v for k, v in kwargs.items() if v is not None}
     if interface is not None:
         given["interface"] = interface

@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 
 import can
 
-from bridge.logs import iter_frames
+from bridge.logs import LogReadReport, iter_frames
 
 
 @dataclass
@@ -71,9 +71,12 @@ def parse_ids(text: str | None) -> frozenset[int] | None:
     for item in text.split(","):
         item = item.strip()
         try:
-            ids.add(int(item, 0))
+            value = int(item, 0)
         except ValueError:
             raise ValueError(f"--ids item {item!r}: expected an integer like 0x100") from None
+        if not 0 <= value <= 0x1FFFFFFF:
+            raise ValueError(f"--ids item {item!r}: expected a CAN id 0 .. 0x1FFFFFFF")
+        ids.add(value)
     return frozenset(ids)
 
 
@@ -180,10 +183,13 @@ def replay(
     ids: frozenset[int] | None = None,
     max_speed: bool = False,
     rt: bool = False,
+    report: LogReadReport | None = None,
 ) -> ReplayStats:
     """Replay the log at ``path`` onto ``bus`` (see :func:`schedule` and :func:`pace`);
-    ``rt`` asks for SCHED_FIFO during the replay (see :func:`realtime`)."""
-    frames = list(iter_frames(path))
+    ``rt`` asks for SCHED_FIFO during the replay (see :func:`realtime`). With ``report`` a
+    damaged log is replayed up to the damage and ``report`` says where it stopped (else
+    ``ValueError`` before anything is sent)."""
+    frames = list(iter_frames(path, tolerant=report is not None, report=report))
     skipped = sum(1 for m in frames if m.is_error_frame)
     plan = ((t, _fresh(m)) for t, m in schedule(frames, speed=speed, ids=ids, repeat=repeat))
     with realtime(rt):

@@ -26,6 +26,7 @@ Written by hand: the state machine and the bookkeeping.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -98,6 +99,12 @@ class SessionConfig:
     stop_early: bool = False
     auto_advance: bool = True
     autostart: bool = True
+
+    def __post_init__(self) -> None:
+        for name in ("rate_hz", "force_limit"):
+            v = getattr(self, name)
+            if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
+                raise ValueError(f"controller {name}={v!r}: expected a finite number > 0")
 
 
 class ControllerSession:
@@ -339,7 +346,15 @@ class ControllerSession:
         src = Path(path)
         if not src.is_file():
             raise FileNotFoundError(f"controller model {str(src)!r} not found")
-        with np.load(src, allow_pickle=False) as z:
+        try:
+            z = np.load(src, allow_pickle=False)
+        except (ValueError, OSError, EOFError) as exc:
+            raise ValueError(f"controller model {str(src)!r}: not a model file saved by bench "
+                             f"control/identify (.npz): {str(exc)[:80]}") from None
+        if not hasattr(z, "files"):
+            raise ValueError(f"controller model {str(src)!r}: a bare array: expected the .npz "
+                             "saved by bench control/identify")
+        with z:
             try:
                 kf = SteadyStateKalman(**{n: np.array(z[f"kf_{n}"]) for n in
                                           ("A", "Bf", "C", "Df", "M", "L", "P")})

@@ -83,6 +83,10 @@ def iso_psd(n: FloatArray, gd_n0: float, waviness: float = 2.0) -> FloatArray:
     return gd_n0 * (np.asarray(n, dtype=float) / N0) ** (-waviness)
 
 
+#: Longest road, in ticks (5e6: 2.8 h at 500 Hz; each tick holds a few hundred bytes).
+MAX_TICKS = 5_000_000
+
+
 def _check(speed: float, duration: float, rate: float) -> int:
     for name, v in (("speed", speed), ("duration", duration), ("rate", rate)):
         if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
@@ -90,6 +94,9 @@ def _check(speed: float, duration: float, rate: float) -> int:
     n = round(duration * rate)
     if n < 2:
         raise ValueError(f"road duration={duration!r} s at {rate!r} Hz: expected >= 2 ticks")
+    if n > MAX_TICKS:
+        raise ValueError(f"road duration={duration!r} s at {rate!r} Hz is {n:.3g} ticks: "
+                         f"expected at most {MAX_TICKS:.0e} (lower the duration or the rate)")
     return int(n)
 
 

@@ -25,7 +25,7 @@ from tools.errors import BenchError
 EXIT_USAGE = 2
 #: Errors a user can fix: printed as one line, exit code 2.
 USER_ERRORS = (BenchError, BridgeError, ValueError, FileNotFoundError, IsADirectoryError,
-               PermissionError)
+               NotADirectoryError, FileExistsError, PermissionError)
 
 
 def build_parser(command: str | None = None) -> argparse.ArgumentParser:

@@ -19,6 +19,7 @@ from rich.table import Table
 
 from bridge.busload import frame_bits, worst_case_classic_bits
 from bridge.codec import Codec
+from tools.checks import number
 
 #: Loop-rate frames per tick: what each phase sends every tick.
 TICK_FRAMES = {
@@ -87,9 +88,11 @@ def load_rows(rates: list[float], bitrates: list[int], data_bitrate: int) -> lis
 def run(args: argparse.Namespace) -> int:
     rates = args.rate or [500.0, 1000.0]
     bitrates = args.bitrate or [500_000, 1_000_000]
-    for value, what in [(r, "--rate") for r in rates] + [(b, "--bitrate") for b in bitrates]:
-        if not value > 0:
-            raise ValueError(f"{what} {value!r}: expected a value > 0")
+    for r in rates:
+        number(r, "--rate", lo=0.0, hi=100_000.0, unit="Hz")
+    for b in bitrates:  # ISO 11898: nominal (arbitration) bitrate at most 1 Mbit/s
+        number(b, "--bitrate", lo=0.0, hi=1_000_000.0, unit="bit/s")
+    number(args.data_bitrate, "--data-bitrate", lo=0.0, hi=20_000_000.0, unit="bit/s")
     rows = load_rows(rates, bitrates, args.data_bitrate)
     if args.json:
         print(json.dumps(rows, indent=2))

@@ -22,11 +22,12 @@ import can
 import numpy as np
 
 from bridge.codec import Codec
-from bridge.logs import iter_frames
+from bridge.logs import LogReadReport, iter_frames, log_format
 from controller.node import ControllerNode, ControllerNodeConfig
+from tools.checks import input_file, number, output_file
 from tools.cmd_control import add_session_arguments, session_config
 from tools.errors import BenchError
-from tools.runfiles import write_json
+from tools.runfiles import check_rate, write_json
 
 CAMPAIGN_IDS = {24, 25, 26, 256, 48}  # IMU_X/Y/Z, PLANT_Status, BENCH_Command
 
@@ -71,15 +72,19 @@ def mcap_settings(path: Path) -> dict[str, str]:
 def identify_log(path: Path, config: ControllerNodeConfig) -> ControllerNode:
     """Feed the log's campaign frames to a controller node; returns it after the design."""
     node = ControllerNode(_NoBus(), Codec(node="CONTROLLER"), config)
-    for msg in iter_frames(path, tolerant=True):
+    rep = LogReadReport(str(path), path.suffix.lower())
+    for msg in iter_frames(path, tolerant=True, report=rep):
         if msg.arbitration_id not in CAMPAIGN_IDS or msg.is_error_frame:
             continue
         node._handle(msg, 0.0)
         if node._worker is not None:
             break
     if node._worker is None:
+        damage = ("" if rep.complete else f"; the log is damaged: read {rep.frames} frames, "
+                  f"stopped at {rep.unit} {rep.stopped_at}: {rep.error}")
         raise BenchError(f"{path}: no complete campaign found (phase {node.phase}, "
-                         f"{node.samples} IMU samples)")
+                         f"{node.samples} IMU samples): expected a log of a bench campaign "
+                         f"(IMU_X/Y/Z and PLANT_Status frames){damage}")
     node._worker.join()
     node._worker_done()
     if node.phase != "closed_loop":
@@ -100,8 +105,17 @@ def compare_models(a: Path, b: Path) -> dict[str, float]:
 
 def run(args: argparse.Namespace) -> int:
     path = Path(args.log)
-    if not path.is_file():
-        raise FileNotFoundError(f"{path}: no such log file")
+    log_format(path)
+    input_file(path, "log")
+    if args.rate is not None:
+        check_rate(args.rate)
+    if args.campaign_periods is not None and args.campaign_periods < 2:
+        raise BenchError(f"--campaign-periods {args.campaign_periods}: expected >= 2")
+    number(args.force_limit, "--force-limit", lo=0.0, unit="N")
+    if args.compare:
+        input_file(args.compare, "--compare")
+    output_file(args.out, "--out")
+    output_file(args.json, "--json")
     meta = mcap_settings(path)
     rate = args.rate or float(meta.get("rate_hz", 500.0))
     if meta:

@@ -1,12 +1,21 @@
-"""``bench replay LOG``: send a log onto a bus with its original timing (see bridge.replay)."""
+"""``bench replay LOG``: send a log onto a bus with its original timing (see bridge.replay).
+
+A damaged LOG (a killed node's MCAP, a cut file) is sent up to the damage; the command then says
+where it stopped and why, and exits with code 2.
+"""
 
 from __future__ import annotations
 
 import argparse
+import math
+import sys
+from pathlib import Path
 from typing import Any
 
 from bridge.bus import add_bus_arguments, bus_from_args
+from bridge.logs import LogReadReport, log_format
 from bridge.replay import parse_ids, replay
+from tools.checks import input_file
 
 
 def add_subparser(subparsers: Any) -> None:
@@ -27,8 +36,11 @@ def add_subparser(subparsers: Any) -> None:
 
 def run(args: argparse.Namespace) -> int:
     ids = parse_ids(args.ids)
-    if not args.speed > 0:
-        raise ValueError(f"--speed {args.speed}: expected > 0")
+    if not (math.isfinite(args.speed) and args.speed > 0):
+        raise ValueError(f"--speed {args.speed}: expected a finite number > 0")
+    log_format(args.log)
+    input_file(args.log, "log")
+    rep = LogReadReport(args.log, Path(args.log).suffix.lower())
     bus = bus_from_args(args)
     try:
         stats = replay(
@@ -39,6 +51,7 @@ def run(args: argparse.Namespace) -> int:
             ids=ids,
             max_speed=args.max_speed,
             rt=args.realtime,
+            report=rep,
         )
     finally:
         bus.shutdown()
@@ -54,4 +67,9 @@ def run(args: argparse.Namespace) -> int:
             f" max {s['max_us']:.1f} us"
         )
     print(line)
+    if not rep.complete:
+        print(f"bench replay: error: {args.log} is damaged: read {rep.frames} frames, stopped at "
+              f"{rep.unit} {rep.stopped_at}: {rep.error}; the frames before it were sent",
+              file=sys.stderr)
+        return 2
     return 1 if stats.failed else 0

@@ -20,10 +20,12 @@ from sim.metrics import PAPER_ACTIVE, PAPER_PASSIVE, trace_metrics
 from sim.plant import Plant
 from sim.roads import ISO_CLASSES, Road, make_road, road_defaults
 from sim.vehicle import VehicleParams, resolve_vehicle
+from tools.checks import number, output_file
 from tools.errors import BenchError
 
 ROADS = ("bumpy", *(f"iso-{c}" for c in ISO_CLASSES))
 CONTROLLERS = ("passive", "lqg", "preview-lqg")
+MAX_RATE_HZ = 100_000.0  # far past any IMU or actuator; above it the run is a typo
 ISO_NOTE = (
     "paper's ISO road: class C, but its passive values sit ~20% below Gd(n0) = 256e-6 m^3 "
     "(the class's geometric mean, used here); they match Gd(n0) ~ 160e-6"
@@ -85,8 +87,9 @@ def run_passive(args: argparse.Namespace, vehicle: VehicleParams,
 
 
 def run(args: argparse.Namespace) -> int:
-    if not args.rate > 0:
-        raise BenchError(f"--rate {args.rate!r}: expected > 0 Hz")
+    number(args.rate, "--rate", lo=0.0, hi=MAX_RATE_HZ, unit="Hz")
+    number(args.force_limit, "--force-limit", lo=0.0, unit="N")
+    output_file(args.json, "--json")
     vehicle = build_vehicle(args.vehicle, args.imu_noise)
     speed0, duration0 = road_defaults(args.road)
     speed = speed0 if args.speed is None else args.speed
