@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 import os
 from pathlib import Path
+from typing import Any
 
 from tools.errors import BenchError
 
@@ -82,3 +83,32 @@ def output_dir(path: str | Path | None, what: str) -> Path | None:
     if not ancestor.is_dir() or not os.access(ancestor, os.W_OK):
         raise BenchError(f"{what} {str(p)!r}: cannot create it under {str(ancestor)!r}")
     return p
+
+
+def node_options(args: object) -> None:
+    """Check the options of ``bench sim``/``control``/``run`` that exist on ``args``.
+
+    Called before the bus opens, so that a bad value never leaves a bus or a log half open and
+    a long run never ends on an unwritable output.
+    """
+    opts: dict[str, Any] = vars(args)
+    get = opts.get
+    for name, unit in (("duration", "s"), ("force_limit", "N"), ("lockstep_timeout", "s"),
+                       ("plant_timeout", "s"), ("start_timeout", "s")):
+        if get(name) is not None:
+            number(get(name), "--" + name.replace("_", "-"), lo=0.0, unit=unit)
+    periods, shift, model = get("campaign_periods"), get("cg_shift"), get("model")
+    if periods is not None and periods < 2:
+        raise BenchError(f"--campaign-periods {periods}: expected >= 2")
+    if shift is not None and not (math.isfinite(shift) and -1.0 < shift < 1.0):
+        raise BenchError(f"--cg-shift {shift!r}: expected a fraction in (-1, 1)")
+    if "vehicle" in opts:
+        from sim.vehicle import resolve_vehicle
+
+        resolve_vehicle(get("vehicle"))
+    if model is not None:
+        input_file(model, "--model")
+    for name in ("mcap", "stats", "save_model", "json"):
+        output_file(get(name), "--" + name.replace("_", "-"))
+    if get("command") == "run":
+        output_dir(get("out"), "--out")

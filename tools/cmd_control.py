@@ -26,6 +26,7 @@ from bridge.replay import realtime
 from controller.node import ControllerNode, ControllerNodeConfig, PlantGoneError
 from controller.session import SessionConfig
 from sim.vehicle import resolve_vehicle
+from tools.checks import node_options
 from tools.nodeguard import (
     EXIT_BUS_GONE,
     ActSigner,
@@ -138,6 +139,7 @@ class ProgressView:
 
 def run(args: argparse.Namespace) -> int:
     rate = check_rate(args.rate)
+    node_options(args)  # every option checked before the bus opens
     sys.setswitchinterval(1e-4)  # the worker thread must not hold the GIL for 5 ms at a time
     cfg = ControllerNodeConfig(
         session=session_config(args, rate), plan_seed=args.plan_seed, clock=args.clock,

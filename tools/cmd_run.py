@@ -25,6 +25,7 @@ from typing import Any
 
 from bridge.codec import Codec
 from sim.node import ROAD_NAMES
+from tools.checks import node_options
 from tools.errors import BenchError
 from tools.nodeguard import check_faults, secoc_key
 from tools.runfiles import (
@@ -262,6 +263,7 @@ def run_tests(rig: Rig, args: argparse.Namespace, roads: list[tuple[str, float, 
 
 def run(args: argparse.Namespace) -> int:
     check_rate(args.rate)
+    node_options(args)  # every option checked before the bus opens
     check_faults(args.plant_faults)
     check_faults(args.controller_faults)
     secoc_key(args)  # a bad key fails here, not in both children

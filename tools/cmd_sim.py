@@ -19,6 +19,7 @@ from bridge.codec import Codec
 from bridge.mcap_log import McapLogger
 from bridge.replay import realtime
 from sim.node import PlantNode, PlantNodeConfig
+from tools.checks import node_options
 from tools.cmd_simulate import build_vehicle
 from tools.nodeguard import (
     EXIT_BUS_GONE,
@@ -66,6 +67,7 @@ def add_subparser(subparsers: Any) -> None:
 
 def run(args: argparse.Namespace) -> int:
     rate = check_rate(args.rate)
+    node_options(args)  # every option checked before the bus opens
     sys.setswitchinterval(1e-4)  # helper threads hand the GIL back to the loop quickly
     vehicle = build_vehicle(args.vehicle, args.imu_noise)
     cfg = PlantNodeConfig(rate_hz=rate, imu_noise=args.imu_noise, seed=args.seed,
