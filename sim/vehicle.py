@@ -175,6 +175,8 @@ def load_vehicle(path: str | Path) -> VehicleParams:
         For TOML syntax errors and every bad field (naming key, value and file).
     """
     path = Path(path)
+    if path.is_dir():
+        raise IsADirectoryError(f"vehicle file {str(path)!r} is a directory: expected a TOML file")
     if not path.is_file():
         raise FileNotFoundError(f"vehicle file {str(path)!r} not found")
     text = path.read_bytes()

@@ -16,6 +16,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from tools.checks import output_dir
 from tools.errors import BenchError
 from tools.report.executor import EXECUTORS, run_all
 
@@ -83,6 +84,7 @@ def run(args: argparse.Namespace) -> int:
     if args.jobs is not None and args.jobs < 1:
         raise BenchError(f"--jobs {args.jobs}: expected >= 1")
     run_summary = load_run_summary(args.from_dir) if args.from_dir else None
+    output_dir(args.out, "--out")
     out = Path(args.out)
     t0 = time.perf_counter()
     specs = study_specs(quick=args.quick, tiny=args.tiny)
