@@ -24,6 +24,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from array import array
 from pathlib import Path
 from typing import Any
 
@@ -83,7 +84,8 @@ def scan_plant(path: Path, t0_ns: int) -> dict[str, Any]:
     reply = _bits("ACT_FL", "ReplySeq")
     sent: dict[int, float] = {}
     answers: dict[int, int] = {}
-    rtt_t, rtt, tick_t, ticks, rec_t = [], [], [], [], []
+    rtt_t, rtt, tick_t, rec_t = array("d"), array("d"), array("d"), array("d")
+    ticks = array("q")
     frames = 0
     for topic, t_ns, data in _messages(path):
         t = (t_ns - t0_ns) / 1e9
@@ -115,7 +117,7 @@ def scan_controller(path: Path, t0_ns: int) -> dict[str, Any]:
     seq_bits, reply = _bits("IMU_Z", "Seq"), _bits("ACT_FL", "ReplySeq")
     got: dict[int, float] = {}
     answers: dict[int, int] = {}
-    lat_t, lat, rec_t = [], [], []
+    lat_t, lat, rec_t = array("d"), array("d"), array("d")
     frames = 0
     for topic, t_ns, data in _messages(path):
         t = (t_ns - t0_ns) / 1e9
@@ -265,7 +267,8 @@ def analyse(seconds: float, raw: dict[str, Any]) -> dict[str, Any]:
     clock = st["plant"]["clock"]
     check = {"seconds_from_ctrl_c_to_exit": raw["exit_s"],
              "road_tests_commanded": raw["road_tests"],
-             "road_tests_run": len(st["plant"].get("results", [])),
+             "road_test_results": len(st["plant"].get("results", [])),  # a slow plant may
+             # still be in a test when the next command comes (it restarts; no result)
              "misses_from_stats": clock["misses"], "misses_from_mcap": len(miss_t),
              "misses_by_mode_from_stats": st["plant"].get("misses_by_mode"),
              "slips_from_stats": clock.get("slips"),
