@@ -188,6 +188,10 @@ class _LineCounter:
                 raise _LineDamageError(self.line, "bytes that are not text (damaged)")
             if self._fmt == ".asc" and _ASC_FRAME.match(text):
                 self.expect = self.line
+            # PEAK ends a .trc without a newline; a cut one ends in a line that gives no frame
+            if self._fmt == ".trc" and not text.endswith("\n") and text.strip() and (
+                    not text.lstrip().startswith(";")):
+                self.expect = self.line
         return text
 
     def __getattr__(self, name: str) -> Any:
