@@ -25,7 +25,7 @@ from typing import Any
 import can
 import fuzzkit
 import pytest
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
 logs = pytest.importorskip("bridge.logs", reason="bridge/logs.py is not there yet")
@@ -95,7 +95,9 @@ def assert_well_formed(msg: can.Message) -> None:
 @pytest.mark.parametrize("compression", [CompressionType.NONE, CompressionType.ZSTD],
                          ids=["none", "zstd"])
 def test_mcap_records_never_crash_the_readers(compression: CompressionType) -> None:
-    @fuzzkit.FUZZ
+    # four reads an example: half the slice in make test, the full share in the campaign
+    @settings(fuzzkit.FUZZ, max_examples=fuzzkit.EXAMPLES if fuzzkit.LONG
+              else max(1, fuzzkit.EXAMPLES // 2))
     @given(st.lists(records(), min_size=1, max_size=6))
     def run(payloads: list[bytes]) -> None:
         p = _WORK / "case.mcap"
