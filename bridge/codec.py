@@ -211,6 +211,10 @@ class Codec:
         try:
             data = bytearray(spec.message.encode(values, scaling=True, padding=False, strict=True))
         except (EncodeError, KeyError, TypeError, ValueError) as exc:
+            unknown = sorted(set(signals) - set(spec.signal_names))  # named first: the likely typo
+            if unknown:
+                raise ValueError(f"cannot encode {name}: unknown signal(s) {unknown}: expected "
+                                 f"{list(spec.signal_names)}") from None
             raise ValueError(f"cannot encode {name} from {dict(signals)!r}: {exc}") from None
         counter = entry.tx_counter
         entry.tx_counter = (counter + 1) & 0x0F
