@@ -80,6 +80,9 @@ def add_subparser(subparsers: Any) -> None:
                    help="authenticated ACT_* frames on both nodes (key from the environment)")
     p.add_argument("--secoc-key-file", default=None, metavar="FILE",
                    help="authenticated ACT_* frames on both nodes, key from FILE")
+    p.add_argument("--lockstep-timeout", type=float, default=None, metavar="S",
+                   help="lockstep: the plant's longest wait for the answer (default bench sim's "
+                   "0.05 s; raise it on a slow host so every tick waits for its answer)")
     p.add_argument("--start-timeout", type=float, default=30.0, metavar="S",
                    help="wait this long for both nodes to appear (default 30 s)")
     p.set_defaults(func=run)
@@ -191,6 +194,8 @@ def start_nodes(args: argparse.Namespace, folder: Path) -> tuple[dict[str, subpr
                        "--stats", str(folder / "controller.json"), "--no-progress",
                        "--save-model", str(folder / "model.npz"), "--plant-timeout", "5"],
     }
+    if args.lockstep_timeout is not None:
+        cmds["plant"] += ["--lockstep-timeout", repr(args.lockstep_timeout)]
     if args.model:
         cmds["controller"] += ["--model", args.model]
     if args.campaign_periods is not None:
