@@ -40,6 +40,7 @@ ACT = ("ACT_FL", "ACT_FR", "ACT_RL", "ACT_RR")
 ROAD, SPEED = "iso-C", 10.0
 LOCKSTEP_TIMEOUT_S = 0.01
 ROGUE_FORCE = 1500.0  # N on every actuator: a harmful, plausible command
+PLANT_IDLE, PLANT_ROAD = 0, 2  # PLANT_Status.Mode
 
 
 @dataclass(frozen=True)
@@ -278,12 +279,24 @@ def _road_test(ctx: Context, case: Case, rig: Rig, procs: dict[str, subprocess.P
     victim = case.kill or case.gone
     limit = 60.0 + 10.0 * ctx.duration
     end = t_start + limit
+    rig.plant_mode = None
+    seen_road, idle_since = False, None
     while time.monotonic() < end:
         rig.pump(0.02)
         new = [t for t in set(rig.results) - before if len(rig.results[t]) >= 14]
         if new:
             run.results[mode] = rig.results[max(new)]
             return
+        # the rig may miss the 7 result frames in a lockstep flood (a loaded host): a plant
+        # status back to idle after the road-test mode also ends the test (metrics: plant.json)
+        if rig.plant_mode == PLANT_ROAD:
+            seen_road = True
+        elif seen_road and rig.plant_mode == PLANT_IDLE:
+            if idle_since is None:
+                idle_since = time.monotonic()
+            elif time.monotonic() - idle_since > 2.0:
+                run.results[mode] = {}
+                return
         if case.kill and not killed and time.monotonic() - t_start >= ctx.duration / 2:
             procs[case.kill].send_signal(signal.SIGKILL)
             killed = True

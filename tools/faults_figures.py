@@ -17,6 +17,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from mcap.reader import make_reader
+
 from bridge.codec import Codec
 from bridge.faults import RATE_KINDS, FaultSpec
 from bridge.mcap_io import McapScan, scan_mcap
@@ -34,42 +36,60 @@ _ACT_MSG = {i: Codec().spec(n).message for i, n in zip(range(0x10, 0x14), ACT, s
 class LogView:
     """What the campaign needs from one node's MCAP file."""
 
-    complete: bool = False
+    complete: bool = False  # closed properly (summary written)
     exists: bool = False
-    rx: int = 0
+    rx: int = 0  # /can/frames records (rx and tx) per the summary
     events: list[dict[str, Any]] = field(default_factory=list)
     last_imu_rx_ns: int | None = None
     act_tx: list[tuple[int, float]] = field(default_factory=list)  # (t_ns, |force| max)
     truth: list[tuple[int, list[float]]] = field(default_factory=list)  # road-test ticks
 
 
-def read_log(path: Path) -> LogView:
-    """Scan ``path`` (missing or damaged: what is readable)."""
+def read_log(path: Path, frames: bool = False) -> LogView:
+    """Events (and with ``frames`` the frame and truth records) of ``path``; the rx count from
+    the file's summary statistics (``/can/frames`` messages minus the frames the node sent,
+    all of which it logs). A file without summary (a killed node) is scanned tolerantly."""
     view = LogView()
     if not path.is_file():
         return view
     view.exists = True
-    scan = McapScan()
+    topics = ["/events", "/can/frames", "/plant/truth"] if frames else ["/events"]
     with path.open("rb") as fh:
-        for ch, msg in scan_mcap(fh, scan):
-            if ch.topic == "/events":
-                view.events.append(json.loads(msg.data))
-            elif ch.topic == "/can/frames":
-                rec = json.loads(msg.data)
-                if rec["direction"] == "rx":
-                    view.rx += 1
-                    if rec["id"] in IMU_IDS:
-                        view.last_imu_rx_ns = rec["t_ns"]
-                elif rec["id"] in _ACT_MSG:
-                    sig: Any = _ACT_MSG[rec["id"]].decode(
-                        bytes.fromhex(rec["data"])[:5] + bytes(3))  # SecOC trailer zeroed
-                    view.act_tx.append((rec["t_ns"], abs(float(sig["Force"]))))
-            elif ch.topic == "/plant/truth":
-                rec = json.loads(msg.data)
-                if int(rec["mode"]) == 2:
-                    view.truth.append((int(rec["tick"]), list(rec["forces"])))
-    view.complete = scan.complete
+        try:
+            reader = make_reader(fh)
+            summary = reader.get_summary()
+        except Exception:  # the mcap package raises its own errors on a cut file
+            summary = None
+        if summary is None or summary.statistics is None:
+            fh.seek(0)
+            scan = McapScan()
+            for ch, msg in scan_mcap(fh, scan):
+                if ch.topic in topics:
+                    _take(view, ch.topic, msg.data, frames)
+            return view
+        view.complete = True
+        counts = summary.statistics.channel_message_counts
+        view.rx = sum(n for cid, n in counts.items()
+                      if summary.channels[cid].topic == "/can/frames")  # minus sent: figures()
+        for _, ch, msg in reader.iter_messages(topics=topics):
+            _take(view, ch.topic, msg.data, frames)
     return view
+
+
+def _take(view: LogView, topic: str, data: bytes, frames: bool) -> None:
+    rec = json.loads(data)
+    if topic == "/events":
+        view.events.append(rec)
+    elif topic == "/can/frames":
+        if rec["direction"] == "rx":
+            if rec["id"] in IMU_IDS:
+                view.last_imu_rx_ns = rec["t_ns"]
+        elif rec["id"] in _ACT_MSG:
+            sig: Any = _ACT_MSG[rec["id"]].decode(
+                bytes.fromhex(rec["data"])[:5] + bytes(3))  # SecOC trailer zeroed
+            view.act_tx.append((rec["t_ns"], abs(float(sig["Force"]))))
+    elif topic == "/plant/truth" and int(rec["mode"]) == 2:
+        view.truth.append((int(rec["tick"]), list(rec["forces"])))
 
 
 def _json(path: Path) -> dict[str, Any]:
@@ -142,7 +162,9 @@ def figures(run: CaseRun, base: dict[str, Any] | None) -> dict[str, Any]:
     """The row of ``faults.json`` for ``run``; ``base`` is the baseline's row (or None)."""
     case, folder = run.case, run.folder
     ps, cs = _json(folder / "plant.json"), _json(folder / "controller.json")
-    pv, cv = read_log(folder / "plant.mcap"), read_log(folder / "controller.mcap")
+    victim = case.kill or case.gone
+    pv = read_log(folder / "plant.mcap", frames=victim == "controller")
+    cv = read_log(folder / "controller.mcap", frames=victim == "plant")
     injected = _injected(ps, cs)
     active = _result(ps, "active")
     peak = None if active is None else float(active["peak_zddot_m"])
@@ -157,7 +179,8 @@ def figures(run: CaseRun, base: dict[str, Any] | None) -> dict[str, Any]:
     lost = {}
     for name, st, view in (("plant", ps, pv), ("controller", cs, cv)):
         if view.complete and "rx_frames" in st:
-            lost[name] = int(st["rx_frames"]) - view.rx
+            sent = sum(int(v) for v in (st.get("frames") or {}).get("sent", {}).values())
+            lost[name] = int(st["rx_frames"]) - (view.rx - sent)
     row: dict[str, Any] = {
         "case": case.name, "rate": case.rate, "plant_faults": case.plant_faults,
         "controller_faults": case.controller_faults, "secoc": case.secoc,
@@ -221,8 +244,7 @@ def _case_checks(run: CaseRun, row: dict[str, Any], checks: dict[str, bool],
         else:
             row["e2e_detections"] = flagged
             checks["rogue_flagged"] = flagged > 0 and run.rogue_sent > 0
-    victim = case.kill or case.gone
-    if victim == "controller":
+    if (case.kill or case.gone) == "controller":
         h = held_ticks(pv.truth)
         row.update(h)
         acts = {e.get("actuator") for e in _kinds(pv, "actuator_timeout")}
@@ -230,7 +252,7 @@ def _case_checks(run: CaseRun, row: dict[str, Any], checks: dict[str, bool],
         checks["plant_passive_to_the_end"] = (h["passive_after"] or 0) > 50
         checks["plant_log_says_so"] = acts == {"FL", "FR", "RL", "RR"}
         checks["plant_exit_0"] = run.codes.get("plant") == 0
-    elif victim == "plant":
+    elif (case.kill or case.gone) == "plant":
         c = commands_after_plant(cv)
         row.update(c)
         checks["controller_stopped_force"] = c["nonzero_after"] <= 4 and (
