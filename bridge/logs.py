@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import re
 import struct
+import zlib
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -81,6 +82,8 @@ WRITERS: dict[str, Any] = {
     ".trc": TRCWriter,
     ".csv": CSVWriter,
 }
+_LOG_CONTAINER, _ZLIB = 10, 2  # BLF object type and compression method
+_BLF_CUT = "BLF object runs past the end of the file (truncated)"
 #: Formats whose writers leave a 0-byte file for 0 frames (an empty file is a valid empty log).
 EMPTY_OK = frozenset({".log", ".trc"})
 #: Which frame kinds each writer keeps (see the module table).
@@ -183,9 +186,9 @@ class _LineCounter:
             raise StopIteration
         if text.strip():
             self.last = text.strip()
+        if _JUNK.search(text) and not _FREE_TEXT.match(text):
+            raise _LineDamageError(self.line, "bytes that are not text (damaged)")
         if self._fmt in (".asc", ".trc"):
-            if _JUNK.search(text) and not _FREE_TEXT.match(text):
-                raise _LineDamageError(self.line, "bytes that are not text (damaged)")
             if self._fmt == ".asc" and _ASC_FRAME.match(text):
                 self.expect = self.line
             # PEAK ends a .trc without a newline; a cut one ends in a line that gives no frame
@@ -211,22 +214,53 @@ class _BlfCounting(CountingReader):
         return super().read(n)
 
 
-def _blf_cut(path: Path) -> int | None:
-    """Offset of the first top-level BLF object that runs past the end of the file, or None."""
+def _short(msg: can.Message) -> bool:
+    """A data frame with fewer data bytes than its dlc says (a cut or damaged text line)."""
+    if msg.is_remote_frame or msg.is_error_frame:
+        return False
+    want = can.util.dlc2len(msg.dlc) if msg.is_fd else min(msg.dlc, 8)
+    return len(msg.data) < want
+
+
+def _blf_damage(path: Path) -> tuple[int, str] | None:
+    """``(offset, why)`` of the first damaged top-level BLF object, or None.
+
+    Damaged: it runs past the end of the file, has no ``LOBJ`` header, or is a zlib container
+    that does not decompress whole to its stated size. python-can decompresses a container
+    without checking the end of the zlib stream (its checksum), so a corrupted container would
+    otherwise yield invented frames. The extra decompression costs ~1.5% of a read (85 ms
+    against 6.2 s for a 300,000-frame, 2.5 MB file on the loaded 2-CPU host).
+    """
     size = path.stat().st_size
     with path.open("rb") as f:
         head = f.read(8)
         if len(head) < 8 or head[:4] != b"LOGG":
-            return 0
+            return 0, "no BLF file header (LOGG)"
         pos = struct.unpack_from("<I", head, 4)[0]
         while pos < size:
             f.seek(pos)
             obj = f.read(16)
             if len(obj) < 16 or obj[:4] != b"LOBJ":
-                return pos
-            obj_size = struct.unpack_from("<I", obj, 8)[0]
+                return pos, "no BLF object header (LOBJ) where one should start"
+            obj_size, obj_type = struct.unpack_from("<II", obj, 8)
             if obj_size < 16 or pos + obj_size > size:
-                return pos
+                return pos, _BLF_CUT
+            if not 0 < obj_type <= 1000:  # BLF object types are small numbers (container: 10)
+                return pos, f"BLF object of type {obj_type}: expected a known object type"
+            if obj_type == _LOG_CONTAINER:
+                body = f.read(obj_size - 16)
+                method, stated = struct.unpack_from("<HxxxxxxI", body)
+                if method == _ZLIB:
+                    try:
+                        n = len(zlib.decompress(body[16:]))
+                    except zlib.error as exc:
+                        return pos, f"BLF container does not decompress ({exc})"
+                elif method == 0:
+                    n = len(body) - 16
+                else:
+                    return pos, f"BLF container compression method {method}: expected 0 or 2"
+                if n != stated:
+                    return pos, f"BLF container holds {n} bytes: expected {stated}"
             pos += obj_size + obj_size % 4
     return None
 
@@ -283,22 +317,29 @@ def iter_frames(
             if not scan.complete:
                 rep.complete, rep.error, rep.stopped_at = False, scan.error, scan.offset
         elif fmt == ".blf":
-            cut = _blf_cut(p)
-            rep.stopped_at = cut
+            damage = _blf_damage(p)
+            rep.stopped_at = None if damage is None else damage[0]
+            # a file cut short (a killed logger): the zlib stream of its last container is
+            # whole up to the cut, so python-can's partial decompression of it is exact
+            cut = damage is not None and damage[1] == _BLF_CUT
             blf = _BlfCounting(p.open("rb"))
             with _GuardedBLFReader(blf) as reader:  # type: ignore[arg-type]
                 for msg in reader:
+                    if damage is not None and blf.obj_start >= damage[0] and not cut:
+                        break  # frames from the damaged object on would be invented
                     rep.frames += 1
                     yield msg
-            if cut is not None:
-                rep.complete = False
-                rep.error = "BLF object runs past the end of the file (truncated or damaged)"
+            if damage is not None:
+                rep.complete, rep.error = False, damage[1]
         else:
             with p.open("r", encoding="utf-8", errors="replace") as f:
                 counter = _LineCounter(f, hold_partial=fmt in (".log", ".csv", ".asc"), fmt=fmt)
                 with READERS[fmt](counter) as reader:
                     for msg in reader:
                         counter.expect = None
+                        if fmt in (".asc", ".trc") and _short(msg):  # python-can pads nothing
+                            raise _LineDamageError(counter.line, f"frame of dlc {msg.dlc} with "
+                                                   f"{len(msg.data)} data bytes (damaged)")
                         rep.frames += 1
                         yield msg
             if counter.partial:
