@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from tools.errors import BenchError
-from tools.faults_campaign import Case, CaseRun, Context, cases, free_port, run_case
+from tools.faults_campaign import Case, CaseRun, Context, cases, free_port, run_case_retrying
 from tools.faults_figures import figures, markdown
 from tools.runfiles import run_folder, write_json
 
@@ -114,11 +114,12 @@ def run(args: argparse.Namespace) -> int:
     ctx = Context(out=out, model=model, key_file=key_file, duration=duration, seed=args.seed,
                   port=port, realtime=not args.no_realtime, show=show)
     show(f"bench faults: {len(chosen)} cases, {duration:g} s road tests, folder {out}")
-    runs: list[CaseRun] = [run_case(ctx, chosen[0], port)]
+    runs: list[CaseRun] = [run_case_retrying(ctx, chosen[0], port)]
     show(f"  {chosen[0].name}: {runs[0].wall_s:.1f} s")
     rest = chosen[1:]
     with ThreadPoolExecutor(max_workers=args.jobs) as pool:
-        futures = [pool.submit(run_case, ctx, c, port + 2 * (i + 1)) for i, c in enumerate(rest)]
+        futures = [pool.submit(run_case_retrying, ctx, c, port + 2 * (i + 1))
+                   for i, c in enumerate(rest)]
         for f in futures:
             r = f.result()
             runs.append(r)

@@ -121,6 +121,8 @@ class CaseRun:
     results: dict[str, dict[str, float]] = field(default_factory=dict)  # passive/active
     rogue_sent: int = 0
     timeline: dict[str, float] = field(default_factory=dict)  # wall s since the case began
+    retries: int = 0
+    first_error: str | None = None
     error: str | None = None
     wall_s: float = 0.0
 
@@ -249,15 +251,26 @@ def run_case(ctx: Context, case: Case, port: int) -> CaseRun:
             else:
                 rogue.bus.shutdown()
             run.rogue_sent = rogue.sent
+        bus.shutdown()  # nobody reads it any more: do not let it fill up meanwhile
         run.codes = stop_nodes(procs, timeout=40.0)  # a loaded host drains MCAP slowly
         run.timeline["stopped"] = round(time.monotonic() - t0, 2)
-        bus.shutdown()
     run.wall_s = time.monotonic() - t0
     return run
 
 
+def run_case_retrying(ctx: Context, case: Case, port: int) -> CaseRun:
+    """:func:`run_case`; once more on another port when the nodes never got into closed loop
+    (a start-up failure of the host, not a result of the fault: counted in ``retries``)."""
+    run = run_case(ctx, case, port)
+    if run.error is not None and "ready" not in run.timeline:
+        first = run.error
+        run = run_case(ctx, case, port + 1000)
+        run.retries, run.first_error = 1, first
+    return run
+
+
 def _wait(rig: Rig, procs: dict[str, subprocess.Popen[bytes]], pred: Any, what: str,
-          timeout: float = 60.0) -> None:
+          timeout: float = 150.0) -> None:
     """Pump the rig until ``pred()``; ``BenchError`` if a node ended or on timeout."""
     end = time.monotonic() + timeout
     while not pred():

@@ -191,7 +191,7 @@ def figures(run: CaseRun, base: dict[str, Any] | None) -> dict[str, Any]:
         "peak_mu": peak_mu, "peak_mu_vs_fault_free": _ratio(peak_mu, ref.get("peak_mu")),
         "rms_zddot_m": rms, "stable": stable, "frames_lost_from_logs": lost,
         "exit_codes": run.codes, "error": run.error, "wall_s": round(run.wall_s, 1),
-        "timeline_s": run.timeline,
+        "timeline_s": run.timeline, "retries": run.retries, "first_error": run.first_error,
         "lockstep_timeouts": (ps.get("clock") or {}).get("timeouts"),
         "road_test_safe_state_entries": sum(1 for e in _kinds(pv, "actuator_timeout")
                                             if e.get("mode") == "road_test"),
