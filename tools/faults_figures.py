@@ -255,7 +255,8 @@ def _case_checks(run: CaseRun, row: dict[str, Any], checks: dict[str, bool],
     elif (case.kill or case.gone) == "plant":
         c = commands_after_plant(cv)
         row.update(c)
-        checks["controller_stopped_force"] = c["nonzero_after"] <= 4 and (
+        checks["controller_stopped_force"] = c["nonzero_after"] is not None and c[
+            "nonzero_after"] <= 4 and (
             case.clock == "lockstep" or (c["zero_after"] or 0) > 0)
         if case.kill:
             log = (run.folder / "controller.log").read_text(errors="replace")
