@@ -92,6 +92,13 @@ def _take(view: LogView, topic: str, data: bytes, frames: bool) -> None:
         view.truth.append((int(rec["tick"]), list(rec["forces"])))
 
 
+def _text(path: Path) -> str:
+    try:
+        return path.read_text(errors="replace")
+    except OSError:
+        return ""
+
+
 def _json(path: Path) -> dict[str, Any]:
     try:
         data = json.loads(path.read_text(encoding="utf-8"))
@@ -259,11 +266,11 @@ def _case_checks(run: CaseRun, row: dict[str, Any], checks: dict[str, bool],
             "nonzero_after"] <= 4 and (
             case.clock == "lockstep" or (c["zero_after"] or 0) > 0)
         if case.kill:
-            log = (run.folder / "controller.log").read_text(errors="replace")
+            log = _text(run.folder / "controller.log")
             checks["controller_exit_3"] = run.codes.get("controller") == 3
             checks["clear_message"] = "no IMU frame" in log
     if case.gone:
-        log = (run.folder / f"{case.gone}.log").read_text(errors="replace")
+        log = _text(run.folder / f"{case.gone}.log")
         view = pv if case.gone == "plant" else cv
         lines = [ln for ln in log.splitlines() if "bus error" in ln]
         row["message"] = lines[-1] if lines else None
