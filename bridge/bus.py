@@ -16,6 +16,8 @@ receive IDs (:func:`node_receive_ids`) with python-can's ``can_filters``.
 from __future__ import annotations
 
 import argparse
+import gc
+import logging
 import os
 import time
 from collections import deque
@@ -81,6 +83,10 @@ def _fix_for(interface: str | None, channel: object, exc: BaseException) -> tupl
     return text, "check the interface and channel (-i/-c, CAN_INTERFACE/CAN_CHANNEL, can.conf)"
 
 
+def _no_shutdown_warning(record: logging.LogRecord) -> bool:
+    return "not properly shut down" not in record.getMessage()
+
+
 def open_bus(
     interface: str | None = None,
     channel: Any = None,
@@ -133,11 +139,20 @@ def open_bus(
             config["channel"] = UDP_GROUP_IPV4
         config.setdefault("hop_limit", 0)
     config["fd"] = bool(fd or config.get("fd", False))
+    # python-can warns "<Bus> was not properly shut down" when it frees a bus whose constructor
+    # failed: noise under the one-line error, so only that warning is dropped, only meanwhile.
+    bus_log = logging.getLogger("can.bus")
+    bus_log.addFilter(_no_shutdown_warning)
     try:
-        return can.Bus(**config)
-    except (can.CanError, OSError, RuntimeError, ImportError, ValueError, TypeError) as exc:
-        reason, fix = _fix_for(iface, config.get("channel"), exc)
-        raise BusOpenError(iface, config.get("channel"), reason, fix) from None
+        try:
+            return can.Bus(**config)
+        except (can.CanError, OSError, RuntimeError, ImportError, ValueError, TypeError) as exc:
+            reason, fix = _fix_for(iface, config.get("channel"), exc)
+            exc.__traceback__ = None  # frees the half-built bus now
+        gc.collect()
+    finally:
+        bus_log.removeFilter(_no_shutdown_warning)
+    raise BusOpenError(iface, config.get("channel"), reason, fix) from None
 
 
 def add_bus_arguments(parser: argparse.ArgumentParser) -> None:

@@ -350,5 +350,5 @@ def test_bad_udp_multicast_group_is_one_line() -> None:
                            "--duration", "1"], capture_output=True, text=True, cwd=ROOT,
                           timeout=120)
     assert proc.returncode == 2 and "Traceback" not in proc.stderr
-    err = [ln for ln in proc.stderr.splitlines() if "not properly shut down" not in ln]
+    err = proc.stderr.strip().splitlines()  # python-can's "not properly shut down" silenced
     assert len(err) == 1 and "udp_multicast" in err[0] and "IPv4" in err[0]
