@@ -12,6 +12,7 @@ Seeds: the real logs of ``tests/fixtures/real-logs`` plus candump ``.log``, ``.c
 from __future__ import annotations
 
 import atexit
+import logging
 import shutil
 import signal
 import subprocess
@@ -90,20 +91,27 @@ def _file(ext: str, data: bytes) -> Path:
     return p
 
 
-class HangError(Exception):
-    """A reader spent more than HANG_S on one small input (an endless loop)."""
+class HangError(BaseException):
+    """A reader spent more than HANG_S on one small input (an endless loop).
+
+    A ``BaseException``: python-can's BLF loop logs a warning each turn, and ``logging`` swallows
+    any ``Exception`` raised inside a handler, so an ``Exception`` here was lost and the alarm
+    never came again (the first campaign hung 14 minutes in the raw BLF harness). The alarm also
+    re-arms itself each second until the error gets through.
+    """
 
 
 HANG_S = 10
 
 
 def _alarm(signum: int, frame: Any) -> None:
-    raise HangError(f"no result after {HANG_S} s")
+    signal.alarm(1)
+    raise HangError("no result within the hang limit")
 
 
-def _drain(it: Iterator[Any]) -> int:
+def _drain(it: Iterator[Any], hang_s: int = HANG_S) -> int:
     old = signal.signal(signal.SIGALRM, _alarm)
-    signal.alarm(HANG_S)
+    signal.alarm(hang_s)
     try:
         return sum(1 for _ in it)
     finally:
@@ -127,17 +135,17 @@ def test_bridge_logs_lets_only_its_documented_error_escape(ext: str) -> None:
         rep = logs.LogReadReport(str(p), ext)
         try:
             n = _drain(logs.iter_frames(p, tolerant=True, report=rep))
-        except Exception as exc:
+        except (Exception, HangError) as exc:
             fuzzkit.note_escape(harness + " tolerant", exc, data)
-            raise
+            raise AssertionError(f"tolerant read raised {exc!r}") from None
         assert rep.frames == n and (rep.complete or rep.error)
         try:
             strict = _drain(logs.iter_frames(p))
         except ValueError as exc:
             assert not rep.complete and str(exc)
-        except Exception as exc:
+        except (Exception, HangError) as exc:
             fuzzkit.note_escape(harness + " strict", exc, data)
-            raise
+            raise AssertionError(f"strict read raised {exc!r}") from None
         else:
             assert rep.complete and strict == n
 
@@ -153,11 +161,14 @@ def test_python_can_readers_record_what_escapes(ext: str) -> None:
     def run(data: bytes) -> None:
         fuzzkit.note_input(harness)
         p = _file(ext, data)
+        logging.disable(logging.CRITICAL)  # python-can logs each bad line/object (memory)
         try:
             with RAW[ext](str(p)) as reader:
                 _drain(iter(reader))
-        except Exception as exc:  # recorded, not failed: python-can's behaviour on garbage
+        except (Exception, HangError) as exc:  # recorded, not failed: python-can on garbage
             fuzzkit.note_escape(harness, exc, data)
+        finally:
+            logging.disable(logging.NOTSET)
 
     run()
 
@@ -174,3 +185,11 @@ def test_blf_inner_object_of_size_zero_does_not_hang() -> None:
         subprocess.run([sys.executable, "-c", code, str(case)], timeout=8, check=False)
     except subprocess.TimeoutExpired:
         pytest.fail("bridge.logs.iter_frames hangs on a BLF with an inner object of size 0")
+
+
+@pytest.mark.timeout(30)
+def test_hang_guard_gets_through_python_cans_logging() -> None:
+    # the raw BLF reader loops forever on this file, logging a warning each turn
+    case = CRASHES / "blf-inner-object-size-0-hangs.blf"
+    with pytest.raises(HangError), BLFReader(str(case)) as reader:
+        _drain(iter(reader), hang_s=1)
