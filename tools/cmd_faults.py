@@ -19,6 +19,7 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
+from tools.checks import output_dir, output_file
 from tools.errors import BenchError
 from tools.faults_campaign import Case, CaseRun, Context, cases, free_port, run_case_retrying
 from tools.faults_figures import figures, markdown
@@ -74,6 +75,8 @@ def check_args(args: argparse.Namespace) -> float:
         raise BenchError(f"--port {args.port}: expected 1024 .. 65000")
     if args.model is not None and not Path(args.model).is_file():
         raise FileNotFoundError(f"--model {args.model}: no such file")
+    output_file(args.json, "--json")  # before the campaign, not after it
+    output_dir(args.out, "--out")
     return float(duration)
 
 

@@ -241,6 +241,8 @@ CASES: list[tuple[list[str], tuple[str, ...]]] = [
     (["faults", "--jobs", "0"], ("--jobs",)),
     (["faults", "--cases", "no_such_case"], ("--cases", "no_such_case")),
     (["faults", "--model", "{d}/none.npz"], ("--model",)),
+    (["faults", "--json", "{d}/no/such/dir/f.json"], ("--json", "does not exist")),
+    (["faults", "--out", "{d}/good.log"], ("--out", "is a file")),
 ]
 
 
