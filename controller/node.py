@@ -229,7 +229,8 @@ class ControllerNode:
             for m in sent:
                 self.log.log_tx(m)
             if sent and self._throttle:
-                self.log.throttle()  # type: ignore[union-attr]
+                # time spent waiting for our own log is not time the plant was silent
+                self._last_imu += self.log.throttle()  # type: ignore[union-attr]
 
     def _on_imu(self, name: str, sig: dict[str, float], t_rx: float) -> list[can.Message]:
         seq = int(sig["Seq"])
@@ -376,6 +377,13 @@ class ControllerNode:
             if self.on_progress is not None:
                 self.on_progress(self)
         if now - self._last_imu > self.cfg.plant_timeout_s:
+            for _ in range(64):  # frames queued: this process was starved, the plant lives
+                pending = self.bus.recv(0.0)
+                if pending is None:
+                    break
+                self._handle(pending, time.perf_counter())
+                if self._last_imu > now:
+                    return
             raise PlantGoneError(f"no IMU frame for {self.cfg.plant_timeout_s:g} s: the plant "
                             "stopped or the bus is down")
         hold = self.cfg.session.hold_ticks

@@ -82,7 +82,7 @@ def add_subparser(subparsers: Any) -> None:
                    help="authenticated ACT_* frames on both nodes, key from FILE")
     p.add_argument("--lockstep-timeout", type=float, default=None, metavar="S",
                    help="lockstep: the plant's longest wait for the answer (default bench sim's "
-                   "0.05 s; raise it on a slow host so every tick waits for its answer)")
+                   "1 s; the summary counts the ticks that timed out)")
     p.add_argument("--start-timeout", type=float, default=30.0, metavar="S",
                    help="wait this long for both nodes to appear (default 30 s)")
     p.set_defaults(func=run)

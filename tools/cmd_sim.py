@@ -55,8 +55,9 @@ def add_subparser(subparsers: Any) -> None:
                    help="true CG moved FRACTION*a forward and FRACTION*w left (default 0)")
     p.add_argument("--force-limit", type=float, default=5000.0, metavar="N",
                    help="actuator force limit (default 5000 N)")
-    p.add_argument("--lockstep-timeout", type=float, default=0.05, metavar="S",
-                   help="lockstep: longest wait for the answer (default 0.05 s)")
+    p.add_argument("--lockstep-timeout", type=float, default=1.0, metavar="S",
+                   help="lockstep: longest wait for the answer (default 1 s: long enough that a "
+                   "loaded host still answers every tick, so runs repeat exactly)")
     p.add_argument("--mcap", default=None, metavar="FILE", help="log to this MCAP file")
     p.add_argument("--no-truth", action="store_true", help="do not log the true states")
     p.add_argument("--stats", default=None, metavar="FILE|-", help="write the run stats JSON")

@@ -9,19 +9,13 @@ force), active metrics within 2 % relative (measured: ~0.05 %).
 from __future__ import annotations
 
 import argparse
-import json
-import os
-import subprocess
-import sys
-from pathlib import Path
 
 import pytest
+from _lockstep import LOCKSTEP_PERIODS, LOCKSTEP_SEED, LockstepRun
 
 from tools.cmd_simulate import build_road, build_vehicle
 from tools.offline import run_controlled
 
-ROOT = Path(__file__).resolve().parents[2]
-PORT = 44100 + os.getpid() % 500
 ACTIVE_RTOL = 0.02
 
 
@@ -36,18 +30,15 @@ def _scalars(m: dict) -> dict[str, float]:
 
 
 @pytest.mark.bus
-def test_lockstep_over_the_bus_matches_offline(tmp_path: Path) -> None:
-    out = tmp_path / "run"
-    proc = subprocess.run(
-        [sys.executable, "-m", "tools.cli", "run", "--clock", "lockstep", "--campaign-periods",
-         "2", "--roads", "bumpy", "--seed", "3", "--port", str(PORT), "--out", str(out),
-         "--json", "-"], cwd=ROOT, capture_output=True, text=True, timeout=240)
-    assert proc.returncode == 0, proc.stderr[-2000:]
-    bus = json.loads(proc.stdout)
+def test_lockstep_over_the_bus_matches_offline(lockstep_run: LockstepRun) -> None:
+    bus = lockstep_run.summary
+    # deterministic only if every tick waited for its answer
+    assert bus["deadline_misses"]["lockstep_timeouts"] == 0
     vehicle = build_vehicle(None)
-    road = build_road("bumpy", None, None, vehicle, 500.0, 3)
-    args = argparse.Namespace(rate=500.0, seed=3, imu_noise=None, cg_shift=0.0,
-                              method="grey-box", controller="lqg", campaign_periods=2)
+    road = build_road("bumpy", None, None, vehicle, 500.0, LOCKSTEP_SEED)
+    args = argparse.Namespace(rate=500.0, seed=LOCKSTEP_SEED, imu_noise=None, cg_shift=0.0,
+                              method="grey-box", controller="lqg",
+                              campaign_periods=LOCKSTEP_PERIODS)
     off = run_controlled(args, vehicle, road)
     assert bus["campaign_s"] == pytest.approx(off["identification"]["campaign_s"])
     passive_bus = _scalars(bus["roads"]["bumpy"]["passive"])

@@ -1,14 +1,13 @@
 """``bench identify`` on a recorded campaign reproduces the live model.
 
-One lockstep ``bench run`` with a short campaign and no road test; then the identification is
-re-run from the controller's MCAP (must be bit-identical), the plant's MCAP and a candump copy of
-the controller's frames (bridge.logs writers).
+The session's lockstep ``bench run`` (tests/integration/conftest.py: short campaign, bumpy
+road); then the identification is re-run from the controller's MCAP (must be bit-identical),
+the plant's MCAP and a candump copy of the controller's frames (bridge.logs writers).
 """
 
 from __future__ import annotations
 
 import json
-import os
 import subprocess
 import sys
 from pathlib import Path
@@ -16,11 +15,11 @@ from pathlib import Path
 import can
 import numpy as np
 import pytest
+from _lockstep import LockstepRun
 
 from bridge.logs import iter_frames
 
 ROOT = Path(__file__).resolve().parents[2]
-PORT = 44600 + os.getpid() % 300
 
 
 def _identify(log: Path, model: Path, out: Path) -> dict:
@@ -32,13 +31,9 @@ def _identify(log: Path, model: Path, out: Path) -> dict:
 
 
 @pytest.mark.bus
-def test_identify_from_logs_reproduces_the_live_model(tmp_path: Path) -> None:
-    run = tmp_path / "run"
-    proc = subprocess.run(
-        [sys.executable, "-m", "tools.cli", "run", "--clock", "lockstep", "--campaign-periods",
-         "2", "--roads", "", "--port", str(PORT), "--out", str(run), "--json", "-"],
-        cwd=ROOT, capture_output=True, text=True, timeout=200)
-    assert proc.returncode == 0, proc.stderr[-2000:]
+def test_identify_from_logs_reproduces_the_live_model(lockstep_run: LockstepRun,
+                                                      tmp_path: Path) -> None:
+    run = lockstep_run.folder
     model = run / "model.npz"
     assert model.is_file()
     res = _identify(run / "controller.mcap", model, tmp_path / "c.npz")
