@@ -1,10 +1,12 @@
 """The two-process bench on SocketCAN ``vcan0``: ``bench run -i socketcan -c vcan0``.
 
-``bench run`` starts ``bench sim`` and ``bench control`` as processes on vcan0 (lockstep clock,
-so the result does not depend on how slowly the UML guest runs), runs a two-period campaign,
-identifies, designs and closes the loop on the bumpy road. At 100 Hz: the campaign is the same
-25.9 s of plant time in 5x fewer ticks (identification and LQG hold up there offline: fit >99 %,
-active/passive RMS body acceleration 0.21), which keeps the test near a minute inside UML.
+``bench run`` starts ``bench sim`` and ``bench control`` as processes on vcan0, runs a
+two-period campaign, identifies, designs and closes the loop on the bumpy road. Lockstep clock
+with a 2 s answer timeout: every tick waits for the controller's answer however slowly the UML
+guest runs (with bench sim's default 50 ms, guest stalls made the plant move on without the
+answer, an extra sample of delay that at 100 Hz once drove the closed loop unstable). At 100 Hz
+the campaign is the same 25.9 s of plant time in 5x fewer ticks than at 500 Hz; offline and over
+udp this gives active/passive RMS 0.209 (heave), 0.222 (pitch), 0.477 (roll), fit > 99 %.
 
 Meanwhile this process sends frames with IDs no DBC message has (standard and extended) onto
 vcan0: every node subscribes only to its own receive IDs with kernel filters
@@ -85,18 +87,51 @@ class ForeignTraffic:
                 return
 
 
+def _run_timed(argv: list[str], timeout: float) -> tuple[subprocess.CompletedProcess[str], str]:
+    """Run ``argv``; also return its stderr lines prefixed with the seconds since the start."""
+    t0 = time.monotonic()
+    proc = subprocess.Popen(argv, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    lines: list[str] = []
+    chunks: list[str] = []
+
+    def read_stderr() -> None:
+        assert proc.stderr is not None
+        for line in proc.stderr:
+            lines.append(f"{time.monotonic() - t0:7.1f} {line.rstrip()}")
+
+    def read_stdout() -> None:
+        assert proc.stdout is not None
+        chunks.append(proc.stdout.read())
+
+    readers = [threading.Thread(target=f, daemon=True) for f in (read_stderr, read_stdout)]
+    for reader in readers:
+        reader.start()
+    try:
+        proc.wait(timeout)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    for reader in readers:
+        reader.join(5)
+    text = "\n".join(lines)
+    return subprocess.CompletedProcess(argv, proc.returncode, "".join(chunks), text), text
+
+
+@pytest.mark.timeout(900)  # ~1.5-4 min inside UML on a loaded 2-core host
 def test_bench_run_campaign_and_closed_loop_on_vcan0(open_bus: OpenBus, tmp_path: Path) -> None:
     out = tmp_path / "run"
     t0 = time.monotonic()
     with ForeignTraffic(open_bus("vcan0"), open_bus("vcan0")) as foreign:
-        proc = subprocess.run(
+        proc, timeline = _run_timed(
             [sys.executable, "-m", "tools.cli", "run", "-i", "socketcan", "-c", "vcan0",
-             "--rate", "100", "--clock", "lockstep", "--campaign-periods", "2",
-             "--roads", "bumpy", "--no-realtime", "--start-timeout", "300", "--out", str(out),
-             "--json", "-"],
-            cwd=ROOT, capture_output=True, text=True, timeout=800)
+             "--rate", "100", "--clock", "lockstep", "--lockstep-timeout", "2",
+             "--campaign-periods", "2", "--roads", "bumpy", "--no-realtime",
+             "--start-timeout", "300", "--out", str(out), "--json", "-"], timeout=800)
     wall = time.monotonic() - t0
-    print(f"bench run on vcan0: {wall:.1f} s wall", file=sys.stderr)
+    print(f"bench run on vcan0: {wall:.1f} s wall; its stderr, timed:\n{timeline}",
+          file=sys.stderr)
     assert proc.returncode == 0, proc.stderr[-3000:]
     s = json.loads(proc.stdout)
     assert s["bus"]["channel"] == "vcan0" and "socketcan" in s["bus"]["interface"].lower()
@@ -108,8 +143,14 @@ def test_bench_run_campaign_and_closed_loop_on_vcan0(open_bus: OpenBus, tmp_path
     bumpy = s["roads"]["bumpy"]
     assert max(bumpy["passive"]["peak_force_n"]) == 0.0
     assert max(bumpy["active"]["peak_force_n"]) > 0.0
+    timeouts = s["deadline_misses"]["lockstep_timeouts"]
+    print("active/passive RMS: " + ", ".join(
+        f"{k} {bumpy['active'][k] / bumpy['passive'][k]:.3f}"
+        for k in ("rms_zddot_m", "rms_thetaddot", "rms_phiddot"))
+        + f"; fit {s['identification']['fit_percent']}; lockstep timeouts {timeouts}",
+        file=sys.stderr)
     for key in ("rms_zddot_m", "rms_thetaddot", "rms_phiddot"):
-        assert bumpy["active"][key] < 0.6 * bumpy["passive"][key], key
+        assert bumpy["active"][key] < 0.6 * bumpy["passive"][key], (key, timeouts)
     # nothing lost or corrupted on the way
     for node in ("plant", "controller"):
         frames = s["frames"][node]
