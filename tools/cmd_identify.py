@@ -23,6 +23,7 @@ import numpy as np
 
 from bridge.codec import Codec
 from bridge.logs import LogReadReport, iter_frames, log_format
+from bridge.mcap_io import McapScan, scan_mcap
 from controller.node import ControllerNode, ControllerNodeConfig
 from tools.checks import input_file, number, output_file
 from tools.cmd_control import add_session_arguments, session_config
@@ -54,19 +55,24 @@ def add_subparser(subparsers: Any) -> None:
 
 
 def mcap_settings(path: Path) -> dict[str, str]:
-    """The ``controller`` metadata record of an MCAP written by ``bench control`` ({} if none)."""
+    """The ``controller`` metadata record of an MCAP written by ``bench control`` ({} if none).
+
+    Read by the tolerant scan, so it is found in a file cut short (a killed node) or with a
+    damaged summary too; ``bench control`` writes it before the first frame, so the scan stops
+    after the first 10,000 messages.
+    """
     if path.suffix.lower() != ".mcap":
         return {}
-    from mcap.reader import make_reader
-
-    try:
-        with path.open("rb") as fh:
-            for record in make_reader(fh).iter_metadata():
-                if record.name == "controller":
-                    return dict(record.metadata)
-    except Exception:  # a cut file: no summary section; use the options
-        return {}
-    return {}
+    scan = McapScan()
+    with path.open("rb") as fh:
+        for _ in scan_mcap(fh, scan):
+            found = next((m for m in scan.metadata if m.name == "controller"), None)
+            if found is not None:
+                return dict(found.metadata)
+            if scan.messages > 10_000:
+                break
+    found = next((m for m in scan.metadata if m.name == "controller"), None)
+    return {} if found is None else dict(found.metadata)
 
 
 def identify_log(path: Path, config: ControllerNodeConfig) -> ControllerNode:

@@ -354,3 +354,19 @@ def test_bad_udp_multicast_group_is_one_line() -> None:
     assert proc.returncode == 2 and "Traceback" not in proc.stderr
     err = proc.stderr.strip().splitlines()  # python-can's "not properly shut down" silenced
     assert len(err) == 1 and "udp_multicast" in err[0] and "IPv4" in err[0]
+
+
+def test_identify_takes_its_settings_from_a_cut_controller_mcap(tmp_path: Path) -> None:
+    """A killed controller's MCAP has no summary; its metadata record is still read."""
+    from tools.cmd_identify import mcap_settings
+
+    p = tmp_path / "controller.mcap"
+    with McapLogger(p, chunk_size=1024) as log:
+        log.metadata("controller", {"rate_hz": "1000", "method": "black-box"})
+        for m in _frames():
+            log.on_message_received(m)
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(p.read_bytes()[: p.stat().st_size // 2])
+    for path in (p, cut):
+        assert mcap_settings(path) == {"rate_hz": "1000", "method": "black-box"}
+    assert mcap_settings(tmp_path / "x.log") == {}
