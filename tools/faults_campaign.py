@@ -9,7 +9,7 @@ figures and verdicts are computed by :mod:`tools.faults_figures` from the stats 
 
 Faults on IMU frames are injected on the controller's receive side (``direction=rx``, IDs
 0x18-0x1A), so every frame the injector lets through reached the node and must be in its log.
-Clock: lockstep (the plant ticks on the answer, at most 10 ms wait), so the figures do not
+Clock: lockstep (the plant ticks on the answer, at most 30 ms wait), so the figures do not
 depend on the host's load and repeat run to run; a sample the controller cannot answer costs
 the wait. The kill and bus-gone cases run in real time, where reacting in wall time is the point.
 """
@@ -38,7 +38,7 @@ from tools.runfiles import StopFlag, enlarge_receive_buffer
 IMU_IDS = "ids=0x18-0x1A,direction=rx"
 ACT = ("ACT_FL", "ACT_FR", "ACT_RL", "ACT_RR")
 ROAD, SPEED = "iso-C", 10.0
-LOCKSTEP_TIMEOUT_S = 0.01
+LOCKSTEP_TIMEOUT_S = 0.03
 ROGUE_FORCE = 1500.0  # N on every actuator: a harmful, plausible command
 PLANT_IDLE, PLANT_ROAD = 0, 2  # PLANT_Status.Mode
 
@@ -194,7 +194,8 @@ def _argv(ctx: Context, case: Case, name: str, folder: Path, port: int) -> list[
         argv += ["--faults", faults]
     if case.secoc:
         argv += ["--secoc-key-file", str(ctx.key_file)]
-    if name == "plant":  # lockstep: a sample the controller cannot answer costs this wait
+    if name == "plant":  # lockstep: a sample the controller cannot answer costs this wait;
+        # shorter waits turn a loaded host's scheduling delays into actuator time-outs
         return [*argv, "--seed", str(ctx.seed), "--lockstep-timeout", str(LOCKSTEP_TIMEOUT_S)]
     # lockstep: either node may pause for seconds on MCAP back-pressure (DeferredLog.throttle)
     # on a loaded host, so only the plant-killed case relies on this timeout

@@ -230,7 +230,9 @@ def _case_checks(run: CaseRun, row: dict[str, Any], checks: dict[str, bool],
             spec = FaultSpec.parse(case.controller_faults)
             kinds = [k for k in RATE_KINDS if getattr(spec, k) > 0.0]
             n = sum(row["injected"].get(k, 0) for k in kinds)
-            tol = DROP_TOLERANCE if "drop" in kinds else 0
+            # at the stop, the extra copy of a dup/unknown may still wait in the injector
+            tol = DROP_TOLERANCE if "drop" in kinds else 1 if {"dup", "unknown"} & set(kinds) \
+                else 0
             checks["detections_match_injected"] = n > 0 and abs(row["e2e_detections"] - n) <= tol
         elif case.min_share > 0.0:
             n = row["frames_affected"]
