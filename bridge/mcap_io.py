@@ -132,7 +132,9 @@ def parse_frame_record(data: bytes) -> can.Message:
     """
     rec = json.loads(data)  # JSONDecodeError and UnicodeDecodeError are ValueErrors
     if not isinstance(rec, dict):
-        raise ValueError(f"frame record is a JSON {type(rec).__name__}: expected an object")
+        kind = {list: "array", str: "string", bool: "boolean", type(None): "null"}.get(
+            type(rec), "number")
+        raise ValueError(f"frame record is a JSON {kind}: expected an object")
     for key, types in _RECORD_TYPES.items():
         if key not in rec:
             if key in _RECORD_OPTIONAL:
