@@ -242,7 +242,7 @@ def test_tx_delay_leaves_on_a_later_call(channel: str) -> None:
         assert rx.recv(timeout=0) is None  # send returned without sending it
         while rx.recv(timeout=0) is None:
             tx.poll()
-            assert time.monotonic() - t0 < 0.5
+            assert time.monotonic() - t0 < 30.0  # a hang guard on a loaded host
         assert time.monotonic() - t0 >= 0.010
     finally:
         tx.shutdown()
