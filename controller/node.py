@@ -2,7 +2,9 @@
 
 Event driven: every complete IMU sample (``IMU_X``, ``IMU_Y``, ``IMU_Z`` of one ``Seq``) is
 answered at once with the command for the next tick: in a campaign ``POST_*`` then ``ACT_*``,
-otherwise the four ``ACT_*`` frames (``ReplySeq = Seq``). Never imports ``sim``.
+otherwise the four ``ACT_*`` frames (``ReplySeq = Seq``). With the CAN FD profile (codec
+``fd=True``) one ``PLANT_FD`` is the sample and one ``CTRL_FD`` the answer; the mapping is
+:mod:`controller.frames`. Never imports ``sim``.
 
 Phases (``CTRL_Status.Phase`` at 10 Hz and at every change, and ``phase`` events in the MCAP):
 waiting (for the plant, then for the rig's ``start_campaign``) -> calibrating -> exciting ->
@@ -10,10 +12,11 @@ identifying -> designing (fit and design in a worker thread; the loop answers ze
 meanwhile) -> closed_loop (passive or active per road test, from ``BENCH_Command.ControllerMode``)
 -> stopped. ``--model`` skips to closed_loop.
 
-Sequences: the plant sends ``PLANT_Status`` with ``Tick = 0, SimTime = 0`` before tick 0 of each
-new sequence (campaign or road test); the node then maps the next ``Seq`` to ``k = Seq`` and
-unwraps from there. A campaign sequence starts the session; a road-test sequence restarts the
-closed loop from rest (``restart_closed_loop``): the offline timeline of ``tools.offline``.
+Sequences: the plant sends ``PLANT_Status`` (FD: ``PLANT_FD``) with ``Tick = 0, SimTime = 0``
+at tick 0 of each new sequence (campaign or road test); the node then maps the next ``Seq`` to
+``k = Seq`` and unwraps from there. A campaign sequence starts the session; a road-test sequence
+restarts the closed loop from rest (``restart_closed_loop``): the offline timeline of
+``tools.offline``.
 
 Safety: a sample that is incomplete or fails E2E is missing; the session holds the last force
 for at most ``hold_ticks`` missing ticks and then zero (it never recomputes from a stale
@@ -38,17 +41,13 @@ from typing import Any
 import can
 import numpy as np
 
-from bridge import e2e
 from bridge.clock import DeferredLog, follow_main_priority, percentiles_us
 from bridge.codec import Codec
 from bridge.mcap_log import McapLogger
 from controller.excitation import multisine_plan
+from controller.frames import ControllerFrames
 from controller.session import PHASES, Command, ControllerSession, SessionConfig
 
-ACT = ("ACT_FL", "ACT_FR", "ACT_RL", "ACT_RR")
-POST = ("POST_FL", "POST_FR", "POST_RL", "POST_RR")
-IMU = {"IMU_X": (0, "AccelX", 3, "RollRate"), "IMU_Y": (1, "AccelY", 4, "PitchRate"),
-       "IMU_Z": (2, "AccelZ", 5, "YawRate")}
 PLANT_CAMPAIGN, PLANT_ROAD = 3, 2
 CMD_ROAD, CMD_STOP = 1, 2
 BIT_IMU_TIMEOUT, BIT_E2E, BIT_IDENT, BIT_DESIGN = 1, 2, 4, 8
@@ -57,39 +56,6 @@ _ZERO4 = np.zeros(4)
 
 class PlantGoneError(Exception):
     """No IMU frame for ``plant_timeout_s``: the plant stopped or the bus is down."""
-
-
-class FastEncoder:
-    """Encode one plain DBC message (little-endian integer signals) with E2E, ~5x cantools.
-
-    Same rounding and saturation as ``Codec.encode(..., clip=True)``; its own alive counter
-    (the node sends each of these messages through this encoder only). Written here because the
-    compute-and-send latency budget is ~100 us and cantools' ``encode`` costs ~20 us a frame.
-    """
-
-    def __init__(self, codec: Codec, name: str) -> None:
-        spec = codec.spec(name)
-        self.frame_id, self.extended, self.length = spec.frame_id, spec.is_extended_id, spec.length
-        self.state = e2e.data_id_state(spec.data_id)
-        self.fd = codec.fd
-        self.counter = 0
-        self.fields = {
-            s.name: (s.start, s.length, s.scale, s.offset,
-                     round(((s.minimum if s.minimum is not None else -1e30) - s.offset) / s.scale),
-                     round(((s.maximum if s.maximum is not None else 1e30) - s.offset) / s.scale))
-            for s in spec.message.signals if s.name not in ("CRC", "Counter")}
-
-    def encode(self, signals: dict[str, float]) -> can.Message:
-        v = 0
-        for name, (start, length, scale, offset, lo, hi) in self.fields.items():
-            raw = round((signals[name] - offset) / scale)
-            raw = lo if raw < lo else hi if raw > hi else raw
-            v |= (raw & ((1 << length) - 1)) << start
-        data = bytearray(v.to_bytes(self.length, "little"))
-        e2e.protect(data, self.state, self.counter)
-        self.counter = (self.counter + 1) & 0x0F
-        return can.Message(arbitration_id=self.frame_id, is_extended_id=self.extended, data=data,
-                           is_fd=self.fd, bitrate_switch=self.fd, check=False)
 
 
 @dataclass(frozen=True)
@@ -123,7 +89,6 @@ class ControllerNode:
         self.road_mode = "active"
         self._next_mode = "active"
         self.last_k: int | None = None
-        self._parts: dict[int, list[float | None]] = {}
         self.phase = "waiting"
         self.faults = 0
         self._fault_seen = 0
@@ -134,7 +99,7 @@ class ControllerNode:
         self.latency = array("d")
         self.latency_phase: dict[str, array] = {}
         self.sent: dict[str, int] = {}
-        self._enc = {n: FastEncoder(codec, n) for n in (*ACT, *POST)}
+        self.frames = ControllerFrames(codec)  # the bus profile (classic or CAN FD)
         self._last_sample = time.monotonic()
         self._last_imu = time.monotonic()
         self._last_status = 0.0
@@ -148,7 +113,7 @@ class ControllerNode:
 
     # -- sending -----------------------------------------------------------------------------
     def _send_fast(self, name: str, signals: dict[str, float]) -> can.Message:
-        msg = self._enc[name].encode(signals)
+        msg = self.frames.enc[name].encode(signals)
         msg.timestamp = time.time()
         if self.sign is not None:
             msg = self.sign(msg)
@@ -164,16 +129,8 @@ class ControllerNode:
             self.log.log_tx(msg)
 
     def _answer(self, seq: int, cmd: Command, posts: bool, active: bool) -> list[can.Message]:
-        out = []
-        if posts:
-            for i, n in enumerate(POST):
-                out.append(self._send_fast(n, {"ReplySeq": seq, "Disp": cmd.post_disp[i],
-                                               "Vel": cmd.post_vel[i]}))
-        mode = 1 if active else 0
-        for i, n in enumerate(ACT):
-            out.append(self._send_fast(n, {"ReplySeq": seq, "Force": cmd.forces[i],
-                                           "Mode": mode}))
-        return out
+        return [self._send_fast(n, sig) for n, sig in self.frames.answer(
+            seq, cmd.forces, cmd.post_disp, cmd.post_vel, posts, active)]
 
     def _zero(self, seq: int) -> list[can.Message]:
         return self._answer(seq, Command(_ZERO4, _ZERO4, _ZERO4, "zero"), False, False)
@@ -212,16 +169,17 @@ class ControllerNode:
         d = self.codec.decode(msg)
         name = d.name
         sent: list[can.Message] = []
-        if name in IMU:
+        st = None if name is None or not d.valid else self.frames.status(name, d.signals)
+        if st is not None:  # before the sample: PLANT_FD carries both
+            self.plant_seen = True
+            if st.new_sequence:
+                self._new_sequence(st.mode)
+        if name in self.frames.sample_names:
             self._last_imu = time.monotonic()
             if not d.valid:
                 self._flag(BIT_E2E, "imu_e2e_error", True, frame=name, verdict=d.verdict.value)
             else:
                 sent = self._on_imu(name, d.signals, t_rx)
-        elif name == "PLANT_Status" and d.valid:
-            self.plant_seen = True
-            if int(d.signals["Tick"]) == 0 and d.signals["SimTime"] == 0.0:
-                self._new_sequence(int(d.signals["Mode"]))
         elif name == "BENCH_Command" and d.valid:
             self._on_bench(d.signals)
         if self.log is not None:
@@ -233,17 +191,10 @@ class ControllerNode:
                 self._last_imu += self.log.throttle()  # type: ignore[union-attr]
 
     def _on_imu(self, name: str, sig: dict[str, float], t_rx: float) -> list[can.Message]:
-        seq = int(sig["Seq"])
-        i, a, j, r = IMU[name]
-        part = self._parts.get(seq)
-        if part is None:
-            if len(self._parts) > 4:
-                self._parts.clear()
-            part = self._parts[seq] = [None] * 6
-        part[i], part[j] = sig[a], sig[r]
-        if any(v is None for v in part):
+        got = self.frames.sample(name, sig)
+        if got is None:
             return []
-        del self._parts[seq]
+        seq, y = got
         if self.last_k is None:
             k = seq
         else:
@@ -255,7 +206,7 @@ class ControllerNode:
         self.samples += 1
         self._last_sample = time.monotonic()
         self._flag(BIT_IMU_TIMEOUT, "imu_timeout", False)
-        sent = self._sample(k, seq, np.array(part, dtype=float))
+        sent = self._sample(k, seq, y)
         lat = time.perf_counter() - t_rx
         self.latency.append(lat)
         key = self.phase if self.phase != "closed_loop" else f"closed_loop_{self.road_mode}"
@@ -293,7 +244,7 @@ class ControllerNode:
 
     def _new_sequence(self, plant_mode: int) -> None:
         self.last_k = None
-        self._parts.clear()
+        self.frames.reset()
         s = self.session
         if plant_mode == PLANT_CAMPAIGN and (s is None or s.phase == "waiting"):
             cfg = replace(self.cfg.session, autostart=False, auto_advance=False)

@@ -5,7 +5,9 @@ over the tick (forces: the latest valid ``ACT_*`` answer of each actuator, limit
 velocities: the post commands in a campaign, else the running road test, else zero), send
 ``PLANT_Status`` (every ``rate/10`` ticks, always at tick 0 of a new sequence, *before* the IMU so
 that the controller sees ``Tick = 0, SimTime = 0`` first), sample and send ``IMU_X, IMU_Y,
-IMU_Z`` (``Seq = k mod 256``), integrate. Between ticks the clock polls the bus.
+IMU_Z`` (``Seq = k mod 256``), integrate. Between ticks the clock polls the bus. With the CAN FD
+profile (codec ``fd=True``) one ``PLANT_FD`` a tick carries sample and status and one ``CTRL_FD``
+brings all forces and posts; the mapping is :mod:`sim.frames`.
 
 Safety (each event logged on ``/events``):
 
@@ -41,13 +43,12 @@ import numpy as np
 from bridge.clock import Clock, DeferredLog, follow_main_priority, percentiles_us
 from bridge.codec import Codec, Decoded
 from bridge.mcap_log import McapLogger
+from sim.frames import ACT, PlantFrames, Status
 from sim.metrics import trace_metrics
 from sim.plant import Plant, PlantTrace
 from sim.roads import ISO_CLASSES, Road, make_road
 from sim.vehicle import VehicleParams
 
-ACT = ("ACT_FL", "ACT_FR", "ACT_RL", "ACT_RR")
-POST = ("POST_FL", "POST_FR", "POST_RL", "POST_RR")
 ROAD_NAMES = ("bumpy", *(f"iso-{c}" for c in ISO_CLASSES))  # RoadId order of the DBC
 MODES = {"idle": 0, "passive": 1, "road_test": 2, "campaign": 3, "fault": 4}
 CMD_NONE, CMD_ROAD, CMD_STOP, CMD_RESET, CMD_CAMPAIGN = range(5)
@@ -124,6 +125,8 @@ class PlantNode:
         self.rx_frames = 0  # every frame handed to the node (for the log-completeness check)
         self.secoc: Any = None  # tools.nodeguard.ActVerifier: authenticated ACT_* frames
         self.secoc_rejects = 0
+        self.frames = PlantFrames(codec.fd)  # the bus profile (classic or CAN FD)
+        self._last_y = np.zeros(6)
 
     # -- receive -----------------------------------------------------------------------------
     def poll(self, timeout: float) -> None:
@@ -158,7 +161,7 @@ class PlantNode:
         name = d.name
         if name is None:
             return
-        if name in ACT or name in POST:
+        if name in self.frames.command_names:
             self._on_command(name, d)
         elif name == "BENCH_Command" and d.valid:
             self._pending.append(d.signals)
@@ -173,20 +176,20 @@ class PlantNode:
         if not d.valid:
             self._raise(BIT_E2E, "e2e_error", frame=name, verdict=d.verdict.value)
             return
-        if not self._fresh(d):
+        cmd = self.frames.command(name, d.signals)
+        if cmd is None or not self._fresh(d):
             return
-        if name in ACT:
-            i = ACT.index(name)
-            self.cmd_force[i] = d.signals["Force"]
+        current = cmd.reply_seq == (self._seq_sent & 0xFF)
+        for i, force in zip(cmd.actuators, cmd.forces, strict=True):
+            self.cmd_force[i] = force
             self.last_act[i] = self.k
-            if int(d.signals["ReplySeq"]) == (self._seq_sent & 0xFF) and not self.answered[i]:
+            if current and not self.answered[i]:
                 self.answered[i] = True
                 if all(self.answered) and self._rt_tick != self._seq_sent:
                     self._rt_tick = self._seq_sent
                     self.round_trip.append(d.timestamp - self._t_sent)
-        else:
-            i = POST.index(name)
-            self.post_vel[i] = d.signals["Vel"]
+        for i, vel in zip(cmd.posts, cmd.post_vel, strict=True):
+            self.post_vel[i] = vel
             self.last_post[i] = self.k
 
     def _raise(self, bit: int, kind: str, **fields: Any) -> None:
@@ -303,13 +306,14 @@ class PlantNode:
         if self.log is not None:
             self.log.log_tx(msg)
 
-    def _status(self) -> None:
-        flags = (self.faults | self._fault_seen) & 0x7F
+    def _status_now(self) -> Status:
+        flags = self.faults | self._fault_seen
         self._fault_seen = 0
-        self._send("PLANT_Status", {
-            "Mode": MODES[self.mode], "FaultFlags": flags,
-            "DeadlineMisses": min(self.clock.misses, 63), "Tick": self.k & 0xFFFF,
-            "SimTime": min(self.k * self.dt, 10485.75)})
+        return Status(MODES[self.mode], flags, self.clock.misses, self.k, self.k * self.dt)
+
+    def _status(self) -> None:
+        """A status frame alone (FD: ``PLANT_FD`` repeating the last sample and its Seq)."""
+        self._send(*self.frames.status(self._status_now(), self._seq_sent & 0xFF, self._last_y))
 
     def tick(self) -> None:
         """One plant tick (the module docstring)."""
@@ -319,16 +323,16 @@ class PlantNode:
         k = self.k
         forces = self._forces()
         q = self._road_input()
-        if k % self.status_every == 0:
-            self._status()
+        status = (self._status_now() if self.frames.fd or k % self.status_every == 0
+                  else None)
         x = self.plant.s[:15].copy() if self._truth_on() else None
         y = self.plant.tick(q, forces)
         seq = k & 0xFF
         self.answered = [False] * 4
         self._seq_sent = seq
-        self._send("IMU_X", {"Seq": seq, "AccelX": y[0], "RollRate": y[3]})
-        self._send("IMU_Y", {"Seq": seq, "AccelY": y[1], "PitchRate": y[4]})
-        self._send("IMU_Z", {"Seq": seq, "AccelZ": y[2], "YawRate": y[5]})
+        self._last_y = y
+        for name, signals in self.frames.tick(seq, y, status):
+            self._send(name, signals)
         self._t_sent = time.time()
         if x is not None and self.log is not None:
             self.log.log_record("/plant/truth", {

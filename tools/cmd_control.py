@@ -150,7 +150,7 @@ def run(args: argparse.Namespace) -> int:
     check_faults(args.faults)  # bad options fail before any signal handler or bus
     key = secoc_key(args)
     stop = StopFlag().install()
-    codec = Codec(node="CONTROLLER")
+    codec = Codec(node="CONTROLLER", fd=args.fd)  # --fd: the CAN FD frame profile
     view = ProgressView(not args.no_progress)
     recorder = FaultRecorder()
     bus = open_node_bus(args, codec, recorder)

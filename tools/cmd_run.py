@@ -45,6 +45,7 @@ PAPER_ROADS = (("bumpy", 20.0, 4.3), ("iso-C", 10.0, 10.0))
 PHASES = ("waiting", "calibrating", "exciting", "identifying", "designing", "closed_loop",
           "stopped", "fault")
 WATCH = frozenset({256, 257, 512})  # PLANT_Status, CTRL_Status, PLANT_Result
+WATCH_FD = frozenset({28, 257, 512})  # --fd: PLANT_FD carries the plant status
 
 
 class InterruptedRunError(Exception):
@@ -102,6 +103,7 @@ class Rig:
         self.plant_flags = 0
         self.results: dict[int, dict[str, float]] = {}
         self.sent = 0
+        self.watch = WATCH_FD if codec.fd else WATCH
 
     def pump(self, timeout: float) -> None:
         """Receive for up to ``timeout`` s; raise on a stop signal or a dead child."""
@@ -120,7 +122,7 @@ class Rig:
             msg = self.bus.recv(min(left, 0.05))
             n = 0
             while msg is not None:  # drain, but never for ever: lockstep floods the bus
-                if msg.arbitration_id in WATCH:
+                if msg.arbitration_id in self.watch:
                     self._handle(msg)
                 n += 1
                 if n >= 2000:
@@ -139,7 +141,7 @@ class Rig:
             if phase != self.phase:
                 self.phase = phase
                 self.show(f"controller: {phase}")
-        elif d.name == "PLANT_Status":
+        elif d.name in ("PLANT_Status", "PLANT_FD"):
             self.plant_mode, self.plant_flags = int(s["Mode"]), int(s["FaultFlags"])
         elif d.name == "PLANT_Result":
             self.results.setdefault(int(s["TestId"]), {}).update(
@@ -286,8 +288,8 @@ def run(args: argparse.Namespace) -> int:
         print(text, file=sys.stderr, flush=True)
 
     stop = StopFlag().install()
-    codec = Codec(node="RIG")
-    bus = open_node_bus(args, codec, receive_ids=WATCH)  # the console reads only these
+    codec = Codec(node="RIG", fd=args.fd)  # --fd: the nodes use the CAN FD frame profile
+    bus = open_node_bus(args, codec, receive_ids=WATCH_FD if args.fd else WATCH)
     bus_info = bus_description(bus)
     t_start = time.monotonic()
     procs, logs = start_nodes(args, folder)

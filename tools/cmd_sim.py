@@ -77,7 +77,7 @@ def run(args: argparse.Namespace) -> int:
     check_faults(args.faults)  # bad options fail before any signal handler or bus
     key = secoc_key(args)
     stop = StopFlag().install()
-    codec = Codec(node="PLANT")
+    codec = Codec(node="PLANT", fd=args.fd)  # --fd: the CAN FD frame profile
     recorder = FaultRecorder()
     bus = open_node_bus(args, codec, recorder)
     clock = (LockstepClock(rate, args.lockstep_timeout) if args.clock == "lockstep"

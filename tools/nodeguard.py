@@ -57,6 +57,9 @@ def secoc_key(args: argparse.Namespace) -> bytes | None:
     key_file = getattr(args, "secoc_key_file", None)
     if key_file is None and not getattr(args, "secoc", False):
         return None
+    if getattr(args, "fd", False):
+        raise BenchError("--secoc: not supported with --fd (SecOC signs the classic ACT_* "
+                         "frames only; drop --secoc or --fd)")
     try:
         return load_key(key_file)
     except (ValueError, FileNotFoundError) as exc:
