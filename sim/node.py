@@ -121,6 +121,7 @@ class PlantNode:
         self._done: deque[dict[str, Any]] = deque()
         self._throttle = clock.kind == "lockstep" and isinstance(log, DeferredLog)
         self.misses_by_mode: dict[str, int] = {}
+        self.timeouts_by_mode: dict[str, int] = {}  # lockstep ticks that got no answer
         self.miss_ticks: list[tuple[str, int]] = []
         self.rx_frames = 0  # every frame handed to the node (for the log-completeness check)
         self.secoc: Any = None  # tools.nodeguard.ActVerifier: authenticated ACT_* frames
@@ -389,7 +390,10 @@ class PlantNode:
         self._event("plant_start", rate_hz=self.cfg.rate_hz, clock=self.clock.kind)
         try:
             while not should_stop():
+                waited_for, timeouts = self.mode, getattr(self.clock, "timeouts", 0)
                 self.clock.wait(self.poll, self.ready)
+                if getattr(self.clock, "timeouts", 0) != timeouts:  # lockstep: no answer
+                    self.timeouts_by_mode[waited_for] = self.timeouts_by_mode.get(waited_for, 0) + 1
                 misses, mode, k = self.clock.misses, self.mode, self.k
                 self.tick()
                 self.clock.done()
@@ -425,6 +429,7 @@ class PlantNode:
                   for n, s in st.messages.items() if s.frames}
         return {"node": "plant", "clock": self.clock.summary(), "rx_frames": self.rx_frames,
                 "misses_by_mode": self.misses_by_mode, "miss_ticks": self.miss_ticks,
+                "lockstep_timeouts_by_mode": self.timeouts_by_mode,
                 "round_trip_us": percentiles_us(self.round_trip, (50, 99, 99.9)),
                 "frames": {"sent": dict(self.sent), "received": received,
                            "e2e_errors": errors, "lost": {n: s.lost for n, s in

@@ -32,8 +32,10 @@ def _scalars(m: dict) -> dict[str, float]:
 @pytest.mark.bus
 def test_lockstep_over_the_bus_matches_offline(lockstep_run: LockstepRun) -> None:
     bus = lockstep_run.summary
-    # deterministic only if every tick waited for its answer
-    assert bus["deadline_misses"]["lockstep_timeouts"] == 0
+    # deterministic only if every tick of the campaign and the road tests waited for its answer
+    # (the plant's first idle ticks wait for a controller that is not there yet)
+    by_mode = bus["deadline_misses"]["lockstep_timeouts_by_mode"]
+    assert set(by_mode) <= {"idle"}, by_mode
     vehicle = build_vehicle(None)
     road = build_road("bumpy", None, None, vehicle, 500.0, LOCKSTEP_SEED)
     args = argparse.Namespace(rate=500.0, seed=LOCKSTEP_SEED, imu_noise=None, cg_shift=0.0,
