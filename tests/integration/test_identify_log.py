@@ -15,7 +15,7 @@ from pathlib import Path
 import can
 import numpy as np
 import pytest
-from _lockstep import LockstepRun
+from _lockstep import LOCKSTEP_SEED, LockstepRun
 
 from bridge.logs import iter_frames
 
@@ -25,7 +25,8 @@ ROOT = Path(__file__).resolve().parents[2]
 def _identify(log: Path, model: Path, out: Path) -> dict:
     proc = subprocess.run([sys.executable, "-m", "tools.cli", "identify", str(log), "--out",
                            str(out), "--compare", str(model), "--campaign-periods", "2",
-                           "--json", "-"], cwd=ROOT, capture_output=True, text=True, timeout=120)
+                           "--plan-seed", str(LOCKSTEP_SEED), "--json", "-"], cwd=ROOT,
+                          capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr[-2000:]
     return json.loads(proc.stdout)
 
