@@ -3,8 +3,8 @@
 The log is the controller's or the plant's MCAP, or a candump/ASC/BLF (any format of
 :mod:`bridge.logs`) of the same frames. Its frames are fed, in order, to a
 :class:`controller.node.ControllerNode` on a bus that sends nowhere, so the very code of the live
-run assembles the IMU samples, finds the campaign (``PLANT_Status`` with ``Tick = 0,
-SimTime = 0`` in mode campaign) and drives the session; the fit and design then run to the end.
+run assembles the IMU samples, finds the campaign (``PLANT_Status``, FD profile ``PLANT_FD``,
+with ``Tick = 0, SimTime = 0`` in mode campaign) and drives the session; the fit and design then run to the end.
 From the controller's own MCAP this gives the live model bit for bit (same frames, same order);
 from the plant's log or a bus capture, the frames the controller lost on the bus make the only
 difference. The settings come from the controller MCAP's metadata, else from the options
@@ -31,6 +31,7 @@ from tools.errors import BenchError
 from tools.runfiles import check_rate, write_json
 
 CAMPAIGN_IDS = {24, 25, 26, 256, 48}  # IMU_X/Y/Z, PLANT_Status, BENCH_Command
+CAMPAIGN_IDS_FD = {28, 48}  # PLANT_FD (sample and status), BENCH_Command
 
 
 class _NoBus:
@@ -76,11 +77,25 @@ def mcap_settings(path: Path) -> dict[str, str]:
 
 
 def identify_log(path: Path, config: ControllerNodeConfig) -> ControllerNode:
-    """Feed the log's campaign frames to a controller node; returns it after the design."""
+    """Feed the log's campaign frames to a controller node; returns it after the design.
+
+    The frame profile (classic or CAN FD) is the one of the first plant frame in the log.
+    """
     node = ControllerNode(_NoBus(), Codec(node="CONTROLLER"), config)
+    ids: set[int] | None = None
     rep = LogReadReport(str(path), path.suffix.lower())
     for msg in iter_frames(path, tolerant=True, report=rep):
-        if msg.arbitration_id not in CAMPAIGN_IDS or msg.is_error_frame:
+        if msg.is_error_frame:
+            continue
+        if ids is None:  # no plant frame yet: nothing before it matters to the campaign
+            if msg.arbitration_id in CAMPAIGN_IDS_FD - {48}:
+                node = ControllerNode(_NoBus(), Codec(node="CONTROLLER", fd=True), config)
+                ids = CAMPAIGN_IDS_FD
+            elif msg.arbitration_id in CAMPAIGN_IDS - {48}:
+                ids = CAMPAIGN_IDS
+            else:
+                continue
+        if msg.arbitration_id not in ids:
             continue
         node._handle(msg, 0.0)
         if node._worker is not None:
@@ -90,7 +105,7 @@ def identify_log(path: Path, config: ControllerNodeConfig) -> ControllerNode:
                   f"stopped at {rep.unit} {rep.stopped_at}: {rep.error}")
         raise BenchError(f"{path}: no complete campaign found (phase {node.phase}, "
                          f"{node.samples} IMU samples): expected a log of a bench campaign "
-                         f"(IMU_X/Y/Z and PLANT_Status frames){damage}")
+                         f"(IMU_X/Y/Z and PLANT_Status, or PLANT_FD frames){damage}")
     node._worker.join()
     node._worker_done()
     if node.phase != "closed_loop":
