@@ -3,11 +3,11 @@
 The log is the controller's or the plant's MCAP, or a candump/ASC/BLF (any format of
 :mod:`bridge.logs`) of the same frames. Its frames are fed, in order, to a
 :class:`controller.node.ControllerNode` on a bus that sends nowhere, so the very code of the live
-run assembles the IMU samples, finds the campaign (``PLANT_Status``, FD profile ``PLANT_FD``,
-with ``Tick = 0, SimTime = 0`` in mode campaign) and drives the session; the fit and design then run to the end.
-From the controller's own MCAP this gives the live model bit for bit (same frames, same order);
-from the plant's log or a bus capture, the frames the controller lost on the bus make the only
-difference. The settings come from the controller MCAP's metadata, else from the options
+run assembles the IMU samples, finds the campaign (``PLANT_Status``, FD profile ``PLANT_FD``, with
+``Tick = 0, SimTime = 0`` in mode campaign) and drives the session; the fit and design then run to
+the end. From the controller's own MCAP this gives the live model bit for bit (same frames, same
+order); from the plant's log or a bus capture, the frames the controller lost on the bus make the
+only difference. The settings come from the controller MCAP's metadata, else from the options
 (defaults: those of ``bench control``).
 """
 
