@@ -73,3 +73,14 @@ def test_fd_profile_gives_the_classic_metrics(fd_run: LockstepRun,
     for mode in ("passive", "active"):
         for k, v in classic[mode].items():
             assert fd[mode][k] == pytest.approx(v, rel=1e-9, abs=1e-12), (mode, k)
+
+
+@pytest.mark.bus
+def test_identify_from_an_fd_log_reproduces_the_live_model(fd_run: LockstepRun,
+                                                            tmp_path: Path) -> None:
+    proc = subprocess.run(
+        [sys.executable, "-m", "tools.cli", "identify", str(fd_run.folder / "controller.mcap"),
+         "--out", str(tmp_path / "m.npz"), "--compare", str(fd_run.folder / "model.npz"),
+         "--json", "-"], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert json.loads(proc.stdout)["compare"]["max_abs_diff"] == 0.0
