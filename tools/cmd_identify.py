@@ -83,18 +83,24 @@ def identify_log(path: Path, config: ControllerNodeConfig) -> ControllerNode:
     """
     node = ControllerNode(_NoBus(), Codec(node="CONTROLLER"), config)
     ids: set[int] | None = None
+    early: list[can.Message] = []  # BENCH_Command before the first plant frame, fed in order
     rep = LogReadReport(str(path), path.suffix.lower())
     for msg in iter_frames(path, tolerant=True, report=rep):
         if msg.is_error_frame:
             continue
-        if ids is None:  # no plant frame yet: nothing before it matters to the campaign
-            if msg.arbitration_id in CAMPAIGN_IDS_FD - {48}:
+        if ids is None:
+            if msg.arbitration_id == 48:
+                early.append(msg)
+                continue
+            if msg.arbitration_id in CAMPAIGN_IDS_FD:
                 node = ControllerNode(_NoBus(), Codec(node="CONTROLLER", fd=True), config)
                 ids = CAMPAIGN_IDS_FD
-            elif msg.arbitration_id in CAMPAIGN_IDS - {48}:
+            elif msg.arbitration_id in CAMPAIGN_IDS:
                 ids = CAMPAIGN_IDS
             else:
                 continue
+            for m in early:
+                node._handle(m, 0.0)
         if msg.arbitration_id not in ids:
             continue
         node._handle(msg, 0.0)
