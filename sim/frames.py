@@ -12,6 +12,7 @@ which frames to send and what a received command means (:class:`Command`).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -92,6 +93,21 @@ class PlantFrames:
         if name in POST:
             return Command(seq, (), (), (POST.index(name),), (sig["Vel"],))
         return None
+
+
+def result_frames(m: dict[str, Any], tyre_loads: np.ndarray,
+                  test_id: int) -> list[dict[str, float]]:
+    """The seven ``PLANT_Result`` frames (both profiles) of the road-test metrics ``m``
+    (:func:`sim.metrics.trace_metrics`); ``tyre_loads``: RMS dynamic tyre loads FL..RR, N."""
+    rows = [("HeaveAccPeak", m["peak_zddot_m"], "HeaveAccRms", m["rms_zddot_m"]),
+            ("PitchAccPeak", m["peak_thetaddot"], "PitchAccRms", m["rms_thetaddot"]),
+            ("RollAccPeak", m["peak_phiddot"], "RollAccRms", m["rms_phiddot"]),
+            ("TyreLoadRms1", tyre_loads[0], "TyreLoadRms2", tyre_loads[1]),
+            ("TyreLoadRms3", tyre_loads[2], "TyreLoadRms4", tyre_loads[3]),
+            ("PeakMu1", m["peak_mu"][0], "PeakMu2", m["peak_mu"][1]),
+            ("PeakMu3", m["peak_mu"][2], "PeakMu4", m["peak_mu"][3])]
+    return [{"Index": idx, "TestId": test_id, a: va, b: vb}
+            for idx, (a, va, b, vb) in enumerate(rows)]
 
 
 def _fd_status(s: Status) -> dict[str, float]:

@@ -43,7 +43,7 @@ import numpy as np
 from bridge.clock import Clock, DeferredLog, follow_main_priority, percentiles_us
 from bridge.codec import Codec, Decoded
 from bridge.mcap_log import McapLogger
-from sim.frames import ACT, PlantFrames, Status
+from sim.frames import ACT, PlantFrames, Status, result_frames
 from sim.metrics import trace_metrics
 from sim.plant import Plant, PlantTrace
 from sim.roads import ISO_CLASSES, Road, make_road
@@ -372,15 +372,8 @@ class PlantNode:
 
     def _send_result(self, m: dict[str, Any], test_id: int) -> None:
         loads = np.asarray(self.plant.params.static_wheel_loads()) * np.asarray(m["rms_eta"])
-        rows = [("HeaveAccPeak", m["peak_zddot_m"], "HeaveAccRms", m["rms_zddot_m"]),
-                ("PitchAccPeak", m["peak_thetaddot"], "PitchAccRms", m["rms_thetaddot"]),
-                ("RollAccPeak", m["peak_phiddot"], "RollAccRms", m["rms_phiddot"]),
-                ("TyreLoadRms1", loads[0], "TyreLoadRms2", loads[1]),
-                ("TyreLoadRms3", loads[2], "TyreLoadRms4", loads[3]),
-                ("PeakMu1", m["peak_mu"][0], "PeakMu2", m["peak_mu"][1]),
-                ("PeakMu3", m["peak_mu"][2], "PeakMu4", m["peak_mu"][3])]
-        for idx, (a, va, b, vb) in enumerate(rows):
-            self._send("PLANT_Result", {"Index": idx, "TestId": test_id, a: va, b: vb})
+        for signals in result_frames(m, loads, test_id):
+            self._send("PLANT_Result", signals)
 
     # -- the loop ----------------------------------------------------------------------------
     def run(self, should_stop: Callable[[], bool]) -> None:

@@ -15,7 +15,7 @@ from bridge.codec import Codec
 from controller.frames import ControllerFrames
 from controller.node import ControllerNode, ControllerNodeConfig
 from controller.session import SessionConfig
-from sim.frames import PlantFrames, Status
+from sim.frames import PlantFrames, Status, result_frames
 from sim.node import PlantNode, PlantNodeConfig
 from sim.vehicle import resolve_vehicle
 from tools.errors import BenchError
@@ -193,3 +193,19 @@ def test_fd_controller_answers_each_sample_with_one_ctrl_fd() -> None:
     bad.data[9] ^= 0x80
     node._handle(bad, 0.0)
     assert node.faults & 2 and len([m for m in bus.sent if m.arbitration_id == 0x14]) == 3
+
+
+@pytest.mark.parametrize("fd", [False, True])
+def test_result_frames_round_trip(fd: bool) -> None:
+    m = {"peak_zddot_m": 3.7, "rms_zddot_m": 1.49, "peak_thetaddot": 2.3, "rms_thetaddot": 1.07,
+         "peak_phiddot": 0.92, "rms_phiddot": 0.40, "peak_mu": [0.33, 0.23, 0.69, 0.78]}
+    loads = np.array([700.0, 650.5, 900.25, 880.0])
+    plant, rig = Codec(node="PLANT", fd=fd), Codec(node="RIG", fd=fd)
+    got: dict[str, float] = {}
+    for sig in result_frames(m, loads, 9):
+        d = rig.decode(plant.encode("PLANT_Result", sig, clip=True))
+        assert d.valid and d.signals["TestId"] == 9
+        got.update(d.signals)
+    assert got["HeaveAccRms"] == pytest.approx(1.49, abs=1e-4)
+    assert got["TyreLoadRms3"] == pytest.approx(900.25, abs=0.05)
+    assert got["PeakMu4"] == pytest.approx(0.78, abs=1e-5)
