@@ -68,6 +68,9 @@ def test_bench_run_fd_profile_lockstep(fd_run: LockstepRun) -> None:
 @pytest.mark.bus
 def test_fd_profile_gives_the_classic_metrics(fd_run: LockstepRun,
                                               lockstep_run: LockstepRun) -> None:
+    for run in (fd_run, lockstep_run):  # equal only if no tick went on without its answer
+        by_mode = run.summary["deadline_misses"]["lockstep_timeouts_by_mode"] or {}
+        assert set(by_mode) <= {"idle"}, (run.folder, by_mode)
     fd, classic = fd_run.summary["roads"]["bumpy"], lockstep_run.summary["roads"]["bumpy"]
     assert fd_run.summary["campaign_s"] == lockstep_run.summary["campaign_s"]
     for mode in ("passive", "active"):
