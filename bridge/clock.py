@@ -300,9 +300,13 @@ class DeferredLog:
     def metadata(self, name: str, data: Any) -> None:
         self._put("metadata", name, data)
 
-    def throttle(self, high: int = 20_000, low: int = 5_000) -> float:
+    def throttle(self, high: int = 2_000, low: int = 500) -> float:
         """Block while more than ``high`` items wait, until ``low`` are left; returns the s
-        waited. For loops without deadlines (lockstep), so the log keeps up with them."""
+        waited. For loops without deadlines (lockstep), so the log keeps up with them.
+
+        Small bounds: each wait stays far below the peer's lockstep answer timeout (1,500
+        records at ~20-40 us is 30-60 ms; the former 15,000 took over 1 s on a loaded host and
+        the plant moved on without the answer)."""
         if len(self._q) <= high or not self._thread.is_alive():
             return 0.0
         t0 = time.monotonic()
