@@ -16,7 +16,6 @@ Must run under ``scripts/hostlocal`` (``make bench`` does).
 
 from __future__ import annotations
 
-import contextlib
 import json
 import os
 import subprocess
@@ -28,6 +27,8 @@ from pathlib import Path
 from typing import Any
 
 import can
+
+from bench_suite.rig import command_road_test
 
 ROOT = Path(__file__).resolve().parents[1]
 RATES = (500.0, 1000.0)
@@ -125,7 +126,6 @@ def _model(rate: float, folder: Path) -> Path:
 
 def _closed_loop(rate: float, seconds: float, port: int, model: Path, folder: Path,
                  log: bool) -> dict[str, Any]:
-    from bridge.bus import NodeBus, open_bus
     from bridge.codec import Codec
 
     tag = f"{rate:g}_{'log' if log else 'nolog'}"
@@ -139,27 +139,13 @@ def _closed_loop(rate: float, seconds: float, port: int, model: Path, folder: Pa
     ctrl = subprocess.Popen([*cli, "control", *common, *mcap("controller"), "--model",
                              str(model), "--no-progress", "--stats", str(c_stats)], cwd=ROOT,
                             stderr=subprocess.DEVNULL)
-    codec = Codec(node="RIG")
-    bus = NodeBus.for_node(open_bus("udp_multicast", port=port), codec)
     try:
-        end = time.monotonic() + 30
-        while time.monotonic() < end:  # wait for closed loop
-            msg = bus.recv(0.1)
-            if msg is not None and msg.arbitration_id == 257:
-                d = codec.decode(msg)
-                if d.valid and d.signals["Phase"] == 5:
-                    break
-        bus.send(codec.encode("BENCH_Command", {
-            "Command": 1, "RoadId": 3, "Speed": 10.0, "Duration": min(seconds, 800.0),
-            "Seed": 0, "ControllerMode": 1}))
-        bus.shutdown()  # like the baseline: no third receiver on the bus during the run
+        command_road_test(Codec(node="RIG"), port, min(seconds, 800.0))
         time.sleep(seconds)
     finally:
         for proc in (ctrl, plant):
             proc.send_signal(2)
             proc.wait(30)
-        with contextlib.suppress(Exception):
-            bus.shutdown()
     p, c = json.loads(p_stats.read_text()), json.loads(c_stats.read_text())
     return {"controller_us": c["latency_us_by_phase"].get("closed_loop_active",
                                                           c["latency_us"]),

@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 
 from bench_suite import soak_analysis as sa
+from bench_suite.rig import command_road_test
 
 ROOT = Path(__file__).resolve().parents[1]
 RATE = 1000.0
@@ -142,30 +143,6 @@ def scan_controller(path: Path, t0_ns: int) -> dict[str, Any]:
     return {"lat_t": lat_t, "lat": lat, "rec_t": rec_t, "frames": frames}
 
 
-def _rig_command(codec: Any, port: int, duration: float, wait_ready: bool) -> None:
-    """Join the bus, (wait for the controller's closed loop,) command one road test, leave.
-
-    One ``codec`` for every command: its E2E counter must move on (a fresh codec would repeat
-    counter 0 and the plant would drop the command as a repeated frame).
-    """
-    from bridge.bus import NodeBus, open_bus
-
-    bus = NodeBus.for_node(open_bus("udp_multicast", port=port), codec)
-    try:
-        end = time.monotonic() + 60
-        while wait_ready and time.monotonic() < end:
-            msg = bus.recv(0.1)
-            if msg is not None and msg.arbitration_id == 257:
-                d = codec.decode(msg)
-                if d.valid and d.signals["Phase"] == 5:
-                    break
-        bus.send(codec.encode("BENCH_Command", {
-            "Command": 1, "RoadId": 3, "Speed": 10.0, "Duration": duration, "Seed": 0,
-            "ControllerMode": 1}))
-    finally:
-        bus.shutdown()
-
-
 def _soak(seconds: float, folder: Path, port: int, model: Path) -> dict[str, Any]:
     common = ["--rate", repr(RATE), "--port", str(port), "--realtime"]
     cli = [sys.executable, "-m", "tools.cli"]
@@ -188,7 +165,7 @@ def _soak(seconds: float, folder: Path, port: int, model: Path) -> dict[str, Any
     rig = Codec(node="RIG")
     tests = 0
     try:
-        _rig_command(rig, port, ROAD_S, wait_ready=True)
+        command_road_test(rig, port, ROAD_S, wait_ready=True)
         tests += 1
         t0 = time.monotonic()
         t0_ns = time.time_ns()
@@ -204,7 +181,7 @@ def _soak(seconds: float, folder: Path, port: int, model: Path) -> dict[str, Any
                     raise RuntimeError(f"soak: {n} node exited early ({p.returncode}); see "
                                        f"its stderr: {folder / (n + '.err')}")
             if now >= next_cmd:
-                _rig_command(rig, port, ROAD_S, wait_ready=False)
+                command_road_test(rig, port, ROAD_S, wait_ready=False)
                 tests += 1
                 next_cmd = now + ROAD_S + 1.0
             time.sleep(max(0.0, 1.0 - (time.monotonic() - now)))

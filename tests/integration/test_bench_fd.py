@@ -17,7 +17,7 @@ from collections import Counter
 from pathlib import Path
 
 import pytest
-from _lockstep import LOCKSTEP_PERIODS, LOCKSTEP_SEED, LockstepRun
+from _lockstep import LockstepRun, lockstep_bench_run
 
 from bridge.logs import iter_frames
 
@@ -29,15 +29,8 @@ CLASSIC_IDS = {*range(0x10, 0x14), *range(0x18, 0x1B), *range(0x20, 0x24), 0x100
 
 @pytest.fixture(scope="module")
 def fd_run(tmp_path_factory: pytest.TempPathFactory) -> LockstepRun:
-    out = tmp_path_factory.mktemp("fd") / "run"
-    port = 44600 + os.getpid() % 400
-    proc = subprocess.run(
-        [sys.executable, "-m", "tools.cli", "run", "--fd", "--clock", "lockstep",
-         "--campaign-periods", str(LOCKSTEP_PERIODS), "--roads", "bumpy", "--seed",
-         str(LOCKSTEP_SEED), "--port", str(port), "--out", str(out), "--json", "-"],
-        cwd=ROOT, capture_output=True, text=True, timeout=300)  # hang guard only
-    assert proc.returncode == 0, proc.stderr[-2000:]
-    return LockstepRun(out, json.loads(proc.stdout))
+    return lockstep_bench_run(tmp_path_factory.mktemp("fd") / "run",
+                              44600 + os.getpid() % 400, "--fd")
 
 
 @pytest.mark.bus
