@@ -21,7 +21,6 @@ from rich.progress import BarColumn, Progress, TaskID, TextColumn
 
 from bridge.clock import DeferredLog
 from bridge.codec import Codec
-from bridge.mcap_log import McapLogger
 from bridge.replay import realtime
 from controller.node import ControllerNode, ControllerNodeConfig, PlantGoneError
 from controller.session import SessionConfig
@@ -42,6 +41,7 @@ from tools.runfiles import (
     add_node_arguments,
     bus_description,
     check_rate,
+    node_logger,
     open_node_bus,
     write_json,
 )
@@ -159,7 +159,8 @@ def run(args: argparse.Namespace) -> int:
     node: ControllerNode | None = None
     rc = 0
     try:
-        log = DeferredLog(McapLogger(args.mcap, flush_interval=None)) if args.mcap else None
+        mcap = node_logger(args)
+        log = DeferredLog(mcap) if mcap is not None else None
         node = ControllerNode(bus, codec, cfg, log, view)
         node.sign = signer
         recorder.log = log

@@ -181,6 +181,8 @@ def _common_args(args: argparse.Namespace) -> list[str]:
         out.append("--fd")
     if not args.no_realtime:
         out.append("--realtime")
+    if args.mcap_decoded:
+        out.append("--mcap-decoded")
     return out
 
 

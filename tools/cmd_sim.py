@@ -16,7 +16,6 @@ import can
 
 from bridge.clock import DeferredLog, LockstepClock, RealTimeClock
 from bridge.codec import Codec
-from bridge.mcap_log import McapLogger
 from bridge.replay import realtime
 from sim.node import PlantNode, PlantNodeConfig
 from tools.checks import node_options
@@ -36,6 +35,7 @@ from tools.runfiles import (
     add_node_arguments,
     bus_description,
     check_rate,
+    node_logger,
     open_node_bus,
     write_json,
 )
@@ -82,7 +82,8 @@ def run(args: argparse.Namespace) -> int:
     bus = open_node_bus(args, codec, recorder)
     clock = (LockstepClock(rate, args.lockstep_timeout) if args.clock == "lockstep"
              else RealTimeClock(rate))
-    log = DeferredLog(McapLogger(args.mcap, flush_interval=None)) if args.mcap else None
+    mcap = node_logger(args)
+    log = DeferredLog(mcap) if mcap is not None else None
     node = PlantNode(bus, codec, clock, vehicle, cfg, log)
     recorder.log = log
     if key is not None:

@@ -29,7 +29,9 @@ from bridge.bus import (
     subscribe,
 )
 from bridge.codec import Codec
+from bridge.dbc import load_database
 from bridge.faults import wrap_bus
+from bridge.mcap_log import McapLogger
 from tools.errors import BenchError
 from tools.nodeguard import check_faults
 
@@ -67,6 +69,17 @@ def add_node_arguments(p: argparse.ArgumentParser) -> None:
                    help="realtime (fixed rate) or lockstep (advance on the answer)")
     p.add_argument("--realtime", action="store_true",
                    help="run the loop under SCHED_FIFO (needs root/CAP_SYS_NICE; else ignored)")
+    p.add_argument("--mcap-decoded", action="store_true",
+                   help="MCAP: also log each frame's decoded signals (/can/decoded/<Message>, "
+                   "~10-20 us more a frame; off: frames raw with their E2E verdict)")
+
+
+def node_logger(args: argparse.Namespace) -> McapLogger | None:
+    """The node's MCAP logger for ``--mcap`` (decoded topics with ``--mcap-decoded``), or None."""
+    if not args.mcap:
+        return None
+    db = load_database() if getattr(args, "mcap_decoded", False) else None
+    return McapLogger(args.mcap, db=db, flush_interval=None)
 
 
 def check_rate(rate: float) -> float:
