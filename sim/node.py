@@ -55,6 +55,10 @@ CMD_NONE, CMD_ROAD, CMD_STOP, CMD_RESET, CMD_CAMPAIGN = range(5)
 BIT_E2E, BIT_CLIP, BIT_POST = 1 << 4, 1 << 5, 1 << 6
 
 
+#: Each road-test result is sent once, then again this many times 0.5 s apart.
+RESULT_REPEATS = 2
+
+
 @dataclass(frozen=True)
 class PlantNodeConfig:
     """Settings of a :class:`PlantNode` (SI units)."""
@@ -119,6 +123,7 @@ class PlantNode:
         self.round_trip = array("d")
         self.sent: dict[str, int] = {}
         self._done: deque[dict[str, Any]] = deque()
+        self._repeat: tuple[dict[str, Any], int, float, int] | None = None  # last result
         self._throttle = clock.kind == "lockstep" and isinstance(log, DeferredLog)
         self.misses_by_mode: dict[str, int] = {}
         self.timeouts_by_mode: dict[str, int] = {}  # lockstep ticks that got no answer
@@ -321,6 +326,8 @@ class PlantNode:
         self._apply_pending()
         if self._done:
             self._publish_results()
+        elif self._repeat is not None and time.monotonic() >= self._repeat[2]:
+            self._repeat_result()
         k = self.k
         forces = self._forces()
         q = self._road_input()
@@ -369,6 +376,17 @@ class PlantNode:
             self.results.append(result)
             self._event("road_test_result", **result)
             self._send_result(result["metrics"], int(result["test_id"]))
+            self._repeat = (result["metrics"], int(result["test_id"]), time.monotonic() + 0.5,
+                            RESULT_REPEATS)
+
+    def _repeat_result(self) -> None:
+        """Send the last result again: a receiver that lost a frame of it (an event, sent
+        once) gets it whole on a repeat; receivers merge by TestId."""
+        assert self._repeat is not None
+        metrics, test_id, _, left = self._repeat
+        self._send_result(metrics, test_id)
+        self._repeat = ((metrics, test_id, time.monotonic() + 0.5, left - 1) if left > 1
+                        else None)
 
     def _send_result(self, m: dict[str, Any], test_id: int) -> None:
         loads = np.asarray(self.plant.params.static_wheel_loads()) * np.asarray(m["rms_eta"])
