@@ -145,7 +145,12 @@ def _closed_loop(rate: float, seconds: float, port: int, model: Path, folder: Pa
     finally:
         for proc in (ctrl, plant):
             proc.send_signal(2)
-            proc.wait(30)
+        for proc in (ctrl, plant):
+            try:
+                proc.wait(120)  # the node writes what its log still holds
+            except subprocess.TimeoutExpired:
+                proc.kill()  # never leave a SCHED_FIFO node behind
+                proc.wait()
     p, c = json.loads(p_stats.read_text()), json.loads(c_stats.read_text())
     return {"controller_us": c["latency_us_by_phase"].get("closed_loop_active",
                                                           c["latency_us"]),
