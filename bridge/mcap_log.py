@@ -120,6 +120,25 @@ def frame_to_record(msg: can.Message, direction: str, verdict: str = "") -> dict
     return rec
 
 
+def frame_record_json(msg: can.Message, direction: str, verdict: str = "") -> tuple[int, bytes]:
+    """``(t_ns, JSON bytes)`` of the :func:`frame_to_record` record, formatted directly.
+
+    The logging hot path: the same JSON object as ``json.dumps(frame_to_record(...))`` without
+    building the dict (a third of the per-frame cost of a node's log thread).
+    """
+    t_ns = seconds_to_ns(msg.timestamp)
+    b = ("true", "false")
+    text = (f'{{"t_ns":{t_ns},"id":{int(msg.arbitration_id)},'
+            f'"extended":{b[not msg.is_extended_id]},"fd":{b[not msg.is_fd]},'
+            f'"brs":{b[not msg.bitrate_switch]},"esi":{b[not msg.error_state_indicator]},'
+            f'"remote":{b[not msg.is_remote_frame]},"error":{b[not msg.is_error_frame]},'
+            f'"dlc":{int(msg.dlc)},"data":"{bytes(msg.data).hex()}",'
+            f'"channel":{json.dumps(msg.channel)},"direction":{json.dumps(direction)}')
+    if verdict:
+        text += f',"e2e":{json.dumps(verdict)}'
+    return t_ns, (text + "}").encode()
+
+
 def record_to_frame(rec: Mapping[str, Any]) -> can.Message:
     """Rebuild the :class:`can.Message` of a ``/can/frames`` record (inverse of
     :func:`frame_to_record`; the timestamp is ``t_ns / 1e9``, correctly rounded)."""
@@ -276,12 +295,11 @@ class McapLogger(can.Listener):
 
     def _write(self, channel: int, t_ns: int, rec: Mapping[str, Any]) -> None:
         """Add one message; the caller holds the lock."""
-        self._writer.add_message(
-            channel_id=channel,
-            log_time=t_ns,
-            publish_time=t_ns,
-            data=json.dumps(rec, separators=(",", ":")).encode(),
-        )
+        self._write_bytes(channel, t_ns, json.dumps(rec, separators=(",", ":")).encode())
+
+    def _write_bytes(self, channel: int, t_ns: int, data: bytes) -> None:
+        """Add one message of encoded JSON; the caller holds the lock."""
+        self._writer.add_message(channel_id=channel, log_time=t_ns, publish_time=t_ns, data=data)
         if self._dirty_since is None:
             self._dirty_since = time.monotonic()
 
@@ -317,15 +335,15 @@ class McapLogger(can.Listener):
             name, signals, v = self._decoder(msg)
         if verdict is not None:
             v = verdict
-        rec = frame_to_record(msg, direction, v)
+        t_ns, data = frame_record_json(msg, direction, v)
         with self._lock:
             if self._closed:
                 return
-            self._write(self._frames_ch, rec["t_ns"], rec)
+            self._write_bytes(self._frames_ch, t_ns, data)
             self.frames += 1
             if name is not None and signals:
                 ch = self._decoded_channel(name, signals)
-                self._write(ch, rec["t_ns"], signals)
+                self._write(ch, t_ns, signals)
 
     def _decoded_channel(self, name: str, signals: Mapping[str, float]) -> int:
         topic = DECODED_PREFIX + name

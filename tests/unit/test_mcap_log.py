@@ -12,6 +12,8 @@ from pathlib import Path
 import can
 import cantools
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from mcap.reader import make_reader
 
 from bridge.logs import read_frames
@@ -183,3 +185,28 @@ def test_can_logger_writes_mcap_and_closes_on_sigint(tmp_path: Path) -> None:
     frames, rep = read_frames(path)
     assert rep.complete, rep
     assert frames == []
+
+
+@settings(max_examples=300, deadline=None, derandomize=True)
+@given(
+    t=st.floats(min_value=0.0, max_value=2e9, allow_nan=False),
+    ident=st.integers(0, 0x1FFFFFFF),
+    flags=st.tuples(*[st.booleans()] * 6),
+    data=st.binary(max_size=64),
+    channel=st.one_of(st.none(), st.text(max_size=8), st.integers(0, 9)),
+    direction=st.sampled_from(["rx", "tx"]),
+    verdict=st.sampled_from(["", "ok", "crc_error", "secoc_mac"]),
+)
+def test_hot_path_json_is_the_record(t: float, ident: int, flags: tuple[bool, ...], data: bytes,
+                                     channel: object, direction: str, verdict: str) -> None:
+    from bridge.mcap_log import frame_record_json, frame_to_record
+
+    ext, fd, brs, esi, remote, error = flags
+    msg = can.Message(timestamp=t, arbitration_id=ident if ext else ident & 0x7FF,
+                      is_extended_id=ext, is_fd=fd, bitrate_switch=brs,
+                      error_state_indicator=esi, is_remote_frame=remote and not fd,
+                      is_error_frame=error, data=data if fd else data[:8], channel=channel,
+                      check=False)
+    t_ns, raw = frame_record_json(msg, direction, verdict)
+    rec = frame_to_record(msg, direction, verdict)
+    assert json.loads(raw) == rec and t_ns == rec["t_ns"]
