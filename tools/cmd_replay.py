@@ -7,7 +7,6 @@ where it stopped and why, and exits with code 2.
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 from pathlib import Path
 from typing import Any
@@ -15,7 +14,7 @@ from typing import Any
 from bridge.bus import add_bus_arguments, bus_from_args
 from bridge.logs import LogReadReport, log_format
 from bridge.replay import parse_ids, replay
-from tools.checks import input_file
+from tools.checks import input_file, number
 
 
 def add_subparser(subparsers: Any) -> None:
@@ -36,8 +35,7 @@ def add_subparser(subparsers: Any) -> None:
 
 def run(args: argparse.Namespace) -> int:
     ids = parse_ids(args.ids)
-    if not (math.isfinite(args.speed) and args.speed > 0):
-        raise ValueError(f"--speed {args.speed}: expected a finite number > 0")
+    number(args.speed, "--speed", lo=0.0)
     log_format(args.log)
     input_file(args.log, "log")
     rep = LogReadReport(args.log, Path(args.log).suffix.lower())
