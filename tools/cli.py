@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import pkgutil
+import signal
 import sys
 from collections.abc import Sequence
 
@@ -72,5 +73,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     return int(rc or 0)
 
 
+def entry() -> None:
+    """The ``bench`` console script: :func:`main`, then exit without a second Ctrl-C window.
+
+    Once ``main`` returns, every log is closed; a second SIGINT (a terminal's Ctrl-C reaches a
+    node and also ``bench run``, which then stops its nodes) during interpreter teardown would
+    otherwise kill the process by the signal (exit -2) instead of its own exit code.
+    """
+    rc = main()
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    sys.exit(rc)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    entry()
