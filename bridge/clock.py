@@ -28,15 +28,13 @@ receive callback (python-can's ``MessageSync`` only sleeps, see :mod:`bridge.rep
 
 from __future__ import annotations
 
-import contextlib
 import math
 import os
 import threading
 import time
 from array import array
-from collections import deque
 from collections.abc import Callable
-from typing import Any, Protocol
+from typing import Protocol
 
 Poll = Callable[[float], None]
 Ready = Callable[[], bool]
@@ -219,9 +217,9 @@ def make_clock(kind: str, rate_hz: float, *, lockstep_timeout_s: float = 0.05) -
     raise ValueError(f"clock {kind!r}: expected 'realtime' or 'lockstep'")
 
 
-def follow_main_priority(below: int = 9) -> bool:
-    """Give the calling helper thread SCHED_FIFO ``below`` levels under the main thread's, when
-    the main thread runs under SCHED_FIFO; returns whether it did.
+def follow_main_priority(below: int = 9, pid: int = 0) -> bool:
+    """Give the calling helper thread (or process ``pid``) SCHED_FIFO ``below`` levels under the
+    main thread's, when the main thread runs under SCHED_FIFO; returns whether it did.
 
     A helper at normal priority that holds the GIL can be preempted by any other process on a
     loaded host, and the real-time main thread then waits for the GIL (priority inversion: ms
@@ -235,96 +233,9 @@ def follow_main_priority(below: int = 9) -> bool:
         if os.sched_getscheduler(main) != os.SCHED_FIFO:
             return False
         prio = max(1, os.sched_getparam(main).sched_priority - below)
-        if os.sched_getscheduler(0) != os.SCHED_FIFO or os.sched_getparam(0).sched_priority != prio:
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(prio))
+        if (os.sched_getscheduler(pid) != os.SCHED_FIFO
+                or os.sched_getparam(pid).sched_priority != prio):
+            os.sched_setscheduler(pid, os.SCHED_FIFO, os.sched_param(prio))
         return True
     except OSError:
         return False
-
-
-class DeferredLog:
-    """An :class:`bridge.mcap_log.McapLogger` fed from a background thread, off the tick.
-
-    The node's loop only appends ``(method, args)`` to a deque (~0.2 us); a helper thread makes
-    the JSON and the MCAP chunks, whose compression would otherwise stall a tick for a
-    millisecond or more, and flushes the file every ``flush_s`` (give the logger
-    ``flush_interval=None``: this thread does it). The helper follows the main thread's priority
-    (:func:`follow_main_priority`). Same methods as the logger for what the nodes use;
-    :meth:`close` drains, then closes.
-    """
-
-    def __init__(self, logger: Any, idle_s: float = 0.01, flush_s: float = 0.5) -> None:
-        self.logger = logger
-        self._flush_s = flush_s
-        self._q: deque[tuple[str, tuple[Any, ...], dict[str, Any]]] = deque()
-        self._idle_s = idle_s
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._drain, name="mcap-deferred", daemon=True)
-        self._thread.start()
-
-    def _drain(self) -> None:
-        q = self._q
-        next_flush = time.monotonic() + self._flush_s
-        while True:
-            while q:
-                name, args, kwargs = q.popleft()
-                getattr(self.logger, name)(*args, **kwargs)
-            if self._stop.is_set() and not q:
-                return
-            now = time.monotonic()
-            if now >= next_flush:
-                next_flush = now + self._flush_s
-                follow_main_priority()
-                with contextlib.suppress(Exception):
-                    self.logger.flush()
-            time.sleep(self._idle_s)
-
-    def _put(self, name: str, *args: Any, **kwargs: Any) -> None:
-        self._q.append((name, args, kwargs))
-
-    def log_frame(self, msg: Any, direction: str, verdict: str | None = None) -> None:
-        self._put("log_frame", msg, direction, verdict)
-
-    def log_tx(self, msg: Any) -> None:
-        self._put("log_tx", msg)
-
-    def log_event(self, kind: str, t_ns: int | None = None, **fields: Any) -> None:
-        self._put("log_event", kind, time.time_ns() if t_ns is None else t_ns, **fields)
-
-    def log_record(self, topic: str, fields: Any, t_ns: int) -> None:
-        self._put("log_record", topic, fields, t_ns)
-
-    def attach(self, name: str, data: bytes, media_type: str) -> None:
-        self._put("attach", name, data, media_type)
-
-    def metadata(self, name: str, data: Any) -> None:
-        self._put("metadata", name, data)
-
-    def throttle(self, high: int = 2_000, low: int = 500) -> float:
-        """Block while more than ``high`` items wait, until ``low`` are left; returns the s
-        waited. For loops without deadlines (lockstep), so the log keeps up with them.
-
-        Small bounds: each wait stays far below the peer's lockstep answer timeout (1,500
-        records at ~20-40 us is 30-60 ms; the former 15,000 took over 1 s on a loaded host and
-        the plant moved on without the answer)."""
-        if len(self._q) <= high or not self._thread.is_alive():
-            return 0.0
-        t0 = time.monotonic()
-        while len(self._q) > low and self._thread.is_alive():
-            time.sleep(0.002)
-        return time.monotonic() - t0
-
-    @property
-    def backlog(self) -> int:
-        """Items not written yet."""
-        return len(self._q)
-
-    def close(self) -> None:
-        """Write everything queued, then close the logger (idempotent)."""
-        self._stop.set()
-        if self._thread.is_alive():
-            self._thread.join()
-        while self._q:  # the thread died: write the rest here
-            name, args, kwargs = self._q.popleft()
-            getattr(self.logger, name)(*args, **kwargs)
-        self.logger.close()

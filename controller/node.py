@@ -41,9 +41,10 @@ from typing import Any
 import can
 import numpy as np
 
-from bridge.clock import DeferredLog, follow_main_priority, percentiles_us
+from bridge.clock import follow_main_priority, percentiles_us
 from bridge.codec import Codec
 from bridge.mcap_log import McapLogger
+from bridge.mcap_proc import ProcessLog
 from controller.excitation import multisine_plan
 from controller.frames import ControllerFrames
 from controller.session import PHASES, Command, ControllerSession, SessionConfig
@@ -76,7 +77,7 @@ class ControllerNode:
     """The controller on a bus (see the module docstring)."""
 
     def __init__(self, bus: Any, codec: Codec, config: ControllerNodeConfig,
-                 log: McapLogger | DeferredLog | None = None,
+                 log: McapLogger | ProcessLog | None = None,
                  on_progress: Callable[[ControllerNode], None] | None = None) -> None:
         self.bus, self.codec, self.cfg, self.log = bus, codec, config, log
         self.rate_hz = config.session.rate_hz
@@ -107,7 +108,7 @@ class ControllerNode:
         self.campaign_ticks = 0
         self.samples = 0
         self._post_hold = _ZERO4.copy()
-        self._throttle = config.clock == "lockstep" and isinstance(log, DeferredLog)
+        self._throttle = config.clock == "lockstep" and isinstance(log, ProcessLog)
         self.rx_frames = 0  # every frame handed to the node (for the log-completeness check)
         self.sign: Callable[[can.Message], can.Message] | None = None  # SecOC of ACT_*
 

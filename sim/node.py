@@ -40,9 +40,10 @@ from typing import Any
 import can
 import numpy as np
 
-from bridge.clock import Clock, DeferredLog, follow_main_priority, percentiles_us
+from bridge.clock import Clock, follow_main_priority, percentiles_us
 from bridge.codec import Codec, Decoded
 from bridge.mcap_log import McapLogger
+from bridge.mcap_proc import ProcessLog
 from sim.frames import ACT, PlantFrames, Status, result_frames
 from sim.metrics import trace_metrics
 from sim.plant import Plant, PlantTrace
@@ -89,11 +90,11 @@ class PlantNode:
         :class:`bridge.clock.RealTimeClock` or :class:`bridge.clock.LockstepClock`.
     vehicle : VehicleParams
     config : PlantNodeConfig
-    log : McapLogger, DeferredLog or None
+    log : McapLogger or None
     """
 
     def __init__(self, bus: Any, codec: Codec, clock: Clock, vehicle: VehicleParams,
-                 config: PlantNodeConfig, log: McapLogger | DeferredLog | None = None) -> None:
+                 config: PlantNodeConfig, log: McapLogger | ProcessLog | None = None) -> None:
         self.bus, self.codec, self.clock, self.cfg, self.log = bus, codec, clock, config, log
         self.vehicle = vehicle
         self.plant = Plant(vehicle, rate_hz=config.rate_hz, imu_noise=config.imu_noise,
@@ -124,7 +125,7 @@ class PlantNode:
         self.sent: dict[str, int] = {}
         self._done: deque[dict[str, Any]] = deque()
         self._repeat: tuple[dict[str, Any], int, float, int] | None = None  # last result
-        self._throttle = clock.kind == "lockstep" and isinstance(log, DeferredLog)
+        self._throttle = clock.kind == "lockstep" and isinstance(log, ProcessLog)
         self.misses_by_mode: dict[str, int] = {}
         self.timeouts_by_mode: dict[str, int] = {}  # lockstep ticks that got no answer
         self.miss_ticks: list[tuple[str, int]] = []

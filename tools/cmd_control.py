@@ -19,8 +19,8 @@ import numpy as np
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TaskID, TextColumn
 
-from bridge.clock import DeferredLog
 from bridge.codec import Codec
+from bridge.mcap_proc import ProcessLog
 from bridge.replay import realtime
 from controller.node import ControllerNode, ControllerNodeConfig, PlantGoneError
 from controller.session import SessionConfig
@@ -155,12 +155,11 @@ def run(args: argparse.Namespace) -> int:
     recorder = FaultRecorder()
     bus = open_node_bus(args, codec, recorder)
     signer = None if key is None else ActSigner(key, codec)
-    log: DeferredLog | None = None
+    log: ProcessLog | None = None
     node: ControllerNode | None = None
     rc = 0
     try:
-        mcap = node_logger(args)
-        log = DeferredLog(mcap) if mcap is not None else None
+        log = node_logger(args)
         node = ControllerNode(bus, codec, cfg, log, view)
         node.sign = signer
         recorder.log = log

@@ -14,7 +14,7 @@ from typing import Any
 
 import can
 
-from bridge.clock import DeferredLog, LockstepClock, RealTimeClock
+from bridge.clock import LockstepClock, RealTimeClock
 from bridge.codec import Codec
 from bridge.replay import realtime
 from sim.node import PlantNode, PlantNodeConfig
@@ -82,8 +82,7 @@ def run(args: argparse.Namespace) -> int:
     bus = open_node_bus(args, codec, recorder)
     clock = (LockstepClock(rate, args.lockstep_timeout) if args.clock == "lockstep"
              else RealTimeClock(rate))
-    mcap = node_logger(args)
-    log = DeferredLog(mcap) if mcap is not None else None
+    log = node_logger(args)
     node = PlantNode(bus, codec, clock, vehicle, cfg, log)
     recorder.log = log
     if key is not None:

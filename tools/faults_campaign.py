@@ -197,7 +197,7 @@ def _argv(ctx: Context, case: Case, name: str, folder: Path, port: int) -> list[
     if name == "plant":  # lockstep: a sample the controller cannot answer costs this wait;
         # shorter waits turn a loaded host's scheduling delays into actuator time-outs
         return [*argv, "--seed", str(ctx.seed), "--lockstep-timeout", str(LOCKSTEP_TIMEOUT_S)]
-    # lockstep: either node may pause for seconds on MCAP back-pressure (DeferredLog.throttle)
+    # lockstep: either node may pause for seconds on MCAP back-pressure (ProcessLog.throttle)
     # on a loaded host, so only the plant-killed case relies on this timeout
     timeout = "2" if case.kill == "plant" else "30"
     return [*argv, "--model", str(ctx.model), "--no-progress", "--plant-timeout", timeout]

@@ -29,9 +29,8 @@ from bridge.bus import (
     subscribe,
 )
 from bridge.codec import Codec
-from bridge.dbc import load_database
 from bridge.faults import wrap_bus
-from bridge.mcap_log import McapLogger
+from bridge.mcap_proc import ProcessLog
 from tools.errors import BenchError
 from tools.nodeguard import check_faults
 
@@ -74,12 +73,13 @@ def add_node_arguments(p: argparse.ArgumentParser) -> None:
                    "~10-20 us more a frame; off: frames raw with their E2E verdict)")
 
 
-def node_logger(args: argparse.Namespace) -> McapLogger | None:
-    """The node's MCAP logger for ``--mcap`` (decoded topics with ``--mcap-decoded``), or None."""
+def node_logger(args: argparse.Namespace) -> ProcessLog | None:
+    """The node's MCAP log for ``--mcap`` (decoded topics with ``--mcap-decoded``), or None.
+
+    Written by a child process (:mod:`bridge.mcap_proc`), off the node's loop and GIL."""
     if not args.mcap:
         return None
-    db = load_database() if getattr(args, "mcap_decoded", False) else None
-    return McapLogger(args.mcap, db=db, flush_interval=None)
+    return ProcessLog(args.mcap, decoded=getattr(args, "mcap_decoded", False))
 
 
 def check_rate(rate: float) -> float:

@@ -1,0 +1,260 @@
+"""A node's MCAP log written by a child process, so logging costs the node's loop almost nothing.
+
+:class:`ProcessLog` has the methods of :class:`bridge.mcap_log.McapLogger` that the nodes use.
+The node's loop only appends ``(op, args)`` to a deque (~0.2 us). A pump thread turns each item
+into a tuple of plain values (~1-2 us a frame), pickles a batch every ``batch_s`` and writes it,
+length-prefixed, to a pipe. The writer, ``python -m bridge.mcap_proc``, reads the batches and
+does the expensive part (JSON, the ``mcap`` writer, zstd chunks) in its own process: on another
+core, and without holding the node's GIL. In one process the same work cost a 1 kHz plant
+~250 us of its 1 ms tick and could not keep up (docs/bench.md).
+
+Order is kept (one deque, one pipe). The writer opens no file: the node opens ``path`` (so a bad
+path fails at once, in the node, with the usual message) and hands the descriptor over. The
+writer runs in its own session and ignores SIGINT: it stops at end of input, which comes when
+the node closes the log *or dies*, so a node killed by SIGKILL still leaves a finished MCAP
+holding everything that reached the pipe (at most ``batch_s`` of records die with the node).
+When the node runs under SCHED_FIFO, the pump thread and the writer follow it, 9 levels below
+(:func:`bridge.clock.follow_main_priority`): they are only preempted by the node loops.
+
+Written by hand: the batching and the pipe protocol are a few lines. ``multiprocessing.Queue``
+pickles item by item through a feeder thread and cannot pass an open file descriptor to a
+child started with ``spawn``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import fcntl
+import os
+import pickle
+import signal
+import struct
+import subprocess
+import sys
+import threading
+import time
+from collections import deque
+from pathlib import Path
+from typing import IO, Any, NamedTuple, cast
+
+from bridge.clock import follow_main_priority
+from bridge.errors import BridgeError
+
+_LEN = struct.Struct("<I")
+_F_SETPIPE_SZ = 1031  # Linux fcntl; Python < 3.10 lacks the name
+
+
+class McapWriterError(BridgeError):
+    """The MCAP writer process failed (disk full, killed, ...): the log is incomplete."""
+
+
+class FrameView(NamedTuple):
+    """The attributes of a :class:`can.Message` that the MCAP logger and decoders read."""
+
+    timestamp: float
+    arbitration_id: int
+    is_extended_id: bool
+    is_fd: bool
+    bitrate_switch: bool
+    error_state_indicator: bool
+    is_remote_frame: bool
+    is_error_frame: bool
+    dlc: int
+    data: bytes
+    channel: Any
+
+
+def _frame(msg: Any, direction: str, verdict: str | None) -> tuple[Any, ...]:
+    return ("f", msg.timestamp, msg.arbitration_id, msg.is_extended_id, msg.is_fd,
+            msg.bitrate_switch, msg.error_state_indicator, msg.is_remote_frame,
+            msg.is_error_frame, msg.dlc, bytes(msg.data), msg.channel, direction, verdict)
+
+
+class ProcessLog:
+    """An MCAP log of one node, written by a child process (see the module docstring).
+
+    Parameters
+    ----------
+    path : str or Path
+        Output MCAP file (created or overwritten here, in the caller).
+    decoded : bool
+        Also write ``/can/decoded/<Message>`` topics (a cantools decode per frame, in the writer).
+    batch_s : float
+        Longest time [s] an item waits in this process before it goes down the pipe.
+    flush_s : float
+        Longest time [s] the writer holds data back before it writes a chunk to the file.
+    """
+
+    def __init__(self, path: str | Path, *, decoded: bool = False, batch_s: float = 0.005,
+                 flush_s: float = 0.5) -> None:
+        if not batch_s > 0 or not flush_s > 0:
+            raise ValueError(f"batch_s={batch_s!r}, flush_s={flush_s!r}: expected > 0 s")
+        self.path = Path(path)
+        fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+        try:
+            cmd = [sys.executable, "-m", "bridge.mcap_proc", "--fd", str(fd),
+                   "--flush", repr(flush_s), "--name", str(self.path)]
+            if decoded:
+                cmd.append("--decoded")
+            self._proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.DEVNULL,
+                                          pass_fds=(fd,), start_new_session=True)
+        finally:
+            os.close(fd)
+        assert self._proc.stdin is not None
+        self._pipe: IO[bytes] = self._proc.stdin
+        with contextlib.suppress(OSError):  # 1 MB: ~0.5 s of a 1 kHz node's records
+            fcntl.fcntl(self._pipe.fileno(), _F_SETPIPE_SZ, 1 << 20)
+        self._batch_s = batch_s
+        self._q: deque[tuple[Any, ...]] = deque()
+        self._stop = threading.Event()
+        self.error: BaseException | None = None
+        self.max_backlog = 0
+        self.sent = 0  # items handed to the writer
+        self._thread = threading.Thread(target=self._pump, name="mcap-pump", daemon=True)
+        self._thread.start()
+
+    # -- the pump thread ------------------------------------------------------------------
+    def _pump(self) -> None:
+        q, dumps, pack = self._q, pickle.dumps, _LEN.pack
+        followed = 0.0
+        while True:
+            stopping = self._stop.wait(self._batch_s)
+            now = time.monotonic()
+            if now - followed > 0.5:  # the node may have entered SCHED_FIFO since
+                followed = now
+                if follow_main_priority():
+                    follow_main_priority(pid=self._proc.pid)
+            n = len(q)
+            self.max_backlog = max(self.max_backlog, n)
+            batch = []
+            for _ in range(n):
+                item = q.popleft()
+                batch.append(_frame(*item[1:]) if item[0] == "f" else item)
+            if batch and self.error is None:
+                data = dumps(batch, protocol=pickle.HIGHEST_PROTOCOL)
+                try:
+                    self._pipe.write(pack(len(data)))
+                    self._pipe.write(data)
+                    self._pipe.flush()
+                    self.sent += n
+                except OSError as exc:  # the writer died: keep the node running, report at close
+                    self.error = exc
+            if stopping and not q:
+                return
+
+    # -- what the nodes call (the loop's thread) --------------------------------------------
+    def log_frame(self, msg: Any, direction: str, verdict: str | None = None) -> None:
+        self._q.append(("f", msg, direction, verdict))
+
+    def log_tx(self, msg: Any) -> None:
+        self._q.append(("f", msg, "tx", None))
+
+    def log_event(self, kind: str, t_ns: int | None = None, **fields: Any) -> None:
+        self._q.append(("e", kind, time.time_ns() if t_ns is None else int(t_ns), fields))
+
+    def log_record(self, topic: str, fields: Any, t_ns: int) -> None:
+        self._q.append(("r", topic, fields, int(t_ns)))
+
+    def attach(self, name: str, data: bytes, media_type: str) -> None:
+        self._q.append(("a", name, bytes(data), media_type))
+
+    def metadata(self, name: str, data: Any) -> None:
+        self._q.append(("m", name, {str(k): str(v) for k, v in data.items()}))
+
+    def throttle(self, high: int = 2_000, low: int = 500) -> float:
+        """Block while more than ``high`` items wait, until ``low`` are left; returns the s
+        waited. For loops without deadlines (lockstep), so the log keeps up with them.
+
+        The pipe's back-pressure reaches the loop here. Small bounds keep each wait far below
+        the peer's lockstep answer timeout (1,500 records at ~20-40 us is 30-60 ms)."""
+        if len(self._q) <= high or not self._thread.is_alive():
+            return 0.0
+        t0 = time.monotonic()
+        while len(self._q) > low and self._thread.is_alive():
+            time.sleep(0.002)
+        return time.monotonic() - t0
+
+    @property
+    def backlog(self) -> int:
+        """Items not yet handed to the writer."""
+        return len(self._q)
+
+    def close(self) -> None:
+        """Hand everything over, wait for the writer to finish the file (idempotent).
+
+        Raises
+        ------
+        McapWriterError
+            If the writer failed: the file misses records (the writer said why on stderr).
+        """
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join()
+        with contextlib.suppress(OSError):
+            self._pipe.close()
+        rc = self._proc.wait()
+        if rc != 0 or self.error is not None:
+            why = f"exit code {rc}" if rc != 0 else str(self.error)
+            raise McapWriterError(f"MCAP writer for {self.path} failed ({why}): the log is "
+                                  f"incomplete")
+
+
+# -- the writer process -----------------------------------------------------------------------
+def _read_exact(f: IO[bytes], n: int) -> bytes | None:
+    data = f.read(n)
+    return data if len(data) == n else None
+
+
+def _apply(logger: Any, op: tuple[Any, ...]) -> None:
+    kind = op[0]
+    if kind == "f":
+        logger.log_frame(FrameView(*op[1:12]), op[12], op[13])
+    elif kind == "e":
+        logger.log_event(op[1], op[2], **op[3])
+    elif kind == "r":
+        logger.log_record(op[1], op[2], op[3])
+    elif kind == "a":
+        logger.attach(op[1], op[2], op[3])
+    elif kind == "m":
+        logger.metadata(op[1], op[2])
+    else:
+        raise ValueError(f"log item {kind!r}: expected one of f, e, r, a, m")
+
+
+def writer_main(argv: list[str] | None = None) -> int:
+    """``python -m bridge.mcap_proc --fd N``: write the batches on stdin into MCAP file ``N``."""
+    p = argparse.ArgumentParser(prog="python -m bridge.mcap_proc")
+    p.add_argument("--fd", type=int, required=True)
+    p.add_argument("--flush", type=float, default=0.5)
+    p.add_argument("--name", default="")
+    p.add_argument("--decoded", action="store_true")
+    args = p.parse_args(argv)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the node decides when the log ends
+    from bridge.mcap_log import McapLogger
+
+    db = None
+    if args.decoded:
+        from bridge.dbc import load_database
+        db = load_database()
+    src = sys.stdin.buffer
+    errors = 0
+    with os.fdopen(args.fd, "wb") as f, McapLogger(f, db=db, flush_interval=args.flush) as log:
+        while (head := _read_exact(src, _LEN.size)) is not None:
+            body = _read_exact(src, _LEN.unpack(head)[0])
+            if body is None:
+                print(f"mcap writer {args.name}: input cut inside a batch", file=sys.stderr)
+                return 1
+            for op in cast(list[tuple[Any, ...]], pickle.loads(body)):
+                try:
+                    _apply(log, op)
+                except (ValueError, TypeError, KeyError) as exc:
+                    errors += 1
+                    if errors == 1:
+                        print(f"mcap writer {args.name}: record not written: {exc}",
+                              file=sys.stderr)
+    return 1 if errors else 0
+
+
+if __name__ == "__main__":
+    sys.exit(writer_main())

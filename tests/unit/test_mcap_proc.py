@@ -1,0 +1,122 @@
+"""ProcessLog: a node's MCAP written by a child process, the same records as McapLogger."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import can
+import pytest
+from mcap.reader import make_reader
+
+from bridge.mcap_log import FRAMES_TOPIC, McapLogger
+from bridge.mcap_proc import McapWriterError, ProcessLog
+
+ROOT = Path(__file__).resolve().parents[2]
+FIXTURES = ROOT / "tests" / "fixtures" / "real-logs"
+VENDOR = ("logfile.asc", "logfile_errorframes.asc", "test_CanFdMessage64.blf",
+          "test_CanMessage.blf", "test_CanMessage_V2_1.trc")
+
+
+def _messages(path: Path) -> list[tuple[str, int, bytes]]:
+    with path.open("rb") as fh:
+        reader = make_reader(fh)
+        assert reader.get_summary() is not None, f"{path} has no summary: not finished"
+        return [(ch.topic, m.log_time, m.data) for _, ch, m in reader.iter_messages()]
+
+
+def _feed(log: McapLogger | ProcessLog, frames: list[can.Message]) -> None:
+    log.metadata("node", {"rate_hz": 500})
+    log.log_event("config", t_ns=1, bus="x")
+    for i, msg in enumerate(frames):
+        if i % 2:
+            log.log_frame(msg, "rx", "ok" if i % 3 else None)
+        else:
+            log.log_tx(msg)
+        if i % 50 == 0:
+            log.log_record("/plant/truth", {"tick": i, "x": [0.1 * i, -2.5e-7]}, t_ns=1000 + i)
+    log.attach("model.npz", b"\x00\x01binary", "application/x-npz")
+
+
+@pytest.mark.parametrize("name", VENDOR)
+def test_same_messages_as_the_in_process_logger(tmp_path: Path, name: str) -> None:
+    frames = list(can.LogReader(str(FIXTURES / name)))
+    assert frames
+    direct = McapLogger(tmp_path / "direct.mcap", flush_interval=None)
+    _feed(direct, frames)
+    direct.close()
+    proc = ProcessLog(tmp_path / "proc.mcap", batch_s=0.001)
+    _feed(proc, frames)
+    proc.close()
+    got, want = _messages(tmp_path / "proc.mcap"), _messages(tmp_path / "direct.mcap")
+    # events carry their own t_ns; everything else (order included) is the same
+    assert got == want
+    assert sum(1 for t, _, _ in got if t == FRAMES_TOPIC) == len(frames)
+    assert proc.sent == len(frames) + len(frames) // 50 + (len(frames) % 50 > 0) + 3
+
+
+def test_decoded_topics_come_from_the_writer(tmp_path: Path) -> None:
+    from bridge.dbc import load_database
+
+    db = load_database()
+    m = db.get_message_by_name("ACT_FL")
+    data = m.encode({s.name: 0 for s in m.signals})
+    msg = can.Message(timestamp=12.5, arbitration_id=m.frame_id, data=data, is_extended_id=False)
+    log = ProcessLog(tmp_path / "d.mcap", decoded=True)
+    log.log_frame(msg, "rx")
+    log.close()
+    topics = [t for t, _, _ in _messages(tmp_path / "d.mcap")]
+    assert topics == [FRAMES_TOPIC, "/can/decoded/ACT_FL"]
+
+
+def test_bad_path_fails_in_the_caller(tmp_path: Path) -> None:
+    with pytest.raises(FileNotFoundError, match="nowhere"):
+        ProcessLog(tmp_path / "nowhere" / "x.mcap")
+    with pytest.raises(ValueError, match="batch_s"):
+        ProcessLog(tmp_path / "x.mcap", batch_s=0)
+
+
+def test_a_killed_writer_is_reported_at_close(tmp_path: Path) -> None:
+    log = ProcessLog(tmp_path / "k.mcap")
+    os.kill(log._proc.pid, signal.SIGKILL)
+    log._proc.wait()
+    msg = can.Message(timestamp=1.0, arbitration_id=0x10, data=b"\x01")
+    for _ in range(100):
+        log.log_tx(msg)
+    with pytest.raises(McapWriterError, match=r"k\.mcap failed .*incomplete"):
+        log.close()
+
+
+def test_node_killed_by_sigkill_leaves_a_finished_file(tmp_path: Path) -> None:
+    """The writer outlives its node: everything that reached the pipe is in a finished MCAP."""
+    path = tmp_path / "killed.mcap"
+    script = textwrap.dedent(f"""
+        import os, signal, time, can
+        from bridge.mcap_proc import ProcessLog
+        log = ProcessLog({str(path)!r})
+        for i in range(5000):
+            log.log_tx(can.Message(timestamp=i * 1e-3, arbitration_id=0x100, data=bytes(8)))
+        while log.sent < 5000:
+            time.sleep(0.01)
+        os.kill(os.getpid(), signal.SIGKILL)
+    """)
+    proc = subprocess.run([sys.executable, "-c", script], cwd=ROOT, capture_output=True,
+                          text=True, timeout=60)
+    assert proc.returncode == -signal.SIGKILL, proc.stderr
+    deadline = time.monotonic() + 60
+    while True:  # the orphaned writer finishes the file on end of input
+        try:
+            msgs = _messages(path)
+            break
+        except Exception:
+            if time.monotonic() > deadline:
+                raise
+            time.sleep(0.05)
+    assert len(msgs) == 5000
+    assert json.loads(msgs[-1][2])["t_ns"] == 4_999_000_000
