@@ -38,6 +38,7 @@ RATE = 1000.0
 STOP_TIMEOUT_S = 1200.0  # Ctrl-C to exit: the nodes first write what their logs still hold
 ROAD_S = 30.0  # one road test; the plant's trace (for metrics) is freed at the next one
 ACT_IDS = (16, 17, 18, 19)
+MEMBERS = ("plant", "plant_writer", "controller", "controller_writer")  # RSS sampled
 IMU_Z = 26
 _ID = re.compile(rb'"id":(\d+)')
 _DATA = re.compile(rb'"data":"([0-9a-f]*)"')
@@ -158,8 +159,9 @@ def _soak(seconds: float, folder: Path, port: int, model: Path) -> dict[str, Any
                                         "--no-progress", "--stats", str(stats["controller"])],
                                        cwd=ROOT, stderr=errs["controller"]),
     }
-    samples: dict[str, list[Any]] = {"t": [], "load1": [], **{f"rss_{n}": [] for n in procs},
+    samples: dict[str, list[Any]] = {"t": [], "load1": [], **{f"rss_{n}": [] for n in MEMBERS},
                                      **{f"size_{n}": [] for n in procs}}
+    writers: dict[str, int] = {}
     from bridge.codec import Codec
 
     rig = Codec(node="RIG")
@@ -174,7 +176,13 @@ def _soak(seconds: float, folder: Path, port: int, model: Path) -> dict[str, Any
             samples["t"].append(now - t0)
             samples["load1"].append(os.getloadavg()[0])
             for n, p in procs.items():
+                if n not in writers:  # the node's MCAP writer process (bridge.mcap_proc)
+                    kids = sa.child_pids(p.pid)
+                    if kids:
+                        writers[n] = kids[0]
                 samples[f"rss_{n}"].append(sa.read_rss_mb(p.pid))
+                samples[f"rss_{n}_writer"].append(sa.read_rss_mb(writers[n]) if n in writers
+                                                  else None)
                 samples[f"size_{n}"].append(paths[n].stat().st_size if paths[n].exists()
                                             else 0)
                 if p.poll() is not None:
@@ -208,6 +216,17 @@ def _soak(seconds: float, folder: Path, port: int, model: Path) -> dict[str, Any
             "stats": {n: json.loads(s.read_text()) for n, s in stats.items()}}
 
 
+def _memory(t: list[float], rss: list[float | None], warm: float) -> dict[str, Any]:
+    """RSS slope and figures of one process; samples before it appeared (None) left out."""
+    pairs = [(ti, x) for ti, x in zip(t, rss, strict=True) if x is not None]
+    if not pairs:
+        return {"slope_mb_per_hour": None, "rss_mb_first": None, "rss_mb_last": None,
+                "rss_mb_max": None}
+    ts, xs = [p[0] for p in pairs], [p[1] for p in pairs]
+    return {"slope_mb_per_hour": sa.slope_per_hour(ts, xs, warm), "rss_mb_first": xs[0],
+            "rss_mb_last": xs[-1], "rss_mb_max": max(xs)}
+
+
 def analyse(seconds: float, raw: dict[str, Any]) -> dict[str, Any]:
     """Per-window figures and the verdict of one soak run (see the module docstring)."""
     s, t0_ns, st = raw["samples"], raw["t0_ns"], raw["stats"]
@@ -216,10 +235,7 @@ def analyse(seconds: float, raw: dict[str, Any]) -> dict[str, Any]:
     width, warm = sa.window_s(seconds), sa.warmup_s(seconds)
     late = sa.lateness(plant["tick_t"], plant["ticks"], 1.0 / RATE)
     miss_t = [t for t, x in zip(plant["tick_t"], late, strict=True) if x > 1.0 / RATE]
-    memory = {n: {"slope_mb_per_hour": sa.slope_per_hour(s["t"], s[f"rss_{n}"], warm),
-                  "rss_mb_first": s[f"rss_{n}"][0], "rss_mb_last": s[f"rss_{n}"][-1],
-                  "rss_mb_max": max(x for x in s[f"rss_{n}"] if x is not None)}
-              for n in ("plant", "controller")}
+    memory = {n: _memory(s["t"], s[f"rss_{n}"], warm) for n in MEMBERS}
     lat = {"plant_round_trip": sa.windowed(plant["rtt_t"], plant["rtt"], width, seconds),
            "controller_latency": sa.windowed(ctrl["lat_t"], ctrl["lat"], width, seconds),
            "plant_tick_lateness": sa.windowed(plant["tick_t"], late, width, seconds)}
@@ -259,8 +275,7 @@ def analyse(seconds: float, raw: dict[str, Any]) -> dict[str, Any]:
         "memory": memory, "latency": {k: v.as_dict() for k, v in lat.items()},
         "misses_per_window": sa.counts_per_window(miss_t, width, seconds),
         "totals": check, "logs": logs,
-        "rss_samples": {"t": s["t"][::10], **{n: s[f"rss_{n}"][::10]
-                                              for n in ("plant", "controller")}},
+        "rss_samples": {"t": s["t"][::10], **{n: s[f"rss_{n}"][::10] for n in MEMBERS}},
     }
     ratios = {k: sa.first_last_ratio(v.p99_us) for k, v in lat.items()
               if k != "plant_tick_lateness"}
