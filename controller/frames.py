@@ -4,18 +4,17 @@ Classic (``dbc/suspension.dbc``, ``BenchBus`` classic): a sample is ``IMU_X, IMU
 one ``Seq`` (assembled here), the plant status is ``PLANT_Status``; the answer is ``POST_*``
 (campaign only) then ``ACT_*``. CAN FD: one ``PLANT_FD`` is a whole sample *and* the status; the
 answer is one ``CTRL_FD`` (posts zero when they are not driven: the plant ignores them outside
-a campaign). :class:`FastEncoder` encodes the answer frames.
+a campaign). :class:`bridge.fastenc.FastEncoder` encodes the answer frames.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
-import can
 import numpy as np
 
-from bridge import e2e
 from bridge.codec import Codec
+from bridge.fastenc import FastEncoder
 
 ACT = ("ACT_FL", "ACT_FR", "ACT_RL", "ACT_RR")
 POST = ("POST_FL", "POST_FR", "POST_RL", "POST_RR")
@@ -23,39 +22,6 @@ CORNERS = ("FL", "FR", "RL", "RR")
 IMU = {"IMU_X": (0, "AccelX", 3, "RollRate"), "IMU_Y": (1, "AccelY", 4, "PitchRate"),
        "IMU_Z": (2, "AccelZ", 5, "YawRate")}
 _FD_SAMPLE = ("AccelX", "AccelY", "AccelZ", "RollRate", "PitchRate", "YawRate")
-
-
-class FastEncoder:
-    """Encode one plain DBC message (little-endian integer signals) with E2E, ~5x cantools.
-
-    Same rounding and saturation as ``Codec.encode(..., clip=True)``; its own alive counter
-    (the node sends each of these messages through this encoder only). Written here because the
-    compute-and-send latency budget is ~100 us and cantools' ``encode`` costs ~20 us a frame.
-    """
-
-    def __init__(self, codec: Codec, name: str) -> None:
-        spec = codec.spec(name)
-        self.frame_id, self.extended, self.length = spec.frame_id, spec.is_extended_id, spec.length
-        self.state = e2e.data_id_state(spec.data_id)
-        self.fd = codec.fd
-        self.counter = 0
-        self.fields = {
-            s.name: (s.start, s.length, s.scale, s.offset,
-                     round(((s.minimum if s.minimum is not None else -1e30) - s.offset) / s.scale),
-                     round(((s.maximum if s.maximum is not None else 1e30) - s.offset) / s.scale))
-            for s in spec.message.signals if s.name not in ("CRC", "Counter")}
-
-    def encode(self, signals: dict[str, float]) -> can.Message:
-        v = 0
-        for name, (start, length, scale, offset, lo, hi) in self.fields.items():
-            raw = round((signals[name] - offset) / scale)
-            raw = lo if raw < lo else hi if raw > hi else raw
-            v |= (raw & ((1 << length) - 1)) << start
-        data = bytearray(v.to_bytes(self.length, "little"))
-        e2e.protect(data, self.state, self.counter)
-        self.counter = (self.counter + 1) & 0x0F
-        return can.Message(arbitration_id=self.frame_id, is_extended_id=self.extended, data=data,
-                           is_fd=self.fd, bitrate_switch=self.fd, check=False)
 
 
 @dataclass(frozen=True)

@@ -43,6 +43,7 @@ import numpy as np
 
 from bridge.clock import follow_main_priority, percentiles_us
 from bridge.codec import Codec
+from bridge.gcwatch import GcPacer
 from bridge.mcap_log import McapLogger
 from bridge.mcap_proc import ProcessLog
 from controller.excitation import multisine_plan
@@ -111,11 +112,11 @@ class ControllerNode:
         self._throttle = config.clock == "lockstep" and isinstance(log, ProcessLog)
         self.rx_frames = 0  # every frame handed to the node (for the log-completeness check)
         self.sign: Callable[[can.Message], can.Message] | None = None  # SecOC of ACT_*
+        self.gc: GcPacer | None = None  # collections in the slack after an answer
 
     # -- sending -----------------------------------------------------------------------------
     def _send_fast(self, name: str, signals: dict[str, float]) -> can.Message:
         msg = self.frames.enc[name].encode(signals)
-        msg.timestamp = time.time()
         if self.sign is not None:
             msg = self.sign(msg)
         self.bus.send(msg)
@@ -372,6 +373,8 @@ class ControllerNode:
                 if msg is None or now >= next_house:
                     next_house = now + 0.002
                     self._housekeeping()
+                    if self.gc is not None:
+                        self.gc.poll()
         finally:
             try:
                 for m in self._zero(((self.last_k or 0) + 1) & 0xFF):

@@ -42,6 +42,8 @@ import numpy as np
 
 from bridge.clock import Clock, follow_main_priority, percentiles_us
 from bridge.codec import Codec, Decoded
+from bridge.fastenc import FastEncoder
+from bridge.gcwatch import GcPacer
 from bridge.mcap_log import McapLogger
 from bridge.mcap_proc import ProcessLog
 from sim.frames import ACT, PlantFrames, Status, result_frames
@@ -75,6 +77,15 @@ class PlantNodeConfig:
     timeout_ticks: int = 3
     status_hz: float = 10.0
     log_truth: bool = True
+
+
+def _fast_encoders(codec: Codec) -> dict[str, FastEncoder]:
+    """Fast encoders of the plant's messages that have plain signals (not PLANT_Result)."""
+    out = {}
+    for name in codec.message_names(sender="PLANT"):
+        with contextlib.suppress(ValueError):
+            out[name] = FastEncoder(codec, name)
+    return out
 
 
 class PlantNode:
@@ -123,6 +134,7 @@ class PlantNode:
         self._rt_tick = -1
         self.round_trip = array("d")
         self.sent: dict[str, int] = {}
+        self._fast = _fast_encoders(codec)
         self._done: deque[dict[str, Any]] = deque()
         self._repeat: tuple[dict[str, Any], int, float, int] | None = None  # last result
         self._throttle = clock.kind == "lockstep" and isinstance(log, ProcessLog)
@@ -131,6 +143,7 @@ class PlantNode:
         self.miss_ticks: list[tuple[str, int]] = []
         self.rx_frames = 0  # every frame handed to the node (for the log-completeness check)
         self.secoc: Any = None  # tools.nodeguard.ActVerifier: authenticated ACT_* frames
+        self.gc: GcPacer | None = None  # collections after a tick's work, not inside it
         self.secoc_rejects = 0
         self.frames = PlantFrames(codec.fd)  # the bus profile (classic or CAN FD)
         self._last_y = np.zeros(6)
@@ -264,10 +277,17 @@ class PlantNode:
 
     # -- one tick ----------------------------------------------------------------------------
     def _forces(self) -> np.ndarray:
+        """The forces applied this tick: commanded, zero when timed out, clipped to the force
+        and rate limits. Plain floats: for 4 values numpy's clip/any cost ~30 us a tick."""
         cfg = self.cfg
-        target = self.cmd_force.copy()
+        lim, step = cfg.force_limit, cfg.force_rate_limit * self.dt
+        k, timeout = self.k, cfg.timeout_ticks
+        target, last = self.cmd_force.tolist(), self.last_act.tolist()
+        applied = self.applied.tolist()
+        res = [0.0] * 4
+        clipped = False
         for i in range(4):
-            out = self.k - self.last_act[i] >= cfg.timeout_ticks
+            out = k - last[i] >= timeout
             if out != self._timed_out[i]:
                 self._timed_out[i] = out
                 if out:
@@ -276,17 +296,17 @@ class PlantNode:
                     self._clear(1 << i, "actuator_recovered")
             if out:
                 target[i] = 0.0
-        limited = np.clip(target, -cfg.force_limit, cfg.force_limit)
-        step = cfg.force_rate_limit * self.dt
-        limited = np.clip(limited, self.applied - step, self.applied + step)
-        limited[np.array(self._timed_out)] = 0.0  # the safe state comes at once
-        if np.any(np.abs(limited - target) > 1e-9):
-            self._raise(BIT_CLIP, "force_limited", requested=target.tolist(),
-                        applied=limited.tolist())
+                continue  # the safe state comes at once
+            a = applied[i]
+            v = min(max(min(max(target[i], -lim), lim), a - step), a + step)
+            res[i] = v
+            clipped = clipped or abs(v - target[i]) > 1e-9
+        if clipped:
+            self._raise(BIT_CLIP, "force_limited", requested=target, applied=res)
         else:
             self._clear(BIT_CLIP, "force_unlimited")
-        self.applied = limited
-        return limited
+        self.applied = np.array(res)
+        return self.applied
 
     def _road_input(self) -> np.ndarray:
         cfg = self.cfg
@@ -307,7 +327,9 @@ class PlantNode:
         return np.asarray(v_ok)
 
     def _send(self, name: str, signals: dict[str, float]) -> None:
-        msg = self.codec.encode(name, signals, clip=True)
+        enc = self._fast.get(name)
+        msg = (enc.encode(signals) if enc is not None
+               else self.codec.encode(name, signals, clip=True))
         self.bus.send(msg)
         self.sent[name] = self.sent.get(name, 0) + 1
         if self.log is not None:
@@ -409,6 +431,8 @@ class PlantNode:
                 misses, mode, k = self.clock.misses, self.mode, self.k
                 self.tick()
                 self.clock.done()
+                if self.gc is not None:
+                    self.gc.poll()
                 if self._throttle:
                     self.log.throttle()  # type: ignore[union-attr]
                 if self.clock.misses != misses:

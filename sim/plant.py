@@ -197,7 +197,7 @@ class Plant:
 
 def _vec4(v: ArrayLike, name: str) -> FloatArray:
     arr = np.asarray(v, dtype=float).reshape(-1)
-    if arr.shape != (4,) or not np.all(np.isfinite(arr)):
+    if arr.shape != (4,) or not np.isfinite(arr).all():
         raise ValueError(f"plant input {name}={v!r}: expected 4 finite values FL FR RL RR")
     return arr
 

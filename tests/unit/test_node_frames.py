@@ -88,6 +88,7 @@ def test_fd_tick_always_carries_the_status() -> None:
 @pytest.mark.parametrize("posts", [False, True])
 def test_controller_answer_to_plant_command_round_trip(fd: bool, posts: bool) -> None:
     plant_codec, ctrl_codec = _codecs(fd)
+    ref_codec = _codecs(fd)[1]  # cantools' encoding, same counter sequence
     pf, cf = PlantFrames(fd), ControllerFrames(ctrl_codec)
     forces = RNG.uniform(-5000, 5000, 4)
     disp, vel = RNG.uniform(-0.1, 0.1, 4), RNG.uniform(-3, 3, 4)
@@ -102,7 +103,7 @@ def test_controller_answer_to_plant_command_round_trip(fd: bool, posts: bool) ->
     for name, sig in answer:
         msg = cf.enc[name].encode(sig)
         assert msg.is_fd == fd and len(msg.data) == (64 if fd else 8)
-        ref = ctrl_codec.encode(name, sig, clip=True)  # the fast encoder is the codec's
+        ref = ref_codec.encode(name, sig, clip=True)  # the fast encoder is the codec's
         assert bytes(msg.data) == bytes(ref.data)
         d = plant_codec.decode(msg)
         assert d.valid and name in pf.command_names
