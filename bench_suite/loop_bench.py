@@ -10,7 +10,8 @@ Per rate (500 Hz and 1 kHz), in one call, under SCHED_FIFO where allowed:
 - ``closed_loop_nolog``: the same without MCAP (what logging costs in deadline misses).
 
 Reported: controller compute-and-send and plant round trip p50/p99/max (us), deadline misses,
-and the goals' ratios to the baseline. Length per run: ``LOOP_BENCH_S`` seconds (default 60).
+and the goals' ratios to the baseline. Length per run: ``LOOP_BENCH_S`` seconds (default 60);
+rates: ``LOOP_BENCH_RATES`` (default 500,1000).
 Must run under ``scripts/hostlocal`` (``make bench`` does).
 """
 
@@ -36,6 +37,12 @@ RATES = (500.0, 1000.0)
 
 def _duration() -> float:
     return float(os.environ.get("LOOP_BENCH_S", "60"))
+
+
+def _rates() -> tuple[float, ...]:
+    """``LOOP_BENCH_RATES`` (comma-separated Hz, e.g. ``1000``) or both rates."""
+    text = os.environ.get("LOOP_BENCH_RATES", "")
+    return tuple(float(r) for r in text.split(",")) if text else RATES
 
 
 # -- baseline roles (run as ``python -m bench_suite.loop_bench ROLE RATE SECONDS PORT``) ------
@@ -190,7 +197,7 @@ def run() -> dict[str, Any]:
     port = 46000 + os.getpid() % 500
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
-        for rate in RATES:
+        for rate in _rates():
             model = _model(rate, folder)
             base = _baseline(rate, seconds, port)
             loop = _closed_loop(rate, seconds, port + 1, model, folder, log=True)

@@ -37,6 +37,12 @@ from collections.abc import Callable
 from typing import Protocol
 
 Poll = Callable[[float], None]
+
+#: Spin before a deadline under SCHED_FIFO, s. A FIFO thread's timed wait overshoots far less
+#: than a normal one's (select with a 0.5 ms timeout, measured here: p50 17 us, p99 46 us,
+#: p99.9 262 us), and at 1 kHz the default 300 us spin alone was 30 % of a core, which the
+#: nodes' MCAP writer processes need. A tick starting 0.3 ms late is not a miss.
+FIFO_SPIN_S = 60e-6
 Ready = Callable[[], bool]
 
 

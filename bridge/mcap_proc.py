@@ -123,8 +123,7 @@ class ProcessLog:
             now = time.monotonic()
             if now - followed > 0.5:  # the node may have entered SCHED_FIFO since
                 followed = now
-                if follow_main_priority():
-                    follow_main_priority(pid=self._proc.pid)
+                follow_main_priority()
             n = len(q)
             self.max_backlog = max(self.max_backlog, n)
             batch = []

@@ -20,6 +20,7 @@ from rich.console import Console
 from rich.progress import BarColumn, Progress, TaskID, TextColumn
 
 from bridge.codec import Codec
+from bridge.gcwatch import GcPacer
 from bridge.mcap_proc import ProcessLog
 from bridge.replay import realtime
 from controller.node import ControllerNode, ControllerNodeConfig, PlantGoneError
@@ -176,7 +177,8 @@ def run(args: argparse.Namespace) -> int:
             if log is not None:
                 log.log_event("config", sched_fifo=rt, bus=bus_description(bus))
             try:
-                node.run(stop)
+                with GcPacer() as node.gc:
+                    node.run(stop)
             except PlantGoneError as exc:
                 print(f"bench control: {exc}; zero force sent, stopping", file=sys.stderr,
                       flush=True)
@@ -194,6 +196,8 @@ def run(args: argparse.Namespace) -> int:
         stats.update(guard_stats(bus, codec, signer))
         stats["bus"] = bus_description(bus)
         stats["signal"] = stop.signal
+        if node is not None and node.gc is not None:
+            stats["gc"] = node.gc.summary()
         if log is not None:
             log.close()
         bus.shutdown()

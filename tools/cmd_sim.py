@@ -14,8 +14,9 @@ from typing import Any
 
 import can
 
-from bridge.clock import LockstepClock, RealTimeClock
+from bridge.clock import FIFO_SPIN_S, LockstepClock, RealTimeClock
 from bridge.codec import Codec
+from bridge.gcwatch import GcPacer
 from bridge.replay import realtime
 from sim.node import PlantNode, PlantNodeConfig
 from tools.checks import node_options
@@ -103,10 +104,13 @@ def run(args: argparse.Namespace) -> int:
         print(f"bench sim: plant at {rate:g} Hz ({args.clock}) on {bus_description(bus)}",
               file=sys.stderr, flush=True)
         with realtime(args.realtime) as rt:
+            if rt and isinstance(clock, RealTimeClock):
+                clock.spin_s = FIFO_SPIN_S
             if log is not None:
                 log.log_event("config", sched_fifo=rt, bus=bus_description(bus))
             try:
-                node.run(should_stop)
+                with GcPacer() as node.gc:
+                    node.run(should_stop)
             except (can.CanError, OSError) as exc:  # the bus went away under the loop
                 print(bus_gone_message("sim", exc), file=sys.stderr, flush=True)
                 if log is not None:
@@ -117,6 +121,8 @@ def run(args: argparse.Namespace) -> int:
         stats.update(guard_stats(bus, codec, node.secoc))
         stats["bus"] = bus_description(bus)
         stats["signal"] = stop.signal
+        if node is not None and node.gc is not None:
+            stats["gc"] = node.gc.summary()
         if log is not None:
             log.close()
         bus.shutdown()
