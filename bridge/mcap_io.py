@@ -26,7 +26,8 @@ from can.io.generic import MessageReader, MessageWriter
 from mcap.records import Attachment, Channel, Chunk, DataEnd, Footer, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader, breakup_chunk
 
-from bridge.mcap_log import FRAMES_TOPIC, McapLogger, record_to_frame
+from bridge.mcap_log import McapLogger
+from bridge.mcap_records import FRAMES_TOPIC, record_to_frame
 
 
 class CountingReader:

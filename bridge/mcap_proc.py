@@ -3,7 +3,9 @@
 :class:`ProcessLog` has the methods of :class:`bridge.mcap_log.McapLogger` that the nodes use.
 The node's loop only appends ``(op, args)`` to a deque (~0.2 us). A pump thread turns each item
 into a tuple of plain values (~1-2 us a frame), pickles a batch every ``batch_s`` and writes it,
-length-prefixed, to a pipe. The writer, ``python -m bridge.mcap_proc``, reads the batches and
+length-prefixed, to a non-blocking pipe; while the pipe is full the batches wait as bytes, which
+the garbage collector does not walk (a backlog of live objects made every collection longer).
+The writer, ``python -m bridge.mcap_proc``, reads the batches and
 does the expensive part (JSON, the ``mcap`` writer, zstd chunks) in its own process: on another
 core, and without holding the node's GIL. In one process the same work cost a 1 kHz plant
 ~250 us of its 1 ms tick and could not keep up (docs/bench.md).
@@ -12,9 +14,12 @@ Order is kept (one deque, one pipe). The writer opens no file: the node opens ``
 path fails at once, in the node, with the usual message) and hands the descriptor over. The
 writer runs in its own session and ignores SIGINT: it stops at end of input, which comes when
 the node closes the log *or dies*, so a node killed by SIGKILL still leaves a finished MCAP
-holding everything that reached the pipe (at most ``batch_s`` of records die with the node).
-When the node runs under SCHED_FIFO, the pump thread and the writer follow it, 9 levels below
-(:func:`bridge.clock.follow_main_priority`): they are only preempted by the node loops.
+holding everything that reached the pipe (what was still queued in the node dies with it: at
+least ``batch_s`` of records). When the node runs under SCHED_FIFO, the pump thread follows it,
+9 levels below (:func:`bridge.clock.follow_main_priority`): it holds the node's GIL, so it must
+not be preempted by ordinary processes. The writer stays SCHED_OTHER (as SCHED_FIFO it made the
+1 kHz loops miss more ticks: four real-time processes on two cores), with nice -5 where
+allowed, so it wins CPU from ordinary jobs but never from the loops.
 
 Written by hand: the batching and the pipe protocol are a few lines. ``multiprocessing.Queue``
 pickles item by item through a feeder thread and cannot pass an open file descriptor to a
@@ -107,16 +112,24 @@ class ProcessLog:
             fcntl.fcntl(self._pipe.fileno(), _F_SETPIPE_SZ, 1 << 20)
         self._batch_s = batch_s
         self._q: deque[tuple[Any, ...]] = deque()
+        # batches serialised but not yet in the pipe (bytes: the collector never walks them)
+        self._out: deque[tuple[memoryview, int]] = deque()
+        self._out_items = 0
+        self.out_bytes = 0
         self._stop = threading.Event()
         self.error: BaseException | None = None
         self.max_backlog = 0
+        self.max_out_bytes = 0
         self.sent = 0  # items handed to the writer
+        self.dropped = 0  # items discarded after the writer failed
         self._thread = threading.Thread(target=self._pump, name="mcap-pump", daemon=True)
         self._thread.start()
 
     # -- the pump thread ------------------------------------------------------------------
     def _pump(self) -> None:
         q, dumps, pack = self._q, pickle.dumps, _LEN.pack
+        fd = self._pipe.fileno()
+        os.set_blocking(fd, False)  # a full pipe must not stop the serialising
         followed = 0.0
         while True:
             stopping = self._stop.wait(self._batch_s)
@@ -125,22 +138,47 @@ class ProcessLog:
                 followed = now
                 follow_main_priority()
             n = len(q)
-            self.max_backlog = max(self.max_backlog, n)
-            batch = []
-            for _ in range(n):
-                item = q.popleft()
-                batch.append(_frame(*item[1:]) if item[0] == "f" else item)
-            if batch and self.error is None:
+            if n and self.error is not None:  # no writer any more: count what cannot be logged
+                for _ in range(n):
+                    q.popleft()
+                self.dropped += n
+            elif n:
+                batch = []
+                for _ in range(n):
+                    item = q.popleft()
+                    batch.append(_frame(*item[1:]) if item[0] == "f" else item)
                 data = dumps(batch, protocol=pickle.HIGHEST_PROTOCOL)
-                try:
-                    self._pipe.write(pack(len(data)))
-                    self._pipe.write(data)
-                    self._pipe.flush()
-                    self.sent += n
-                except OSError as exc:  # the writer died: keep the node running, report at close
-                    self.error = exc
+                self._out.append((memoryview(pack(len(data)) + data), n))
+                self._out_items += n
+                self.out_bytes += _LEN.size + len(data)
+                self.max_backlog = max(self.max_backlog, self._out_items)
+                self.max_out_bytes = max(self.max_out_bytes, self.out_bytes)
             if stopping and not q:
+                os.set_blocking(fd, True)  # the end: hand over everything, however long
+                self._write_out(fd)
                 return
+            self._write_out(fd)
+
+    def _write_out(self, fd: int) -> None:
+        """Write what the pipe takes now (everything, once ``fd`` is blocking)."""
+        out = self._out
+        while out and self.error is None:
+            view, n = out[0]
+            try:
+                w = os.write(fd, view)
+            except BlockingIOError:
+                return
+            except OSError as exc:  # the writer died: keep the node running, report at close
+                self.error = exc
+                out.clear()
+                return
+            self.out_bytes -= w
+            if w < len(view):
+                out[0] = (view[w:], n)
+                continue
+            out.popleft()
+            self._out_items -= n
+            self.sent += n
 
     # -- what the nodes call (the loop's thread) --------------------------------------------
     def log_frame(self, msg: Any, direction: str, verdict: str | None = None) -> None:
@@ -167,17 +205,23 @@ class ProcessLog:
 
         The pipe's back-pressure reaches the loop here. Small bounds keep each wait far below
         the peer's lockstep answer timeout (1,500 records at ~20-40 us is 30-60 ms)."""
-        if len(self._q) <= high or not self._thread.is_alive():
+        if self.backlog <= high or not self._thread.is_alive():
             return 0.0
         t0 = time.monotonic()
-        while len(self._q) > low and self._thread.is_alive():
+        while self.backlog > low and self._thread.is_alive():
             time.sleep(0.002)
         return time.monotonic() - t0
 
     @property
     def backlog(self) -> int:
-        """Items not yet handed to the writer."""
-        return len(self._q)
+        """Items not yet handed to the writer (queued or serialised)."""
+        return len(self._q) + self._out_items
+
+    def summary(self) -> dict[str, Any]:
+        """Items handed over, the largest backlog (items, serialised bytes) and the error."""
+        return {"sent": self.sent, "max_backlog_items": self.max_backlog,
+                "max_backlog_bytes": self.max_out_bytes, "dropped": self.dropped,
+                "error": None if self.error is None else str(self.error)}
 
     def close(self) -> None:
         """Hand everything over, wait for the writer to finish the file (idempotent).
@@ -193,6 +237,8 @@ class ProcessLog:
         with contextlib.suppress(OSError):
             self._pipe.close()
         rc = self._proc.wait()
+        if self.error is None and self._out:
+            self.error = RuntimeError(f"{self._out_items} records not handed over")
         if rc != 0 or self.error is not None:
             why = f"exit code {rc}" if rc != 0 else str(self.error)
             raise McapWriterError(f"MCAP writer for {self.path} failed ({why}): the log is "
@@ -230,6 +276,8 @@ def writer_main(argv: list[str] | None = None) -> int:
     p.add_argument("--decoded", action="store_true")
     args = p.parse_args(argv)
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the node decides when the log ends
+    with contextlib.suppress(OSError):  # root / CAP_SYS_NICE only: ahead of ordinary jobs
+        os.setpriority(os.PRIO_PROCESS, 0, -5)
     from bridge.mcap_log import McapLogger
 
     db = None

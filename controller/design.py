@@ -43,6 +43,12 @@ from controller.design_road import (  # noqa: F401  (re-exported)
 )
 from controller.kalman import SteadyStateKalman, design_kalman
 from controller.lqr import LqrGain, dlqr_gain, output_cost
+from controller.weights import (  # noqa: F401  (re-exported)
+    ROAD_VELOCITY_STD,
+    TUNED_WEIGHTS,
+    DesignWeights,
+    default_weights,
+)
 from fullcar import FullCarParams
 
 FloatArray = NDArray[np.float64]
@@ -54,82 +60,6 @@ BLACKBOX_FORCE_START = 0.01
 #: Black-box route: acceleration weights [az, pitch, roll] (pitch raised: the rear rattle space
 #: on the bumpy road is spent by pitch; see docs/control.md).
 BLACKBOX_ACC_WEIGHTS = (1.0, 4.0, 4.0)
-#: Road-velocity standard deviation per sample the observer assumes, m/s (see docs/control.md).
-ROAD_VELOCITY_STD = 0.3
-
-
-@dataclass(frozen=True)
-class DesignWeights:
-    """LQR weights (cost per unit of each normalised performance output squared).
-
-    Attributes
-    ----------
-    acc : (float, float, float)
-        Heave (m/s^2), pitch and roll (rad/s^2) acceleration weights.
-    eta : float
-        Relative tyre-load weight (each wheel).
-    mu : float
-        Relative deflection weight (each corner); the search's starting value.
-    force : float
-        Force weight per (kN)^2.
-    target_peak_mu : float
-        The search raises ``mu`` until the design bumpy road's peak_mu is at most this.
-    road_std : float
-        Road velocity std per sample assumed by the observer, m/s.
-    state_noise : float
-        Relative extra process noise on every state (robustness).
-    eta_rear_ratio, mu_rear_ratio, road_std_rear_ratio : float
-        Rear-axle tyre-load weight, deflection weight and observer road std relative to the
-        front's (1: the same on every corner).
-    blackbox_target_peak_mu : float
-        Black-box route: the force weight is raised until the *estimated* design-road peak_mu
-        (:func:`blackbox_deflection_estimate`) is at most this (the estimate is approximate,
-        hence a lower target than the grey-box route's).
-    preview_std : float
-        Preview LQG: std per sample of the front road-velocity disturbance's driving noise, m/s
-        (:mod:`controller.preview`).
-    preview_corr_s : float
-        Preview LQG: correlation time of the front road-velocity model, s.
-    road_corr_s : float
-        Plain LQG: correlation time of a Gauss-Markov road-velocity state per corner in the
-        design model (:func:`controller.design_model.road_state_model`), s; 0: none (the road
-        velocity is white process noise only).
-    road_gm_std : float
-        Std per sample of that state's driving noise, m/s.
-    road_lr_corr : float
-        Observer: correlation of the road velocity between the left and the right wheel of an
-        axle, in [0, 1) (real tracks are correlated; 0: independent corners). Less left/right
-        difference in the noise model means a smoother roll estimate.
-    """
-
-    acc: tuple[float, float, float] = (1.0, 1.0, 4.0)
-    eta: float = 2.0
-    mu: float = 0.05
-    force: float = 1e-2
-    target_peak_mu: float = 0.9
-    road_std: float = ROAD_VELOCITY_STD
-    state_noise: float = 0.0
-    eta_rear_ratio: float = 1.0
-    mu_rear_ratio: float = 1.0
-    road_std_rear_ratio: float = 1.0
-    blackbox_target_peak_mu: float = 0.85
-    preview_std: float = 0.1
-    preview_corr_s: float = 0.5
-    road_corr_s: float = 0.0
-    road_gm_std: float = 0.0
-    road_lr_corr: float = 0.0
-
-    def road_std_vector(self) -> FloatArray:
-        """Observer road-velocity std per corner (FL FR RL RR), m/s."""
-        r = self.road_std_rear_ratio
-        return self.road_std * np.array([1.0, 1.0, r, r])
-
-
-#: The default design (see :func:`default_weights` and docs/control.md). The weights are the
-#: earlier defaults; what changed is the saturation (the H-metric projection of :class:`Lqg`).
-TUNED_WEIGHTS = DesignWeights()
-
-
 @dataclass(frozen=True)
 class DesignReport:
     """What the design did: the final weights and the design-model bumpy response."""
@@ -409,19 +339,6 @@ def design_lqg(model: DesignModel, noise_var: FloatArray, *, method: str = "grey
     best, final_w, it = _search(model, noise_var, w, q, force_limit, "mu", w.target_peak_mu,
                                 max_iter, builder, None)
     return best[0], _report(model, final_w, best[2], best[3], it, best[1])
-
-
-def default_weights(noise_var: FloatArray) -> DesignWeights:
-    """Default design weights for the calibrated IMU noise variance ``[az, q, p]`` (3,).
-
-    The controller knows its sensor's noise from the calibration, so it may pick its weights
-    from it (the truth is never used). The same set serves both noise profiles of the bench
-    (``realistic`` and ``paper``): no noise-dependent set found in the study
-    (``bench_suite.control_study``, docs/control.md) beat it on the real plant with the 5 kN
-    limit; the deflection-weight search adapts it to each car's rattle space.
-    """
-    del noise_var
-    return TUNED_WEIGHTS
 
 
 def _report(model: DesignModel, w: DesignWeights, peak_mu: float, sim: dict[str, FloatArray],

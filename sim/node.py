@@ -29,26 +29,24 @@ it (its receive timestamp, the receiver's kernel time on udp_multicast).
 from __future__ import annotations
 
 import contextlib
-import threading
 import time
 from array import array
-from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from typing import Any
 
 import can
 import numpy as np
 
-from bridge.clock import Clock, follow_main_priority, percentiles_us
+from bridge.clock import Clock, percentiles_us
 from bridge.codec import Codec, Decoded
 from bridge.fastenc import FastEncoder
 from bridge.gcwatch import GcPacer
 from bridge.mcap_log import McapLogger
 from bridge.mcap_proc import ProcessLog
-from sim.frames import ACT, PlantFrames, Status, result_frames
-from sim.metrics import trace_metrics
-from sim.plant import Plant, PlantTrace
+from sim.frames import ACT, PlantFrames, Status
+from sim.plant import Plant
+from sim.results import RoadResults
 from sim.roads import ISO_CLASSES, Road, make_road
 from sim.vehicle import VehicleParams
 
@@ -59,7 +57,6 @@ BIT_E2E, BIT_CLIP, BIT_POST = 1 << 4, 1 << 5, 1 << 6
 
 
 #: Each road-test result is sent once, then again this many times 0.5 s apart.
-RESULT_REPEATS = 2
 
 
 @dataclass(frozen=True)
@@ -117,7 +114,6 @@ class PlantNode:
         self.road: Road | None = None
         self.test_id = 0
         self.test_info: dict[str, Any] = {}
-        self.results: list[dict[str, Any]] = []
         self._pending: list[dict[str, float]] = []
         self.cmd_force = np.zeros(4)
         self.applied = np.zeros(4)
@@ -135,8 +131,7 @@ class PlantNode:
         self.round_trip = array("d")
         self.sent: dict[str, int] = {}
         self._fast = _fast_encoders(codec)
-        self._done: deque[dict[str, Any]] = deque()
-        self._repeat: tuple[dict[str, Any], int, float, int] | None = None  # last result
+        self.road_results = RoadResults(config.rate_hz, self._send, self._event)
         self._throttle = clock.kind == "lockstep" and isinstance(log, ProcessLog)
         self.misses_by_mode: dict[str, int] = {}
         self.timeouts_by_mode: dict[str, int] = {}  # lockstep ticks that got no answer
@@ -347,10 +342,7 @@ class PlantNode:
     def tick(self) -> None:
         """One plant tick (the module docstring)."""
         self._apply_pending()
-        if self._done:
-            self._publish_results()
-        elif self._repeat is not None and time.monotonic() >= self._repeat[2]:
-            self._repeat_result()
+        self.road_results.poll()
         k = self.k
         forces = self._forces()
         q = self._road_input()
@@ -372,49 +364,12 @@ class PlantNode:
                 "mode": MODES[self.mode]}, time.time_ns())
         self.k = k + 1
         if self.mode == "road_test" and self.road is not None and self.k >= self.road.v.shape[0]:
-            self._finish_road()
+            self.road_results.finish(self.plant, self.road.v.shape[0], self.test_info)
+            self.mode, self.road = "idle", None
 
     def _truth_on(self) -> bool:
         return self.cfg.log_truth and self.log is not None and self.mode in ("road_test",
                                                                              "campaign")
-
-    def _finish_road(self) -> None:
-        """Metrics in a helper thread (tens of ms: many ticks); sent by the loop when ready."""
-        n, info, plant = self.road.v.shape[0] if self.road is not None else 0, self.test_info, \
-            self.plant
-        self.mode, self.road = "idle", None
-
-        def work() -> None:
-            follow_main_priority()
-            tr = plant.trace()
-            tr = PlantTrace(**{f.name: getattr(tr, f.name)[:n] for f in fields(PlantTrace)})
-            self._done.append({**info, "metrics": trace_metrics(tr, plant.params,
-                                                                self.cfg.rate_hz)})
-
-        threading.Thread(target=work, name="metrics", daemon=True).start()
-
-    def _publish_results(self) -> None:
-        while self._done:
-            result = self._done.popleft()
-            self.results.append(result)
-            self._event("road_test_result", **result)
-            self._send_result(result["metrics"], int(result["test_id"]))
-            self._repeat = (result["metrics"], int(result["test_id"]), time.monotonic() + 0.5,
-                            RESULT_REPEATS)
-
-    def _repeat_result(self) -> None:
-        """Send the last result again: a receiver that lost a frame of it (an event, sent
-        once) gets it whole on a repeat; receivers merge by TestId."""
-        assert self._repeat is not None
-        metrics, test_id, _, left = self._repeat
-        self._send_result(metrics, test_id)
-        self._repeat = ((metrics, test_id, time.monotonic() + 0.5, left - 1) if left > 1
-                        else None)
-
-    def _send_result(self, m: dict[str, Any], test_id: int) -> None:
-        loads = np.asarray(self.plant.params.static_wheel_loads()) * np.asarray(m["rms_eta"])
-        for signals in result_frames(m, loads, test_id):
-            self._send("PLANT_Result", signals)
 
     # -- the loop ----------------------------------------------------------------------------
     def run(self, should_stop: Callable[[], bool]) -> None:
@@ -440,22 +395,14 @@ class PlantNode:
                     if len(self.miss_ticks) < 1000:
                         self.miss_ticks.append((mode, k))
         finally:
-            self._wait_results()
+            with contextlib.suppress(can.CanError, OSError):
+                self.road_results.wait()
             self.applied[:] = 0.0
             self.cmd_force[:] = 0.0
             self.mode = "idle"
             self._event("plant_stop", ticks=self.clock.ticks, misses=self.clock.misses)
             with contextlib.suppress(can.CanError, OSError):
                 self._status()
-
-    def _wait_results(self, timeout: float = 2.0) -> None:
-        """Publish results still being computed (at stop)."""
-        end = time.monotonic() + timeout
-        while threading.active_count() > 1 and time.monotonic() < end and any(
-                t.name == "metrics" for t in threading.enumerate()):
-            time.sleep(0.01)
-        with contextlib.suppress(can.CanError, OSError):
-            self._publish_results()
 
     def stats(self) -> dict[str, Any]:
         """Frames, latency, clock and results for the run summary."""
@@ -470,4 +417,4 @@ class PlantNode:
                 "frames": {"sent": dict(self.sent), "received": received,
                            "e2e_errors": errors, "lost": {n: s.lost for n, s in
                                                           st.messages.items() if s.lost}},
-                "results": self.results}
+                "results": self.road_results.results}

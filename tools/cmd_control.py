@@ -200,6 +200,7 @@ def run(args: argparse.Namespace) -> int:
             stats["gc"] = node.gc.summary()
         if log is not None:
             log.close()
+            stats["mcap"] = log.summary()
         bus.shutdown()
         if args.stats:
             write_json(args.stats, stats)

@@ -20,7 +20,7 @@ from typing import Any
 from mcap.reader import make_reader
 
 from bridge.codec import Codec
-from bridge.faults import RATE_KINDS, FaultSpec
+from bridge.fault_spec import RATE_KINDS, FaultSpec
 from bridge.mcap_io import McapScan, scan_mcap
 from tools.faults_campaign import ACT, CaseRun
 

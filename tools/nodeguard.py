@@ -22,7 +22,8 @@ from typing import Any
 import can
 
 from bridge.codec import Codec
-from bridge.faults import FaultEvent, FaultSpec, FaultyBus
+from bridge.fault_spec import FaultSpec
+from bridge.faults import FaultEvent, FaultyBus
 from bridge.secoc import SecOcSigner, SecOcVerifier, load_key, protect_message, verify_message
 from tools.errors import BenchError
 

@@ -2,8 +2,8 @@
 hostile (mutated field values and types, missing keys, not JSON, not UTF-8).
 
 Byte mutations of a real MCAP (``test_fuzz_readers.py``) mostly stop at the chunk CRC, so they
-seldom reach :func:`bridge.mcap_log.record_to_frame`. Here the container is written whole by the
-``mcap`` package and only the record payloads are generated. Targets, each counted:
+seldom reach :func:`bridge.mcap_records.record_to_frame`. Here the container is written whole
+by the ``mcap`` package and only the record payloads are generated. Targets, each counted:
 
 * ``bridge.logs.iter_frames`` (``mcap.records``): tolerant mode raises nothing, strict mode only
   ``ValueError``, and every frame it yields is well formed (types and ranges a decoder relies on).
@@ -29,14 +29,15 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 logs = pytest.importorskip("bridge.logs", reason="bridge/logs.py is not there yet")
-mcap_log = pytest.importorskip("bridge.mcap_log", reason="bridge/mcap_log.py is not there yet")
+mcap_records = pytest.importorskip("bridge.mcap_records",
+                                   reason="bridge/mcap_records.py is not there yet")
 mcap_io = pytest.importorskip("bridge.mcap_io", reason="bridge/mcap_io.py is not there yet")
 from mcap.writer import CompressionType, Writer  # noqa: E402 (after the skips)
 
 _WORK = Path(tempfile.mkdtemp(prefix="fuzz-mcap-"))
 atexit.register(shutil.rmtree, _WORK, ignore_errors=True)
 
-BASE = mcap_log.frame_to_record(
+BASE = mcap_records.frame_to_record(
     can.Message(timestamp=12.5, arbitration_id=0x18, is_extended_id=False,
                 data=bytes(range(8)), channel="vcan0"), "rx", "OK")
 JSON_VALUES = st.recursive(
@@ -69,10 +70,10 @@ def records(draw: Any) -> bytes:
 def _write(path: Path, payloads: list[bytes], compression: CompressionType) -> None:
     with path.open("wb") as f:
         w = Writer(f, chunk_size=512, compression=compression)
-        w.start(profile=mcap_log.PROFILE, library="fuzz")
+        w.start(profile=mcap_records.PROFILE, library="fuzz")
         sid = w.register_schema(name="suspension_bench.CanFrame", encoding="jsonschema",
-                                data=json.dumps(mcap_log.FRAME_SCHEMA).encode())
-        ch = w.register_channel(topic=mcap_log.FRAMES_TOPIC, message_encoding="json",
+                                data=json.dumps(mcap_records.FRAME_SCHEMA).encode())
+        ch = w.register_channel(topic=mcap_records.FRAMES_TOPIC, message_encoding="json",
                                 schema_id=sid)
         for i, data in enumerate(payloads):
             w.add_message(channel_id=ch, log_time=i, publish_time=i, data=data)

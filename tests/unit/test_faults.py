@@ -12,7 +12,8 @@ from collections.abc import Iterator
 import can
 import pytest
 
-from bridge.faults import FaultEvent, FaultSpec, FaultyBus, wrap_bus
+from bridge.fault_spec import FaultSpec
+from bridge.faults import FaultEvent, FaultyBus, wrap_bus
 
 N = 20_000
 

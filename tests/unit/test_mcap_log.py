@@ -18,7 +18,8 @@ from mcap.reader import make_reader
 
 from bridge.logs import read_frames
 from bridge.mcap_io import McapCanReader, McapCanWriter
-from bridge.mcap_log import DECODED_PREFIX, FRAMES_TOPIC, McapLogger, seconds_to_ns
+from bridge.mcap_log import McapLogger
+from bridge.mcap_records import DECODED_PREFIX, FRAMES_TOPIC, seconds_to_ns
 
 ROOT = Path(__file__).resolve().parents[2]
 FIXTURES = ROOT / "tests" / "fixtures" / "real-logs"
@@ -199,7 +200,7 @@ def test_can_logger_writes_mcap_and_closes_on_sigint(tmp_path: Path) -> None:
 )
 def test_hot_path_json_is_the_record(t: float, ident: int, flags: tuple[bool, ...], data: bytes,
                                      channel: object, direction: str, verdict: str) -> None:
-    from bridge.mcap_log import frame_record_json, frame_to_record
+    from bridge.mcap_records import frame_record_json, frame_to_record
 
     ext, fd, brs, esi, remote, error = flags
     msg = can.Message(timestamp=t, arbitration_id=ident if ext else ident & 0x7FF,

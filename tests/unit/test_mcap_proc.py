@@ -15,8 +15,9 @@ import can
 import pytest
 from mcap.reader import make_reader
 
-from bridge.mcap_log import FRAMES_TOPIC, McapLogger
+from bridge.mcap_log import McapLogger
 from bridge.mcap_proc import McapWriterError, ProcessLog
+from bridge.mcap_records import FRAMES_TOPIC
 
 ROOT = Path(__file__).resolve().parents[2]
 FIXTURES = ROOT / "tests" / "fixtures" / "real-logs"

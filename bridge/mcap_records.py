@@ -1,0 +1,171 @@
+"""The record layout of the bench's MCAP files: topics, JSON schemas, CAN frame records.
+
+The topics and fields are documented in :mod:`bridge.mcap_log`; these functions are shared by
+the writer (:class:`bridge.mcap_log.McapLogger`) and the readers (:mod:`bridge.mcap_io`).
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Mapping
+from typing import Any
+
+import can
+
+FRAMES_TOPIC = "/can/frames"
+DECODED_PREFIX = "/can/decoded/"
+EVENTS_TOPIC = "/events"
+PROFILE = "suspension-bench"
+
+
+FRAME_SCHEMA: dict[str, Any] = {
+    "title": "suspension_bench.CanFrame",
+    "description": "One CAN / CAN FD frame as python-can sees it; data is lower-case hex.",
+    "type": "object",
+    "properties": {
+        "t_ns": {"type": "integer", "description": "frame time [ns], equal to log_time"},
+        "id": {"type": "integer", "description": "arbitration id"},
+        "extended": {"type": "boolean"},
+        "fd": {"type": "boolean"},
+        "brs": {"type": "boolean", "description": "bit rate switch (FD)"},
+        "esi": {"type": "boolean", "description": "error state indicator (FD)"},
+        "remote": {"type": "boolean"},
+        "error": {"type": "boolean"},
+        "dlc": {"type": "integer"},
+        "data": {"type": "string", "description": "payload, lower-case hex, 2 digits a byte"},
+        "channel": {"type": ["integer", "string", "null"]},
+        "direction": {"type": "string", "enum": ["rx", "tx"]},
+        "e2e": {"type": "string", "description": "E2E verdict, when checked"},
+    },
+    "required": ["t_ns", "id", "extended", "fd", "remote", "error", "dlc", "data", "direction"],
+}
+
+EVENT_SCHEMA: dict[str, Any] = {
+    "title": "suspension_bench.Event",
+    "description": "A phase change, fault or configuration event.",
+    "type": "object",
+    "properties": {"kind": {"type": "string"}},
+    "required": ["kind"],
+    "additionalProperties": True,
+}
+
+
+def seconds_to_ns(t: float) -> int:
+    """Convert a python-can timestamp [s] to integer nanoseconds, exact to 0.5 ns.
+
+    The integer part is split off first so that large epoch times keep their sub-us digits
+    (``t * 1e9`` alone rounds to 256 ns near 1.7e9 s).
+    """
+    whole = int(t // 1)
+    return whole * 1_000_000_000 + round((t - whole) * 1e9)
+
+
+def frame_to_record(msg: can.Message, direction: str, verdict: str = "") -> dict[str, Any]:
+    """The ``/can/frames`` JSON record of ``msg`` (see the module docstring)."""
+    rec: dict[str, Any] = {
+        "t_ns": seconds_to_ns(msg.timestamp),
+        "id": msg.arbitration_id,
+        "extended": msg.is_extended_id,
+        "fd": msg.is_fd,
+        "brs": msg.bitrate_switch,
+        "esi": msg.error_state_indicator,
+        "remote": msg.is_remote_frame,
+        "error": msg.is_error_frame,
+        "dlc": msg.dlc,
+        "data": bytes(msg.data).hex(),
+        "channel": msg.channel,
+        "direction": direction,
+    }
+    if verdict:
+        rec["e2e"] = verdict
+    return rec
+
+
+_JSON_CACHE: dict[Any, str] = {}
+
+
+def _json_atom(value: Any) -> str:
+    """``json.dumps(value)`` of a channel, direction or verdict, cached (a handful of values)."""
+    key = (type(value), value)
+    try:
+        text = _JSON_CACHE.get(key)
+    except TypeError:  # an unhashable channel
+        return json.dumps(value)
+    if text is None:
+        text = json.dumps(value)
+        if len(_JSON_CACHE) < 4096:
+            _JSON_CACHE[key] = text
+    return text
+
+
+def frame_record_json(msg: can.Message, direction: str, verdict: str = "") -> tuple[int, bytes]:
+    """``(t_ns, JSON bytes)`` of the :func:`frame_to_record` record, formatted directly.
+
+    The logging hot path: the same JSON object as ``json.dumps(frame_to_record(...))`` without
+    building the dict or calling ``json.dumps`` for the few strings (half the per-frame cost).
+    """
+    t_ns = seconds_to_ns(msg.timestamp)
+    b = ("true", "false")
+    text = (f'{{"t_ns":{t_ns},"id":{int(msg.arbitration_id)},'
+            f'"extended":{b[not msg.is_extended_id]},"fd":{b[not msg.is_fd]},'
+            f'"brs":{b[not msg.bitrate_switch]},"esi":{b[not msg.error_state_indicator]},'
+            f'"remote":{b[not msg.is_remote_frame]},"error":{b[not msg.is_error_frame]},'
+            f'"dlc":{int(msg.dlc)},"data":"{bytes(msg.data).hex()}",'
+            f'"channel":{_json_atom(msg.channel)},"direction":{_json_atom(direction)}')
+    if verdict:
+        text += f',"e2e":{_json_atom(verdict)}'
+    return t_ns, (text + "}").encode()
+
+
+def record_to_frame(rec: Mapping[str, Any]) -> can.Message:
+    """Rebuild the :class:`can.Message` of a ``/can/frames`` record (inverse of
+    :func:`frame_to_record`; the timestamp is ``t_ns / 1e9``, correctly rounded)."""
+    return can.Message(
+        timestamp=rec["t_ns"] / 1_000_000_000,
+        arbitration_id=rec["id"],
+        is_extended_id=rec["extended"],
+        is_remote_frame=rec["remote"],
+        is_error_frame=rec["error"],
+        is_fd=rec["fd"],
+        bitrate_switch=rec.get("brs", False),
+        error_state_indicator=rec.get("esi", False),
+        dlc=rec["dlc"],
+        data=bytes.fromhex(rec["data"]),
+        channel=rec.get("channel"),
+        is_rx=rec["direction"] == "rx",
+        check=False,
+    )
+
+
+def _describe_signal(sig: Any) -> str:
+    parts = []
+    if sig.unit:
+        parts.append(f"unit {sig.unit}")
+    if sig.minimum is not None or sig.maximum is not None:
+        parts.append(f"range [{sig.minimum}, {sig.maximum}]")
+    if sig.comment:
+        parts.append(str(sig.comment))
+    return "; ".join(parts) or sig.name
+
+
+def dbc_message_schema(message: Any) -> dict[str, Any]:
+    """JSON schema of ``/can/decoded/<name>`` for a cantools ``Message``: one number a signal,
+    with unit and min/max in each field's description."""
+    return {
+        "title": f"suspension_bench.decoded.{message.name}",
+        "description": f"{message.name} (0x{message.frame_id:X}) decoded through the DBC",
+        "type": "object",
+        "properties": {
+            s.name: {"type": "number", "description": _describe_signal(s)} for s in message.signals
+        },
+    }
+
+
+def _numeric_schema(title: str, fields: Mapping[str, Any]) -> dict[str, Any]:
+    props: dict[str, Any] = {}
+    for name, value in fields.items():
+        if isinstance(value, list | tuple):
+            props[name] = {"type": "array", "items": {"type": "number"}}
+        else:
+            props[name] = {"type": "number"}
+    return {"title": title, "type": "object", "properties": props}

@@ -1,0 +1,97 @@
+"""Road-test results of the plant node: metrics computed off the loop, sent and repeated.
+
+A finished road test's metrics take tens of ms (many ticks), so a helper thread computes them
+from the plant's trace; the loop sends them as ``PLANT_Result`` frames when they are ready
+(:meth:`RoadResults.poll`, once a tick) and repeats them ``RESULT_REPEATS`` times 0.5 s apart:
+a receiver that lost one frame of an event (sent once) gets it whole on a repeat; receivers
+merge by TestId.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import fields
+from typing import Any
+
+import numpy as np
+
+from bridge.clock import follow_main_priority
+from sim.frames import result_frames
+from sim.metrics import trace_metrics
+from sim.plant import Plant, PlantTrace
+
+RESULT_REPEATS = 2
+REPEAT_S = 0.5
+
+
+class RoadResults:
+    """Results of the road tests (``results``: every one published, in order).
+
+    Parameters
+    ----------
+    rate_hz : float
+        The plant's tick rate, Hz.
+    send : callable
+        ``send(name, signals)``: encode and send one frame (the node's send path).
+    event : callable
+        ``event(kind, **fields)``: log an event.
+    """
+
+    def __init__(self, rate_hz: float, send: Callable[[str, dict[str, float]], None],
+                 event: Callable[..., None]) -> None:
+        self.rate_hz = rate_hz
+        self._send, self._event = send, event
+        self.results: list[dict[str, Any]] = []
+        self._done: deque[dict[str, Any]] = deque()
+        self._repeat: tuple[dict[str, Any], int, float, int, Plant] | None = None
+        self._threads: list[threading.Thread] = []
+
+    def finish(self, plant: Plant, n_ticks: int, info: dict[str, Any]) -> None:
+        """Compute the metrics of the first ``n_ticks`` of ``plant``'s trace in a helper."""
+
+        def work() -> None:
+            follow_main_priority()
+            tr = plant.trace()
+            tr = PlantTrace(**{f.name: getattr(tr, f.name)[:n_ticks] for f in fields(PlantTrace)})
+            metrics = trace_metrics(tr, plant.params, self.rate_hz)
+            self._done.append({**info, "metrics": metrics, "_plant": plant})
+
+        t = threading.Thread(target=work, name="metrics", daemon=True)
+        self._threads = [x for x in self._threads if x.is_alive()] + [t]
+        t.start()
+
+    def poll(self) -> None:
+        """Send what is ready, else a repeat that is due (once a tick, from the loop)."""
+        if self._done:
+            self.publish()
+        elif self._repeat is not None and time.monotonic() >= self._repeat[2]:
+            metrics, test_id, _, left, plant = self._repeat
+            self._send_result(plant, metrics, test_id)
+            self._repeat = ((metrics, test_id, time.monotonic() + REPEAT_S, left - 1, plant)
+                            if left > 1 else None)
+
+    def publish(self) -> None:
+        while self._done:
+            result = self._done.popleft()
+            plant = result.pop("_plant")
+            self.results.append(result)
+            self._event("road_test_result", **result)
+            test_id = int(result["test_id"])
+            self._send_result(plant, result["metrics"], test_id)
+            self._repeat = (result["metrics"], test_id, time.monotonic() + REPEAT_S,
+                            RESULT_REPEATS, plant)
+
+    def wait(self, timeout: float = 2.0) -> None:
+        """Publish results still being computed (at stop), waiting at most ``timeout`` s."""
+        end = time.monotonic() + timeout
+        for t in self._threads:
+            t.join(max(0.0, end - time.monotonic()))
+        self.publish()
+
+    def _send_result(self, plant: Plant, m: dict[str, Any], test_id: int) -> None:
+        loads = np.asarray(plant.params.static_wheel_loads()) * np.asarray(m["rms_eta"])
+        for signals in result_frames(m, loads, test_id):
+            self._send("PLANT_Result", signals)
