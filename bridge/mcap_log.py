@@ -47,6 +47,7 @@ from types import TracebackType
 from typing import IO, Any
 
 import can
+import orjson
 from mcap.writer import CompressionType, Writer
 
 from bridge.mcap_records import (
@@ -63,6 +64,20 @@ from bridge.mcap_records import (
 
 #: ``decoder(msg) -> (message name or None, {signal: physical value}, E2E verdict string)``
 Decoder = Callable[[can.Message], tuple[str | None, dict[str, float], str]]
+_ORJSON_OPTIONS = orjson.OPT_SERIALIZE_NUMPY | orjson.OPT_NON_STR_KEYS
+
+
+def record_json(rec: Mapping[str, Any]) -> bytes:
+    """Compact JSON of a record: orjson (~20x ``json.dumps`` on a truth record's 30 floats),
+    ``json.dumps`` where orjson differs: a value it cannot encode, or a NaN/inf (orjson writes
+    ``null``; ``json.dumps`` writes ``NaN``, which Python's readers give back as a float)."""
+    try:
+        data = orjson.dumps(rec, option=_ORJSON_OPTIONS)
+    except TypeError:  # orjson.JSONEncodeError
+        data = b"null"
+    if b"null" in data:
+        return json.dumps(rec, separators=(",", ":")).encode()
+    return data
 
 
 def cantools_decoder(db: Any) -> Decoder:
@@ -167,7 +182,7 @@ class McapLogger(can.Listener):
 
     def _write(self, channel: int, t_ns: int, rec: Mapping[str, Any]) -> None:
         """Add one message; the caller holds the lock."""
-        self._write_bytes(channel, t_ns, json.dumps(rec, separators=(",", ":")).encode())
+        self._write_bytes(channel, t_ns, record_json(rec))
 
     def _write_bytes(self, channel: int, t_ns: int, data: bytes) -> None:
         """Add one message of encoded JSON; the caller holds the lock."""

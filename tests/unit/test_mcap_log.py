@@ -211,3 +211,33 @@ def test_hot_path_json_is_the_record(t: float, ident: int, flags: tuple[bool, ..
     t_ns, raw = frame_record_json(msg, direction, verdict)
     rec = frame_to_record(msg, direction, verdict)
     assert json.loads(raw) == rec and t_ns == rec["t_ns"]
+
+
+_JSON_VALUES = st.recursive(
+    st.one_of(st.none(), st.booleans(), st.integers(-(2**63), 2**63 - 1), st.floats(),
+              st.text(max_size=6)),
+    lambda inner: st.one_of(st.lists(inner, max_size=4),
+                            st.dictionaries(st.text(max_size=4), inner, max_size=4)),
+    max_leaves=12)
+
+
+@settings(max_examples=400, deadline=None, derandomize=True)
+@given(rec=st.dictionaries(st.text(max_size=6), _JSON_VALUES, max_size=6),
+       floats=st.lists(st.floats(allow_nan=False, allow_infinity=False), max_size=30))
+def test_record_json_reads_back_as_json_dumps(rec: dict, floats: list[float]) -> None:
+    """orjson on the fast path, json.dumps where they would differ (NaN, inf, None)."""
+    from bridge.mcap_log import record_json
+
+    rec = {**rec, "x": floats}
+    got, want = json.loads(record_json(rec)), json.loads(json.dumps(rec))
+
+    def same(a: object, b: object) -> bool:  # NaN == NaN, -0.0 keeps its sign
+        if isinstance(a, float) and isinstance(b, float):
+            return (a != a and b != b) or (a == b and str(a)[0] == str(b)[0])
+        if isinstance(a, list) and isinstance(b, list):
+            return len(a) == len(b) and all(same(x, y) for x, y in zip(a, b, strict=True))
+        if isinstance(a, dict) and isinstance(b, dict):
+            return a.keys() == b.keys() and all(same(a[k], b[k]) for k in a)
+        return type(a) is type(b) and a == b
+
+    assert same(got, want), (got, want)
