@@ -36,6 +36,8 @@ from array import array
 from collections.abc import Callable
 from typing import Protocol
 
+from bridge.latency import Durations
+
 Poll = Callable[[float], None]
 
 #: Spin before a deadline under SCHED_FIFO, s. A FIFO thread's timed wait overshoots far less
@@ -50,9 +52,12 @@ def _never_ready() -> bool:
     return False
 
 
-def percentiles_us(values_s: array | list[float], qs: tuple[float, ...] = (50, 99)) -> dict[str,
-                                                                                            float]:
-    """``{"p50": .., "p99": .., "max": .., "n": ..}`` of durations in seconds, as microseconds."""
+def percentiles_us(values_s: array | list[float] | Durations,
+                   qs: tuple[float, ...] = (50, 99)) -> dict[str, float]:
+    """``{"p50": .., "p99": .., "max": .., "n": ..}`` of durations in seconds, as microseconds
+    (a :class:`bridge.latency.Durations` answers itself)."""
+    if isinstance(values_s, Durations):
+        return values_s.percentiles_us(qs)
     n = len(values_s)
     if n == 0:
         return {**{f"p{q:g}": math.nan for q in qs}, "max": math.nan, "n": 0}
@@ -113,7 +118,7 @@ class RealTimeClock:
         self.ticks = 0  # ticks started
         self.misses = 0
         self.slips = 0
-        self.lateness = array("d")  # start lateness of each tick, s
+        self.lateness = Durations()  # start lateness of each tick, s
         self._k = -1
         self._due = 0.0
 
@@ -185,7 +190,7 @@ class LockstepClock:
         self.ticks = 0
         self.misses = 0  # lockstep never misses a deadline
         self.timeouts = 0
-        self.wait_s = array("d")
+        self.wait_s = Durations()
 
     def start(self) -> None:
         self.ticks = 0

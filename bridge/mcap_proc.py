@@ -88,18 +88,25 @@ class ProcessLog:
     batch_s : float
         Longest time [s] an item waits in this process before it goes down the pipe.
     flush_s : float
-        Longest time [s] the writer holds data back before it writes a chunk to the file.
+        Longest time [s] the writer holds data back before it writes a chunk to the file: what
+        a killed *writer* may lose (a killed node loses none of what reached the pipe). Each
+        chunk leaves a ~0.7 KB index entry in the writer until the file is finished, so small
+        values grow its memory: at 1 kHz, chunks every ~0.2 s (256 KiB full, or 0.5 s) grew it
+        ~24 MB/h; 1 s and 1 MiB chunks ~3 MB/h.
+    chunk_size : int
+        Uncompressed chunk size [bytes] before a chunk is written regardless of time.
     """
 
     def __init__(self, path: str | Path, *, decoded: bool = False, batch_s: float = 0.005,
-                 flush_s: float = 0.5) -> None:
+                 flush_s: float = 1.0, chunk_size: int = 1 << 20) -> None:
         if not batch_s > 0 or not flush_s > 0:
             raise ValueError(f"batch_s={batch_s!r}, flush_s={flush_s!r}: expected > 0 s")
         self.path = Path(path)
         fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
         try:
             cmd = [sys.executable, "-m", "bridge.mcap_proc", "--fd", str(fd),
-                   "--flush", repr(flush_s), "--name", str(self.path)]
+                   "--flush", repr(flush_s), "--chunk-size", str(int(chunk_size)),
+                   "--name", str(self.path)]
             if decoded:
                 cmd.append("--decoded")
             self._proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.DEVNULL,
@@ -271,7 +278,8 @@ def writer_main(argv: list[str] | None = None) -> int:
     """``python -m bridge.mcap_proc --fd N``: write the batches on stdin into MCAP file ``N``."""
     p = argparse.ArgumentParser(prog="python -m bridge.mcap_proc")
     p.add_argument("--fd", type=int, required=True)
-    p.add_argument("--flush", type=float, default=0.5)
+    p.add_argument("--flush", type=float, default=1.0)
+    p.add_argument("--chunk-size", type=int, default=1 << 20)
     p.add_argument("--name", default="")
     p.add_argument("--decoded", action="store_true")
     args = p.parse_args(argv)
@@ -286,7 +294,8 @@ def writer_main(argv: list[str] | None = None) -> int:
         db = load_database()
     src = sys.stdin.buffer
     errors = 0
-    with os.fdopen(args.fd, "wb") as f, McapLogger(f, db=db, flush_interval=args.flush) as log:
+    with os.fdopen(args.fd, "wb") as f, McapLogger(f, db=db, flush_interval=args.flush,
+                                                   chunk_size=args.chunk_size) as log:
         while (head := _read_exact(src, _LEN.size)) is not None:
             body = _read_exact(src, _LEN.unpack(head)[0])
             if body is None:

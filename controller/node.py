@@ -32,7 +32,6 @@ from __future__ import annotations
 
 import threading
 import time
-from array import array
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -44,6 +43,7 @@ import numpy as np
 from bridge.clock import follow_main_priority, percentiles_us
 from bridge.codec import Codec
 from bridge.gcwatch import GcPacer
+from bridge.latency import Durations
 from bridge.mcap_log import McapLogger
 from bridge.mcap_proc import ProcessLog
 from controller.excitation import multisine_plan
@@ -98,8 +98,8 @@ class ControllerNode:
         self._worker: threading.Thread | None = None
         self._worker_error: str | None = None
         self.model_saved: Path | None = None
-        self.latency = array("d")
-        self.latency_phase: dict[str, array] = {}
+        self.latency = Durations()
+        self.latency_phase: dict[str, Durations] = {}
         self.sent: dict[str, int] = {}
         self.frames = ControllerFrames(codec)  # the bus profile (classic or CAN FD)
         self._last_sample = time.monotonic()
@@ -212,7 +212,10 @@ class ControllerNode:
         lat = time.perf_counter() - t_rx
         self.latency.append(lat)
         key = self.phase if self.phase != "closed_loop" else f"closed_loop_{self.road_mode}"
-        self.latency_phase.setdefault(key, array("d")).append(lat)
+        series = self.latency_phase.get(key)
+        if series is None:
+            series = self.latency_phase[key] = Durations()
+        series.append(lat)
         return sent
 
     def _sample(self, k: int, seq: int, y: np.ndarray) -> list[can.Message]:

@@ -30,7 +30,6 @@ from __future__ import annotations
 
 import contextlib
 import time
-from array import array
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -42,6 +41,7 @@ from bridge.clock import Clock, percentiles_us
 from bridge.codec import Codec, Decoded
 from bridge.fastenc import FastEncoder
 from bridge.gcwatch import GcPacer
+from bridge.latency import Durations
 from bridge.mcap_log import McapLogger
 from bridge.mcap_proc import ProcessLog
 from sim.frames import ACT, PlantFrames, Status
@@ -54,9 +54,6 @@ ROAD_NAMES = ("bumpy", *(f"iso-{c}" for c in ISO_CLASSES))  # RoadId order of th
 MODES = {"idle": 0, "passive": 1, "road_test": 2, "campaign": 3, "fault": 4}
 CMD_NONE, CMD_ROAD, CMD_STOP, CMD_RESET, CMD_CAMPAIGN = range(5)
 BIT_E2E, BIT_CLIP, BIT_POST = 1 << 4, 1 << 5, 1 << 6
-
-
-#: Each road-test result is sent once, then again this many times 0.5 s apart.
 
 
 @dataclass(frozen=True)
@@ -98,7 +95,7 @@ class PlantNode:
         :class:`bridge.clock.RealTimeClock` or :class:`bridge.clock.LockstepClock`.
     vehicle : VehicleParams
     config : PlantNodeConfig
-    log : McapLogger or None
+    log : McapLogger, ProcessLog or None
     """
 
     def __init__(self, bus: Any, codec: Codec, clock: Clock, vehicle: VehicleParams,
@@ -128,7 +125,7 @@ class PlantNode:
         self._seq_sent = -1
         self._t_sent = 0.0
         self._rt_tick = -1
-        self.round_trip = array("d")
+        self.round_trip = Durations()
         self.sent: dict[str, int] = {}
         self._fast = _fast_encoders(codec)
         self.road_results = RoadResults(config.rate_hz, self._send, self._event)
@@ -349,6 +346,7 @@ class PlantNode:
         status = (self._status_now() if self.frames.fd or k % self.status_every == 0
                   else None)
         x = self.plant.s[:15].copy() if self._truth_on() else None
+        self.plant.record = self.mode == "road_test"  # the metrics' trace; nothing else grows
         y = self.plant.tick(q, forces)
         seq = k & 0xFF
         self.answered = [False] * 4

@@ -111,6 +111,9 @@ class Plant:
         self.c_az, self.d_az = lever @ self.Cb, lever @ self.Db
         self.imu = Imu((p.ex, p.ey, p.ez), self.rate_hz, self.vehicle.imu_noise,
                        self.vehicle.imu_bias, seed)
+        #: Whether :meth:`tick` adds its row to the trace (a node that idles for hours turns it
+        #: off: a row is ~0.7 KB, 2.4 GB an hour at 1 kHz).
+        self.record = True
         self.reset()
 
     def reset(self) -> None:
@@ -150,7 +153,9 @@ class Plant:
         truth: FloatArray = np.array(truth_sample(self.s[15:18], self.s[8:11], acc, self.imu.r))
         noise = self.imu.sigma * self.imu.rng.standard_normal(6)
         y = truth + self.imu.bias + noise
-        self._rows.append(np.concatenate([[self.k * self.dt], self.s, u, acc, [az], truth, y]))
+        if self.record:
+            self._rows.append(np.concatenate([[self.k * self.dt], self.s, u, acc, [az], truth,
+                                              y]))
         self.s = self.Ad @ self.s + self.Bd @ u
         self.k += 1
         return y

@@ -95,3 +95,18 @@ def test_bad_inputs() -> None:
         Plant(V, rate_hz=0.0)
     with pytest.raises(ValueError, match="shape"):
         p.run(np.zeros((10, 3)))
+
+
+def test_record_off_keeps_the_trace_and_the_outputs() -> None:
+    """A node idling between road tests turns recording off: same outputs, no trace growth."""
+    a, b = Plant(default_vehicle(), seed=3), Plant(default_vehicle(), seed=3)
+    rng = np.random.default_rng(2)
+    q, f = rng.normal(0, 0.1, (50, 4)), rng.normal(0, 100, (50, 4))
+    b.record = False
+    ya = [a.tick(q[i], f[i]) for i in range(50)]
+    yb = [b.tick(q[i], f[i]) for i in range(50)]
+    np.testing.assert_array_equal(ya, yb)
+    assert a.trace().t.shape == (50,) and b.trace().t.shape == (0,)
+    b.record = True
+    b.tick(q[0], f[0])
+    assert b.trace().t.shape == (1,) and b.trace().t[0] == pytest.approx(50 * b.dt)
