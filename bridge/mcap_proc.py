@@ -90,9 +90,8 @@ class ProcessLog:
     flush_s : float
         Longest time [s] the writer holds data back before it writes a chunk to the file: what
         a killed *writer* may lose (a killed node loses none of what reached the pipe). Each
-        chunk leaves a ~0.7 KB index entry in the writer until the file is finished, so small
-        values grow its memory: at 1 kHz, chunks every ~0.2 s (256 KiB full, or 0.5 s) grew it
-        ~24 MB/h; 1 s and 1 MiB chunks ~3 MB/h.
+        chunk leaves an index entry in the writer until the file is finished (~260 bytes,
+        measured with 50 chunks a second), so fewer, larger chunks keep its memory flatter.
     chunk_size : int
         Uncompressed chunk size [bytes] before a chunk is written regardless of time.
     """
@@ -115,7 +114,7 @@ class ProcessLog:
             os.close(fd)
         assert self._proc.stdin is not None
         self._pipe: IO[bytes] = self._proc.stdin
-        with contextlib.suppress(OSError):  # 1 MB: ~0.5 s of a 1 kHz node's records
+        with contextlib.suppress(OSError):  # 1 MB: ~1 s of a 1 kHz plant's pickled records
             fcntl.fcntl(self._pipe.fileno(), _F_SETPIPE_SZ, 1 << 20)
         self._batch_s = batch_s
         self._q: deque[tuple[Any, ...]] = deque()
