@@ -32,11 +32,10 @@ import math
 import os
 import threading
 import time
-from array import array
 from collections.abc import Callable
 from typing import Protocol
 
-from bridge.latency import Durations
+from bridge.latency import Durations, percentiles_us
 
 Poll = Callable[[float], None]
 
@@ -50,25 +49,6 @@ Ready = Callable[[], bool]
 
 def _never_ready() -> bool:
     return False
-
-
-def percentiles_us(values_s: array | list[float] | Durations,
-                   qs: tuple[float, ...] = (50, 99)) -> dict[str, float]:
-    """``{"p50": .., "p99": .., "max": .., "n": ..}`` of durations in seconds, as microseconds
-    (a :class:`bridge.latency.Durations` answers itself)."""
-    if isinstance(values_s, Durations):
-        return values_s.percentiles_us(qs)
-    n = len(values_s)
-    if n == 0:
-        return {**{f"p{q:g}": math.nan for q in qs}, "max": math.nan, "n": 0}
-    xs = sorted(values_s)
-    out: dict[str, float] = {}
-    for q in qs:
-        i = min(n - 1, max(0, math.ceil(q / 100.0 * n) - 1))
-        out[f"p{q:g}"] = xs[i] * 1e6
-    out["max"] = xs[-1] * 1e6
-    out["n"] = n
-    return out
 
 
 class Clock(Protocol):

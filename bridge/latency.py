@@ -3,7 +3,7 @@
 A node records one duration a tick (its start lateness, the round trip, the controller's
 latency). Kept raw, that is 8 bytes a tick: 29 MB an hour per series at 1 kHz, which the soak
 benchmark saw as steady memory growth. :class:`Durations` keeps the first ``exact_cap`` values
-raw (percentiles exact, as :func:`bridge.clock.percentiles_us` gives them), then folds them into
+raw (percentiles exact, as :func:`percentiles_us` gives them), then folds them into
 a histogram of log-spaced bins 1 % wide from 0.1 us to 1000 s (2,316 counters, 18 KB) and counts
 every later value there: a percentile is then the centre of its bin (within 0.5 %), ``max`` and
 ``n`` stay exact.
@@ -21,6 +21,25 @@ LOW_S = 1e-7
 RATIO = 1.01
 _INV_LOG = 1.0 / math.log(RATIO)
 N_BINS = 2 + math.ceil(math.log(1e3 / LOW_S) * _INV_LOG)  # bin 0: <= LOW_S; last: beyond 1000 s
+
+
+def percentiles_us(values_s: array | list[float] | Durations,
+                   qs: tuple[float, ...] = (50, 99)) -> dict[str, float]:
+    """``{"p50": .., "p99": .., "max": .., "n": ..}`` of durations in seconds, as microseconds
+    (a :class:`Durations` answers itself)."""
+    if isinstance(values_s, Durations):
+        return values_s.percentiles_us(qs)
+    n = len(values_s)
+    if n == 0:
+        return {**{f"p{q:g}": math.nan for q in qs}, "max": math.nan, "n": 0}
+    xs = sorted(values_s)
+    out: dict[str, float] = {}
+    for q in qs:
+        i = min(n - 1, max(0, math.ceil(q / 100.0 * n) - 1))
+        out[f"p{q:g}"] = xs[i] * 1e6
+    out["max"] = xs[-1] * 1e6
+    out["n"] = n
+    return out
 
 
 def _bin(x: float) -> int:
@@ -84,11 +103,9 @@ class Durations:
 
     def percentiles_us(self, qs: tuple[float, ...] = (50, 99)) -> dict[str, float]:
         """``{"p50": .., "p99": .., "max": .., "n": ..}`` in us (the same keys and percentile
-        definition as :func:`bridge.clock.percentiles_us`)."""
+        definition as :func:`percentiles_us`)."""
         hist = self._hist
         if hist is None:
-            from bridge.clock import percentiles_us  # here: bridge.clock imports this module
-
             return percentiles_us(self._raw, qs)
         n = self.n
         out: dict[str, float] = {}

@@ -45,7 +45,7 @@ class RoadResults:
         self.rate_hz = rate_hz
         self._send, self._event = send, event
         self.results: list[dict[str, Any]] = []
-        self._done: deque[dict[str, Any]] = deque()
+        self._done: deque[tuple[dict[str, Any], Plant]] = deque()  # (result, its plant)
         self._repeat: tuple[dict[str, Any], int, float, int, Plant] | None = None
         self._threads: list[threading.Thread] = []
 
@@ -57,7 +57,7 @@ class RoadResults:
             tr = plant.trace()
             tr = PlantTrace(**{f.name: getattr(tr, f.name)[:n_ticks] for f in fields(PlantTrace)})
             metrics = trace_metrics(tr, plant.params, self.rate_hz)
-            self._done.append({**info, "metrics": metrics, "_plant": plant})
+            self._done.append(({**info, "metrics": metrics}, plant))
 
         t = threading.Thread(target=work, name="metrics", daemon=True)
         self._threads = [x for x in self._threads if x.is_alive()] + [t]
@@ -75,8 +75,7 @@ class RoadResults:
 
     def publish(self) -> None:
         while self._done:
-            result = self._done.popleft()
-            plant = result.pop("_plant")
+            result, plant = self._done.popleft()
             self.results.append(result)
             self._event("road_test_result", **result)
             test_id = int(result["test_id"])
