@@ -119,6 +119,10 @@ class McapLogger(can.Listener):
         Chunk size [bytes] before a chunk is closed regardless of time.
     compression
         ``"zstd"``, ``"lz4"`` or ``"none"``.
+    flush_thread
+        Run the ``flush_interval`` check in a background thread (default). A single-threaded
+        owner passes False and calls :meth:`poll_flush` itself (one thread less: the MCAP writer
+        process, where a second thread made glibc's heap fragment and grow).
     """
 
     def __init__(
@@ -130,6 +134,7 @@ class McapLogger(can.Listener):
         flush_interval: float | None = 0.5,
         chunk_size: int = 256 * 1024,
         compression: str = "zstd",
+        flush_thread: bool = True,
     ) -> None:
         comp = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4}.get(
             compression, CompressionType.NONE
@@ -160,7 +165,7 @@ class McapLogger(can.Listener):
         self._flush_interval = flush_interval
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
-        if flush_interval is not None:
+        if flush_interval is not None and flush_thread:
             self._thread = threading.Thread(
                 target=self._flush_loop, name="mcap-flush", daemon=True
             )
@@ -193,14 +198,25 @@ class McapLogger(can.Listener):
     def _flush_loop(self) -> None:
         assert self._flush_interval is not None
         tick = self._flush_interval / 4
-        while not self._stop.wait(tick):
-            with self._lock:
-                if self._closed:
-                    return
-                since = self._dirty_since
-                if since is not None and time.monotonic() - since >= self._flush_interval * 0.75:
-                    self._writer.flush()
-                    self._dirty_since = None
+        while not self._stop.wait(tick) and not self._closed:
+            self.poll_flush()
+
+    def poll_flush(self) -> bool:
+        """Write the open chunk if it holds data older than ~``flush_interval``; True if it did.
+
+        The background thread calls this every ``flush_interval / 4``; an owner that turned the
+        thread off calls it at least as often.
+        """
+        if self._flush_interval is None:
+            return False
+        with self._lock:
+            since = self._dirty_since
+            if self._closed or since is None or (
+                    time.monotonic() - since < self._flush_interval * 0.75):
+                return False
+            self._writer.flush()
+            self._dirty_since = None
+            return True
 
     def flush(self) -> None:
         """Write the open chunk and flush the file now."""
