@@ -11,8 +11,10 @@ writes.
 Sampled every 10 simulated seconds: the writer's RSS from ``/proc/PID/smaps``, split into the C
 heap, anonymous mappings (pymalloc's arenas, large blocks) and file-backed pages. The slope after
 a 120 s warm-up is in MB per simulated hour. Two writers run one after the other in one run:
-as shipped (one thread), and with the logger's flush thread (the layout the soak found growing).
-A slope is only meaningful if the writer kept up (``max_backlog`` small, ~100 items).
+as shipped (one thread), and with the logger's flush thread beside it, as the CLI's in-process
+loggers run. (Before, that thread wrote the chunks, and the second writer grew 148 MB per
+simulated hour against 3.5, at 87839c4; now the logging thread writes them while records flow.)
+A slope is only meaningful if the writer kept up (``max_backlog`` small, a few hundred items).
 
 ``python -m bench_suite writer`` -> ``bench/results/writer.json``.
 """

@@ -12,6 +12,7 @@ Written by hand: cantools has no pre-compiled encoder, and bitstruct's is slower
 
 from __future__ import annotations
 
+import contextlib
 import time
 from collections.abc import Mapping
 
@@ -73,3 +74,13 @@ class FastEncoder:
         return can.Message(timestamp=time.time(), arbitration_id=self.frame_id,
                            is_extended_id=self.extended, data=data, is_fd=self.fd,
                            bitrate_switch=self.fd, check=False)
+
+
+def fast_encoders(codec: Codec, sender: str) -> dict[str, FastEncoder]:
+    """Fast encoders of the messages ``sender`` sends that have plain signals (a message with
+    a multiplexer or choices is left to the codec)."""
+    out = {}
+    for name in codec.message_names(sender=sender):
+        with contextlib.suppress(ValueError):
+            out[name] = FastEncoder(codec, name)
+    return out

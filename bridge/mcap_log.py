@@ -23,11 +23,14 @@ any topic given to :meth:`McapLogger.log_record`
 Crash safety
 ------------
 The writer groups messages into chunks and only writes a chunk when it is full. With
-``flush_interval`` set (default 0.5 s) a background thread closes the open chunk and flushes the
-file object whenever data older than ``flush_interval`` is buffered, so a writer killed by
-SIGKILL loses at most the last ~``flush_interval`` seconds (the bytes are in the kernel's page
-cache; no ``fsync``, so a power cut can lose more). A killed file has no summary or footer: read it
-with :func:`bridge.logs.read_mcap_tolerant`.
+``flush_interval`` set (default 0.5 s) the open chunk is written and the file flushed once its
+oldest data is ``0.75 * flush_interval`` old: by the thread that logs, at its next message, and
+by a background thread (every ``flush_interval / 4``) when no message comes for a while. So a
+writer killed by SIGKILL loses at most the last ~``flush_interval`` seconds (the bytes are in the
+kernel's page cache; no ``fsync``, so a power cut can lose more). Chunks are written by the
+logging thread while messages flow because a second thread writing them made glibc's heap
+fragment: 148 MB an hour in a 1 kHz writer (docs/bridge-logging.md). A killed file has no
+summary or footer: read it with :func:`bridge.logs.read_mcap_tolerant`.
 
 Closing
 -------
@@ -163,6 +166,7 @@ class McapLogger(can.Listener):
         self._dirty_since: float | None = None
         self.frames = 0
         self._flush_interval = flush_interval
+        self._flush_due = None if flush_interval is None else 0.75 * flush_interval
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         if flush_interval is not None and flush_thread:
@@ -192,8 +196,12 @@ class McapLogger(can.Listener):
     def _write_bytes(self, channel: int, t_ns: int, data: bytes) -> None:
         """Add one message of encoded JSON; the caller holds the lock."""
         self._writer.add_message(channel_id=channel, log_time=t_ns, publish_time=t_ns, data=data)
-        if self._dirty_since is None:
+        since = self._dirty_since
+        if since is None:
             self._dirty_since = time.monotonic()
+        elif self._flush_due is not None and time.monotonic() - since >= self._flush_due:
+            self._writer.flush()  # here, not in the flush thread (the module docstring)
+            self._dirty_since = None
 
     def _flush_loop(self) -> None:
         assert self._flush_interval is not None
@@ -202,17 +210,15 @@ class McapLogger(can.Listener):
             self.poll_flush()
 
     def poll_flush(self) -> bool:
-        """Write the open chunk if it holds data older than ~``flush_interval``; True if it did.
-
-        The background thread calls this every ``flush_interval / 4``; an owner that turned the
-        thread off calls it at least as often.
+        """Write the open chunk if its oldest data is ``0.75 * flush_interval`` old; True if it
+        did. For a quiet logger (a busy one flushes as it logs): the background thread calls this
+        every ``flush_interval / 4``; an owner that turned the thread off calls it as often.
         """
-        if self._flush_interval is None:
+        if self._flush_due is None:
             return False
         with self._lock:
             since = self._dirty_since
-            if self._closed or since is None or (
-                    time.monotonic() - since < self._flush_interval * 0.75):
+            if self._closed or since is None or time.monotonic() - since < self._flush_due:
                 return False
             self._writer.flush()
             self._dirty_since = None

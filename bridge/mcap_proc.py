@@ -102,8 +102,8 @@ class ProcessLog:
         default is above the ~2.2 MB a second of a 1 kHz plant, so chunks close on time: at
         1 MiB the plant's writer closed three a second and grew 6-8 MB an hour.
     flush_thread : bool
-        Give the writer the logger's flush thread back (the old layout, whose heap grew; only
-        for :mod:`bench_suite.writer_bench`'s comparison).
+        Run the writer's logger with its flush thread, as the in-process loggers of the CLI
+        do (only for :mod:`bench_suite.writer_bench`'s comparison).
     """
 
     def __init__(self, path: str | Path, *, decoded: bool = False, batch_s: float = 0.005,
@@ -365,8 +365,7 @@ def writer_main(argv: list[str] | None = None) -> int:
                         if errors == 1:
                             print(f"mcap writer {args.name}: record not written: {exc}",
                                   file=sys.stderr)
-            if not args.flush_thread:  # (the old layout: only its thread flushes)
-                log.poll_flush()
+            log.poll_flush()
         if reader.cut:
             print(f"mcap writer {args.name}: input cut inside a batch", file=sys.stderr)
             return 1

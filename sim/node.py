@@ -31,7 +31,6 @@ from __future__ import annotations
 import contextlib
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
 from typing import Any
 
 import can
@@ -39,47 +38,29 @@ import numpy as np
 
 from bridge.clock import Clock, percentiles_us
 from bridge.codec import Codec, Decoded
-from bridge.fastenc import FastEncoder
+from bridge.fastenc import fast_encoders
 from bridge.gcwatch import GcPacer
 from bridge.latency import Durations
 from bridge.mcap_log import McapLogger
 from bridge.mcap_proc import ProcessLog
 from sim.frames import ACT, PlantFrames, Status
+from sim.node_config import (
+    BIT_CLIP,
+    BIT_E2E,
+    BIT_POST,
+    CMD_CAMPAIGN,
+    CMD_RESET,
+    CMD_ROAD,
+    CMD_STOP,
+    MODES,
+    ROAD_NAMES,
+    PlantNodeConfig,
+)
 from sim.plant import Plant
 from sim.results import RoadResults
-from sim.roads import ISO_CLASSES, Road, make_road
+from sim.road_builder import RoadBuilder
+from sim.roads import Road, make_road
 from sim.vehicle import VehicleParams
-
-ROAD_NAMES = ("bumpy", *(f"iso-{c}" for c in ISO_CLASSES))  # RoadId order of the DBC
-MODES = {"idle": 0, "passive": 1, "road_test": 2, "campaign": 3, "fault": 4}
-CMD_NONE, CMD_ROAD, CMD_STOP, CMD_RESET, CMD_CAMPAIGN = range(5)
-BIT_E2E, BIT_CLIP, BIT_POST = 1 << 4, 1 << 5, 1 << 6
-
-
-@dataclass(frozen=True)
-class PlantNodeConfig:
-    """Settings of a :class:`PlantNode` (SI units)."""
-
-    rate_hz: float = 500.0
-    imu_noise: str | None = None
-    seed: int = 0
-    cg_shift: float = 0.0
-    force_limit: float = 5000.0
-    force_rate_limit: float = 2.5e6  # N/s
-    post_disp_limit: float = 0.15
-    post_vel_limit: float = 6.5
-    timeout_ticks: int = 3
-    status_hz: float = 10.0
-    log_truth: bool = True
-
-
-def _fast_encoders(codec: Codec) -> dict[str, FastEncoder]:
-    """Fast encoders of the plant's messages that have plain signals (not PLANT_Result)."""
-    out = {}
-    for name in codec.message_names(sender="PLANT"):
-        with contextlib.suppress(ValueError):
-            out[name] = FastEncoder(codec, name)
-    return out
 
 
 class PlantNode:
@@ -127,8 +108,9 @@ class PlantNode:
         self._rt_tick = -1
         self.round_trip = Durations()
         self.sent: dict[str, int] = {}
-        self._fast = _fast_encoders(codec)
+        self._fast = fast_encoders(codec, "PLANT")
         self.road_results = RoadResults(config.rate_hz, self._send, self._event)
+        self.roads = RoadBuilder(background=clock.kind != "lockstep")  # sim/road_builder.py
         self._throttle = clock.kind == "lockstep" and isinstance(log, ProcessLog)
         self.misses_by_mode: dict[str, int] = {}
         self.timeouts_by_mode: dict[str, int] = {}  # lockstep ticks that got no answer
@@ -225,16 +207,28 @@ class PlantNode:
                 self._start_road(int(s["RoadId"]), float(s["Speed"]), float(s["Duration"]),
                                  int(s["Seed"]), int(s.get("ControllerMode", 1)))
             elif cmd == CMD_CAMPAIGN:
+                self.roads.cancel()
                 self._new_sequence("campaign")
                 self._event("campaign_start")
             elif cmd in (CMD_STOP, CMD_RESET):
                 self._event("stop" if cmd == CMD_STOP else "reset")
                 self.road = None
+                self.roads.cancel()
                 if cmd == CMD_RESET:
                     self._new_sequence("idle")
                 else:
                     self.mode = "idle"
         self._pending.clear()
+        try:  # lockstep: built in this tick; real time: at the first tick after it is ready
+            built = self.roads.poll()
+        except Exception as exc:  # a road the command asked for cannot be made: say so, go on
+            self._event("bad_command", error=f"{type(exc).__name__}: {exc}")
+            built = None
+        if built is not None:
+            self.road, self.test_info, build_s = built
+            self.test_id = self.test_info["test_id"]
+            self._new_sequence("road_test")
+            self._event("road_test_start", **self.test_info, build_s=round(build_s, 4))
 
     def _event(self, kind: str, **fields: Any) -> None:
         if self.log is not None:
@@ -257,15 +251,11 @@ class PlantNode:
         if not 0 <= road_id < len(ROAD_NAMES) or speed <= 0 or duration <= 0:
             self._event("bad_command", road_id=road_id, speed=speed, duration=duration)
             return
-        name = ROAD_NAMES[road_id]
-        self.road = make_road(name, speed, duration, self.vehicle.params.wheelbase,
-                              self.cfg.rate_hz, seed)
-        self.test_id = (self.test_id + 1) & 0xFF
-        self.test_info = {"road": name, "speed_mps": speed, "duration_s": duration,
-                          "seed": seed, "controller": "active" if controller_mode else "passive",
-                          "test_id": self.test_id}
-        self._new_sequence("road_test")
-        self._event("road_test_start", **self.test_info)
+        name, wheelbase, rate = ROAD_NAMES[road_id], self.vehicle.params.wheelbase, self.cfg.rate_hz
+        info = {"road": name, "speed_mps": speed, "duration_s": duration, "seed": seed,
+                "controller": "active" if controller_mode else "passive",
+                "test_id": (self.test_id + 1) & 0xFF}
+        self.roads.request(lambda: make_road(name, speed, duration, wheelbase, rate, seed), info)
 
     # -- one tick ----------------------------------------------------------------------------
     def _forces(self) -> np.ndarray:

@@ -83,9 +83,12 @@ def test_plant_goes_passive_within_3_cycles_when_controller_killed(tmp_path: Pat
                                                 "Duration": 30.0, "Seed": 0,
                                                 "ControllerMode": 1}))
         time.sleep(1.5)
+        t_kill = time.time()
         ctrl.send_signal(signal.SIGKILL)
         ctrl.wait(5)
-        st = _wait(bus, codec, lambda d: d.name == "PLANT_Status"
+        # statuses sent after the kill only (the rig's queue also holds older ones: idle before
+        # the road started, with every actuator timed out)
+        st = _wait(bus, codec, lambda d: d.name == "PLANT_Status" and d.timestamp > t_kill
                    and int(d.signals["FaultFlags"]) & 0x0F == 0x0F, 3)
         assert st["Mode"] == 2  # still running the road test, passive
         time.sleep(0.5)

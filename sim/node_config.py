@@ -1,0 +1,29 @@
+"""The plant node's settings and the codes it shares with the bench commands (the DBC's)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from sim.roads import ISO_CLASSES
+
+ROAD_NAMES = ("bumpy", *(f"iso-{c}" for c in ISO_CLASSES))  # RoadId order of the DBC
+MODES = {"idle": 0, "passive": 1, "road_test": 2, "campaign": 3, "fault": 4}
+CMD_NONE, CMD_ROAD, CMD_STOP, CMD_RESET, CMD_CAMPAIGN = range(5)
+BIT_E2E, BIT_CLIP, BIT_POST = 1 << 4, 1 << 5, 1 << 6
+
+
+@dataclass(frozen=True)
+class PlantNodeConfig:
+    """Settings of a :class:`PlantNode` (SI units)."""
+
+    rate_hz: float = 500.0
+    imu_noise: str | None = None
+    seed: int = 0
+    cg_shift: float = 0.0
+    force_limit: float = 5000.0
+    force_rate_limit: float = 2.5e6  # N/s
+    post_disp_limit: float = 0.15
+    post_vel_limit: float = 6.5
+    timeout_ticks: int = 3
+    status_hz: float = 10.0
+    log_truth: bool = True
