@@ -10,11 +10,11 @@ writes.
 
 Sampled every 10 simulated seconds: the writer's RSS from ``/proc/PID/smaps``, split into the C
 heap, anonymous mappings (pymalloc's arenas, large blocks) and file-backed pages. The slope after
-a 120 s warm-up is in MB per simulated hour. Two writers run one after the other in one run:
-as shipped (one thread), and with the logger's flush thread beside it, as the CLI's in-process
-loggers run. (Before, that thread wrote the chunks, and the second writer grew 148 MB per
-simulated hour against 3.5, at 87839c4; now the logging thread writes them while records flow.)
-A slope is only meaningful if the writer kept up (``max_backlog`` small, a few hundred items).
+a 120 s warm-up is in MB per simulated hour. Also the writer's CPU time per simulated second
+(~200 ms: a fifth of a core at 1 kHz). Measured at 87839c4 with this bench: a writer whose
+flush thread wrote every chunk grew 148 MB per simulated hour, one whose main thread wrote them
+3.5 (docs/bridge-logging.md). A slope is only meaningful if the writer kept up
+(``max_backlog`` a few hundred items).
 
 ``python -m bench_suite writer`` -> ``bench/results/writer.json``.
 """
@@ -57,6 +57,13 @@ def smaps_mb(pid: int) -> dict[str, float]:
     return out
 
 
+def cpu_s(pid: int) -> float:
+    """User + system CPU time [s] process ``pid`` has used (``/proc/PID/stat``)."""
+    with open(f"/proc/{pid}/stat") as fh:
+        fields = fh.read().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
 def _ticks(n: int, seed: int = 8) -> list[list[tuple[Any, ...]]]:
     """``n`` ticks of log items (timestamps filled in when played), seeded."""
     rng = np.random.default_rng(seed)
@@ -78,11 +85,10 @@ def _ticks(n: int, seed: int = 8) -> list[list[tuple[Any, ...]]]:
     return ticks
 
 
-def play(path: Path, *, speed: float, sim_s: float, flush_thread: bool) -> dict[str, Any]:
+def play(path: Path, *, speed: float, sim_s: float) -> dict[str, Any]:
     """Feed ``sim_s`` simulated seconds of the stream to one writer; its RSS series and slope."""
     ticks = _ticks(1000)
-    log = ProcessLog(path, batch_s=0.005 / speed, flush_s=1.0 / speed,
-                     flush_thread=flush_thread)
+    log = ProcessLog(path, batch_s=0.005 / speed, flush_s=1.0 / speed)
     pid = log._proc.pid
     series: list[dict[str, float]] = []
     k = 0
@@ -104,12 +110,17 @@ def play(path: Path, *, speed: float, sim_s: float, flush_thread: bool) -> dict[
                 series.append({"t_s": round(sim, 1), **smaps_mb(pid)})
             max_backlog = max(max_backlog, log.backlog)
             time.sleep(0.001)
+        while log.backlog:  # let the writer finish what it was given
+            time.sleep(0.01)
+        time.sleep(2.0 / speed)
+        cpu = cpu_s(pid)
     finally:
         log.close()
     t = [s["t_s"] for s in series]
     slopes = {part: sa.slope_per_hour(t, [s[part] for s in series], WARMUP_S)
               for part in ("rss", "heap", "anon", "file")}
-    return {"flush_thread": flush_thread, "ticks": k, "max_backlog": max_backlog,
+    return {"ticks": k, "max_backlog": max_backlog,
+            "writer_cpu_ms_per_sim_s": 1e3 * cpu / (k / RATE),
             "file_mb": path.stat().st_size / 1e6, "rss_mb_first_after_warmup": next(
                 (s["rss"] for s in series if s["t_s"] >= WARMUP_S), None),
             "rss_mb_last": series[-1]["rss"], "slope_mb_per_sim_hour": slopes,
@@ -121,15 +132,13 @@ def run() -> dict[str, Any]:
     sim_s = float(os.environ.get("WRITER_BENCH_S", "600"))
     out: dict[str, Any] = {"speed": speed, "sim_s": sim_s, "warmup_s": WARMUP_S}
     with tempfile.TemporaryDirectory() as tmp:
-        for name, flush_thread in (("one_thread", False), ("flush_thread", True)):
-            r = play(Path(tmp) / f"{name}.mcap", speed=speed, sim_s=sim_s,
-                     flush_thread=flush_thread)
-            out[name] = r
-            s = r["slope_mb_per_sim_hour"]
-            print(f"   {name}: RSS {r['rss_mb_first_after_warmup']:.1f} -> "
-                  f"{r['rss_mb_last']:.1f} MB, slope {s['rss']:+.1f} MB/h (heap "
-                  f"{s['heap']:+.1f}, anon {s['anon']:+.1f}), max backlog {r['max_backlog']}",
-                  flush=True)
+        r = play(Path(tmp) / "writer.mcap", speed=speed, sim_s=sim_s)
+    out["writer"] = r
+    s = r["slope_mb_per_sim_hour"]
+    print(f"   RSS {r['rss_mb_first_after_warmup']:.1f} -> {r['rss_mb_last']:.1f} MB, slope "
+          f"{s['rss']:+.1f} MB/h (heap {s['heap']:+.1f}, anon {s['anon']:+.1f}), max backlog "
+          f"{r['max_backlog']}, CPU {r['writer_cpu_ms_per_sim_s']:.0f} ms per simulated s",
+          flush=True)
     return out
 
 

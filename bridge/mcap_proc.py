@@ -8,10 +8,11 @@ the garbage collector does not walk (a backlog of live objects made every collec
 The writer, ``python -m bridge.mcap_proc``, reads the batches and
 does the expensive part (JSON, the ``mcap`` writer, zstd chunks) in its own process: on another
 core, and without holding the node's GIL. In one process the same work cost a 1 kHz plant
-~250 us of its 1 ms tick and could not keep up (docs/bench.md). The writer has one thread: it
-reads the pipe into one fixed buffer, waiting with ``select`` so it can write its open chunk
-while the node is quiet, and flushes between batches. (With the logger's flush thread beside
-the main one, glibc's heap fragmented: the plant's writer grew ~15 MB/h at 1 kHz.)
+~250 us of its 1 ms tick and could not keep up (docs/bench.md). The writer's main thread reads
+the pipe and writes the chunks while records flow; the logger's flush thread writes one only
+when the node is quiet. (When that thread wrote every chunk beside the main thread, glibc's
+heap fragmented; that and a chunk index closed three times a second made the plant's writer
+grow ~15 MB/h at 1 kHz: docs/bridge-logging.md.)
 
 Order is kept (one deque, one pipe). The writer opens no file: the node opens ``path`` (so a bad
 path fails at once, in the node, with the usual message) and hands the descriptor over. The
@@ -36,7 +37,6 @@ import contextlib
 import fcntl
 import os
 import pickle
-import select
 import signal
 import struct
 import subprocess
@@ -101,14 +101,10 @@ class ProcessLog:
         Uncompressed chunk size [bytes] before a chunk is written regardless of time. The
         default is above the ~2.2 MB a second of a 1 kHz plant, so chunks close on time: at
         1 MiB the plant's writer closed three a second and grew 6-8 MB an hour.
-    flush_thread : bool
-        Run the writer's logger with its flush thread, as the in-process loggers of the CLI
-        do (only for :mod:`bench_suite.writer_bench`'s comparison).
     """
 
     def __init__(self, path: str | Path, *, decoded: bool = False, batch_s: float = 0.005,
-                 flush_s: float = 1.0, chunk_size: int = 8 << 20,
-                 flush_thread: bool = False) -> None:
+                 flush_s: float = 1.0, chunk_size: int = 8 << 20) -> None:
         if not batch_s > 0 or not flush_s > 0:
             raise ValueError(f"batch_s={batch_s!r}, flush_s={flush_s!r}: expected > 0 s")
         self.path = Path(path)
@@ -119,8 +115,6 @@ class ProcessLog:
                    "--name", str(self.path)]
             if decoded:
                 cmd.append("--decoded")
-            if flush_thread:
-                cmd.append("--flush-thread")
             self._proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.DEVNULL,
                                           pass_fds=(fd,), start_new_session=True)
         finally:
@@ -265,53 +259,9 @@ class ProcessLog:
 
 
 # -- the writer process -----------------------------------------------------------------------
-class _BatchReader:
-    """The length-prefixed batches of a pipe, read into one fixed buffer, with a timeout.
-
-    One buffer, allocated once (so reading adds nothing to the heap), and ``select`` so the
-    single-threaded writer can flush its open chunk while the node sends nothing.
-    """
-
-    def __init__(self, fd: int, size: int = 1 << 21) -> None:
-        self._fd = fd
-        self._buf = bytearray(size)
-        self._view = memoryview(self._buf)
-        self._start = self._end = 0
-        self.eof = False
-
-    @property
-    def cut(self) -> bool:
-        """True at end of input inside a batch."""
-        return self.eof and self._end > self._start
-
-    def next(self, timeout_s: float) -> memoryview | None:
-        """The next batch (valid until the next call), or None: nothing came in ``timeout_s``
-        [s], or the input ended (then :attr:`eof` is set)."""
-        while True:
-            avail = self._end - self._start
-            need = _LEN.size
-            if avail >= need:
-                need += _LEN.unpack_from(self._buf, self._start)[0]
-                if avail >= need:
-                    body = self._view[self._start + _LEN.size:self._start + need]
-                    self._start += need
-                    return body
-            if self.eof:
-                return None
-            if self._start + need > len(self._buf):  # move the partial batch to the front
-                if need > len(self._buf):
-                    grown = bytearray(max(need, 2 * len(self._buf)))
-                    grown[:avail] = self._buf[self._start:self._end]
-                    self._buf, self._view = grown, memoryview(grown)
-                else:
-                    self._buf[:avail] = self._buf[self._start:self._end]
-                self._start, self._end = 0, avail
-            if not select.select([self._fd], [], [], timeout_s)[0]:
-                return None
-            n = os.readv(self._fd, [self._view[self._end:]])
-            if n == 0:
-                self.eof = True
-            self._end += n
+def _read_exact(f: IO[bytes], n: int) -> bytes | None:
+    data = f.read(n)
+    return data if len(data) == n else None
 
 
 def _apply(logger: Any, op: tuple[Any, ...]) -> None:
@@ -338,7 +288,6 @@ def writer_main(argv: list[str] | None = None) -> int:
     p.add_argument("--chunk-size", type=int, default=8 << 20)
     p.add_argument("--name", default="")
     p.add_argument("--decoded", action="store_true")
-    p.add_argument("--flush-thread", action="store_true")
     args = p.parse_args(argv)
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the node decides when the log ends
     with contextlib.suppress(OSError):  # root / CAP_SYS_NICE only: ahead of ordinary jobs
@@ -349,26 +298,25 @@ def writer_main(argv: list[str] | None = None) -> int:
     if args.decoded:
         from bridge.dbc import load_database
         db = load_database()
-    reader = _BatchReader(sys.stdin.fileno())
+    src = sys.stdin.buffer
     errors = 0
-    # one thread (see the module docstring): the chunk is flushed here, between batches
+    # blocking reads; the logger writes chunks in this thread while records flow, its flush
+    # thread only when the node is quiet (see the module docstring)
     with os.fdopen(args.fd, "wb") as f, McapLogger(f, db=db, flush_interval=args.flush,
-                                                   chunk_size=args.chunk_size,
-                                                   flush_thread=args.flush_thread) as log:
-        while (body := reader.next(args.flush / 4)) is not None or not reader.eof:
-            if body is not None:
-                for op in cast(list[tuple[Any, ...]], pickle.loads(body)):
-                    try:
-                        _apply(log, op)
-                    except (ValueError, TypeError, KeyError) as exc:
-                        errors += 1
-                        if errors == 1:
-                            print(f"mcap writer {args.name}: record not written: {exc}",
-                                  file=sys.stderr)
-            log.poll_flush()
-        if reader.cut:
-            print(f"mcap writer {args.name}: input cut inside a batch", file=sys.stderr)
-            return 1
+                                                   chunk_size=args.chunk_size) as log:
+        while (head := _read_exact(src, _LEN.size)) is not None:
+            body = _read_exact(src, _LEN.unpack(head)[0])
+            if body is None:
+                print(f"mcap writer {args.name}: input cut inside a batch", file=sys.stderr)
+                return 1
+            for op in cast(list[tuple[Any, ...]], pickle.loads(body)):
+                try:
+                    _apply(log, op)
+                except (ValueError, TypeError, KeyError) as exc:
+                    errors += 1
+                    if errors == 1:
+                        print(f"mcap writer {args.name}: record not written: {exc}",
+                              file=sys.stderr)
     return 1 if errors else 0
 
 

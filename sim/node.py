@@ -18,8 +18,10 @@ Safety (each event logged on ``/events``):
   (bit 6); posts without a valid frame hold still.
 
 Sequences: ``start_campaign`` and ``start_road_test`` reset the plant to rest, tick 0, forces
-zero. A road test ends after its ticks: the true metrics (:func:`sim.metrics.trace_metrics`) go
-to the MCAP (``road_test_result`` event) and out as ``PLANT_Result`` frames; the plant goes idle.
+zero. Under the real-time clock a road test starts at the first tick after its road is built,
+off the loop (:mod:`sim.road_builder`, tens of ms); under lockstep, in the tick of the command.
+A road test ends after its ticks: the true metrics (:func:`sim.metrics.trace_metrics`) go to the
+MCAP (``road_test_result`` event) and out as ``PLANT_Result`` frames; the plant goes idle.
 Truth per tick is logged on ``/plant/truth`` during campaigns and road tests.
 
 Latency: round trip = last IMU frame sent (``time.time``) to the fourth ``ACT_*`` frame answering

@@ -123,8 +123,8 @@ def test_node_killed_by_sigkill_leaves_a_finished_file(tmp_path: Path) -> None:
     assert json.loads(msgs[-1][2])["t_ns"] == 4_999_000_000
 
 
-def test_the_single_threaded_writer_flushes_while_the_node_is_quiet(tmp_path: Path) -> None:
-    """No flush thread: the writer's ``select`` timeout writes the open chunk of a quiet node."""
+def test_the_writer_flushes_while_the_node_is_quiet(tmp_path: Path) -> None:
+    """Records then silence: the writer's flush thread writes the open chunk all the same."""
     from bridge.logs import read_mcap_tolerant
 
     path = tmp_path / "quiet.mcap"
@@ -140,44 +140,3 @@ def test_the_single_threaded_writer_flushes_while_the_node_is_quiet(tmp_path: Pa
         assert frames == 300
     finally:
         log.close()
-
-
-def _pipe_batches(chunks: list[bytes], size: int) -> tuple[list[bytes | None], bool, bool]:
-    """Write ``chunks`` (then EOF) into a pipe, read it with a ``_BatchReader`` of ``size``."""
-    from bridge.mcap_proc import _BatchReader
-
-    r, w = os.pipe()
-    reader = _BatchReader(r, size=size)
-    got: list[bytes | None] = []
-    try:
-        got.append(None if (b := reader.next(0.01)) is None else bytes(b))  # nothing yet
-        for chunk in chunks:  # the pipe takes each piece whole (all under 64 kB)
-            os.write(w, chunk)
-            while (b := reader.next(0.01)) is not None:
-                got.append(bytes(b))
-        os.close(w)
-        w = -1
-        while (b := reader.next(0.01)) is not None or not reader.eof:
-            if b is not None:
-                got.append(bytes(b))
-        return got, reader.eof, reader.cut
-    finally:
-        os.close(r)
-        if w >= 0:
-            os.close(w)
-
-
-def test_batch_reader_reassembles_batches_cut_anywhere() -> None:
-    bodies = [bytes([i]) * n for i, n in enumerate((0, 1, 5, 40, 3, 100, 7))]
-    stream = b"".join(len(b).to_bytes(4, "little") + b for b in bodies)
-    pieces = [stream[i:i + 3] for i in range(0, len(stream), 3)]  # header and body split
-    got, eof, cut = _pipe_batches(pieces, size=16)  # also bigger than the buffer: it grows
-    assert got[0] is None  # the timeout, before any byte
-    assert got[1:] == bodies
-    assert eof and not cut
-
-
-def test_batch_reader_says_when_input_ends_inside_a_batch() -> None:
-    got, eof, cut = _pipe_batches([(10).to_bytes(4, "little") + b"abc"], size=64)
-    assert got == [None]
-    assert eof and cut
