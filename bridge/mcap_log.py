@@ -123,9 +123,8 @@ class McapLogger(can.Listener):
     compression
         ``"zstd"``, ``"lz4"`` or ``"none"``.
     flush_thread
-        Run the ``flush_interval`` check in a background thread (default). A single-threaded
-        owner passes False and calls :meth:`poll_flush` itself (one thread less: the MCAP writer
-        process, where a second thread made glibc's heap fragment and grow).
+        Run the ``flush_interval`` check for a quiet logger in a background thread (default).
+        An owner that passes False calls :meth:`poll_flush` itself.
     """
 
     def __init__(

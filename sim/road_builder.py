@@ -2,8 +2,9 @@
 
 An ISO 8608 road of 30 s at 1 kHz takes ~50 ms to build (``sim.roads.make_road``: the
 spectrum's inverse FFT and the rear wheels' delay). On the loop thread that is 50 ticks late at
-1 kHz, which the real-time clock then catches up as ~30-50 deadline misses at every road-test
-start (1,903 of the 2,537 misses of a 30-minute soak). Under the real-time clock the plant
+1 kHz. (It was the suspect for the ~32 deadline misses at every road-test change of a 30-minute
+soak; a 300 s soak with this builder still had ~33, so the misses have another cause, or the
+build's numpy calls hold the GIL: docs/bench.md.) Under the real-time clock the plant
 starts the road test at the first tick after its road is ready; under the lockstep clock, which
 has no deadlines, the road is built in the tick the command arrived, as before, so lockstep runs
 stay deterministic.
