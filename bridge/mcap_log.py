@@ -122,9 +122,6 @@ class McapLogger(can.Listener):
         Chunk size [bytes] before a chunk is closed regardless of time.
     compression
         ``"zstd"``, ``"lz4"`` or ``"none"``.
-    flush_thread
-        Run the ``flush_interval`` check for a quiet logger in a background thread (default).
-        An owner that passes False calls :meth:`poll_flush` itself.
     """
 
     def __init__(
@@ -136,7 +133,6 @@ class McapLogger(can.Listener):
         flush_interval: float | None = 0.5,
         chunk_size: int = 256 * 1024,
         compression: str = "zstd",
-        flush_thread: bool = True,
     ) -> None:
         comp = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4}.get(
             compression, CompressionType.NONE
@@ -168,7 +164,7 @@ class McapLogger(can.Listener):
         self._flush_due = None if flush_interval is None else 0.75 * flush_interval
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
-        if flush_interval is not None and flush_thread:
+        if flush_interval is not None:
             self._thread = threading.Thread(
                 target=self._flush_loop, name="mcap-flush", daemon=True
             )
@@ -211,7 +207,7 @@ class McapLogger(can.Listener):
     def poll_flush(self) -> bool:
         """Write the open chunk if its oldest data is ``0.75 * flush_interval`` old; True if it
         did. For a quiet logger (a busy one flushes as it logs): the background thread calls this
-        every ``flush_interval / 4``; an owner that turned the thread off calls it as often.
+        every ``flush_interval / 4``.
         """
         if self._flush_due is None:
             return False
