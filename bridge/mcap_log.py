@@ -44,7 +44,7 @@ import atexit
 import json
 import threading
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from types import TracebackType
 from typing import IO, Any
@@ -191,6 +191,11 @@ class McapLogger(can.Listener):
     def _write_bytes(self, channel: int, t_ns: int, data: bytes) -> None:
         """Add one message of encoded JSON; the caller holds the lock."""
         self._writer.add_message(channel_id=channel, log_time=t_ns, publish_time=t_ns, data=data)
+        self._written()
+
+    def _written(self) -> None:
+        """After a write: write the open chunk here once its oldest data is due (the lock is
+        held)."""
         since = self._dirty_since
         if since is None:
             self._dirty_since = time.monotonic()
@@ -248,6 +253,21 @@ class McapLogger(can.Listener):
             if name is not None and signals:
                 ch = self._decoded_channel(name, signals)
                 self._write(ch, t_ns, signals)
+
+    def log_frame_records(self, records: Sequence[tuple[int, bytes]]) -> None:
+        """Log frames whose ``/can/frames`` records are already encoded, ``(t_ns, JSON)`` each
+        (:func:`bridge.mcap_records.frame_json`): the writer process's hot path, one lock and
+        one flush check for a batch. Nothing is decoded.
+        """
+        with self._lock:
+            if self._closed:
+                return
+            add, ch = self._writer.add_message, self._frames_ch
+            for t_ns, data in records:
+                add(channel_id=ch, log_time=t_ns, publish_time=t_ns, data=data)
+            self.frames += len(records)
+            if records:
+                self._written()
 
     def _decoded_channel(self, name: str, signals: Mapping[str, float]) -> int:
         topic = DECODED_PREFIX + name

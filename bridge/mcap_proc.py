@@ -49,6 +49,7 @@ from typing import IO, Any, NamedTuple, cast
 
 from bridge.clock import follow_main_priority
 from bridge.errors import BridgeError
+from bridge.mcap_records import frame_json
 
 _LEN = struct.Struct("<I")
 _F_SETPIPE_SZ = 1031  # Linux fcntl; Python < 3.10 lacks the name
@@ -280,6 +281,28 @@ def _apply(logger: Any, op: tuple[Any, ...]) -> None:
         raise ValueError(f"log item {kind!r}: expected one of f, e, r, a, m")
 
 
+def _apply_batch(logger: Any, ops: list[tuple[Any, ...]], *, fast: bool) -> list[Exception]:
+    """Apply one batch in order; the errors of the items not written. With ``fast`` (nothing to
+    decode) runs of frames are encoded here and logged together (half the writer's CPU a frame:
+    docs/bridge-logging.md)."""
+    errors: list[Exception] = []
+    run: list[tuple[int, bytes]] = []
+    for op in ops:
+        try:
+            if fast and op[0] == "f":
+                run.append(frame_json(*op[1:14]))
+                continue
+            if run:
+                logger.log_frame_records(run)
+                run = []
+            _apply(logger, op)
+        except (ValueError, TypeError, KeyError, AttributeError) as exc:
+            errors.append(exc)
+    if run:
+        logger.log_frame_records(run)
+    return errors
+
+
 def writer_main(argv: list[str] | None = None) -> int:
     """``python -m bridge.mcap_proc --fd N``: write the batches on stdin into MCAP file ``N``."""
     p = argparse.ArgumentParser(prog="python -m bridge.mcap_proc")
@@ -309,14 +332,12 @@ def writer_main(argv: list[str] | None = None) -> int:
             if body is None:
                 print(f"mcap writer {args.name}: input cut inside a batch", file=sys.stderr)
                 return 1
-            for op in cast(list[tuple[Any, ...]], pickle.loads(body)):
-                try:
-                    _apply(log, op)
-                except (ValueError, TypeError, KeyError) as exc:
-                    errors += 1
-                    if errors == 1:
-                        print(f"mcap writer {args.name}: record not written: {exc}",
-                              file=sys.stderr)
+            for exc in _apply_batch(log, cast(list[tuple[Any, ...]], pickle.loads(body)),
+                                    fast=db is None):
+                errors += 1
+                if errors == 1:
+                    print(f"mcap writer {args.name}: record not written: {exc}",
+                          file=sys.stderr)
     return 1 if errors else 0
 
 

@@ -102,19 +102,52 @@ def frame_record_json(msg: can.Message, direction: str, verdict: str = "") -> tu
     """``(t_ns, JSON bytes)`` of the :func:`frame_to_record` record, formatted directly.
 
     The logging hot path: the same JSON object as ``json.dumps(frame_to_record(...))`` without
-    building the dict or calling ``json.dumps`` for the few strings (half the per-frame cost).
+    building the dict or calling ``json.dumps`` (see :func:`frame_json`).
     """
-    t_ns = seconds_to_ns(msg.timestamp)
-    b = ("true", "false")
-    text = (f'{{"t_ns":{t_ns},"id":{int(msg.arbitration_id)},'
-            f'"extended":{b[not msg.is_extended_id]},"fd":{b[not msg.is_fd]},'
-            f'"brs":{b[not msg.bitrate_switch]},"esi":{b[not msg.error_state_indicator]},'
-            f'"remote":{b[not msg.is_remote_frame]},"error":{b[not msg.is_error_frame]},'
-            f'"dlc":{int(msg.dlc)},"data":"{bytes(msg.data).hex()}",'
-            f'"channel":{_json_atom(msg.channel)},"direction":{_json_atom(direction)}')
+    return frame_json(msg.timestamp, msg.arbitration_id, msg.is_extended_id, msg.is_fd,
+                      msg.bitrate_switch, msg.error_state_indicator, msg.is_remote_frame,
+                      msg.is_error_frame, msg.dlc, bytes(msg.data), msg.channel, direction,
+                      verdict)
+
+
+_PARTS: dict[tuple[Any, ...], tuple[str, str]] = {}
+_B = ("true", "false")
+
+
+def _parts(ext: Any, fd: Any, brs: Any, esi: Any, remote: Any, error: Any, channel: Any,
+           direction: str, verdict: str | None) -> tuple[str, str]:
+    """The fixed text around ``dlc`` and ``data`` of a frame record with these fields."""
+    mid = (f',"extended":{_B[not ext]},"fd":{_B[not fd]},"brs":{_B[not brs]},'
+           f'"esi":{_B[not esi]},"remote":{_B[not remote]},"error":{_B[not error]},"dlc":')
+    tail = f'","channel":{_json_atom(channel)},"direction":{_json_atom(direction)}'
     if verdict:
-        text += f',"e2e":{_json_atom(verdict)}'
-    return t_ns, (text + "}").encode()
+        tail += f',"e2e":{_json_atom(verdict)}'
+    return mid, tail + "}"
+
+
+def frame_json(t: float, ident: int, ext: Any, fd: Any, brs: Any, esi: Any, remote: Any,
+               error: Any, dlc: int, data: bytes, channel: Any, direction: str,
+               verdict: str | None = "") -> tuple[int, bytes]:
+    """``(t_ns, JSON bytes)`` of a frame record from the frame's fields (``t`` in s).
+
+    The writer process's hot path: the text around ``dlc`` and ``data`` depends only on the
+    flags, channel, direction and verdict, which a bench repeats for every frame, so it is
+    made once per combination (at most 4,096 kept) and the frame costs one f-string.
+    """
+    t_ns = seconds_to_ns(t)
+    key = (ext, fd, brs, esi, remote, error, type(channel), channel, direction, verdict)
+    try:
+        parts = _PARTS.get(key)
+        cache = True
+    except TypeError:  # an unhashable channel
+        parts, cache = None, False
+    if parts is None:
+        parts = _parts(ext, fd, brs, esi, remote, error, channel, direction, verdict)
+        if cache and len(_PARTS) < 4096:
+            _PARTS[key] = parts
+    mid, tail = parts
+    return t_ns, (f'{{"t_ns":{t_ns},"id":{int(ident)}{mid}{int(dlc)},"data":"{data.hex()}'
+                  f'{tail}').encode()
 
 
 def record_to_frame(rec: Mapping[str, Any]) -> can.Message:

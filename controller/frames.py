@@ -79,18 +79,21 @@ class ControllerFrames:
                posts: bool, active: bool) -> list[tuple[str, dict[str, float]]]:
         """The frames answering sample ``seq`` in send order (forces N, posts m and m/s)."""
         mode = 1 if active else 0
+        # plain floats: numpy scalars double the encoder's cost
+        f, d, v = (np.asarray(forces).tolist(), np.asarray(post_disp).tolist(),
+                   np.asarray(post_vel).tolist())
         if self.fd:
             sig: dict[str, float] = {"ReplySeq": seq}
             for i, c in enumerate(CORNERS):
-                sig[f"Force_{c}"] = forces[i]
+                sig[f"Force_{c}"] = f[i]
                 sig[f"Mode_{c}"] = mode
-                sig[f"Disp_{c}"] = post_disp[i] if posts else 0.0
-                sig[f"Vel_{c}"] = post_vel[i] if posts else 0.0
+                sig[f"Disp_{c}"] = d[i] if posts else 0.0
+                sig[f"Vel_{c}"] = v[i] if posts else 0.0
             return [("CTRL_FD", sig)]
         out: list[tuple[str, dict[str, float]]] = []
         if posts:
-            out += [(n, {"ReplySeq": seq, "Disp": post_disp[i], "Vel": post_vel[i]})
+            out += [(n, {"ReplySeq": seq, "Disp": d[i], "Vel": v[i]})
                     for i, n in enumerate(POST)]
-        out += [(n, {"ReplySeq": seq, "Force": forces[i], "Mode": mode})
+        out += [(n, {"ReplySeq": seq, "Force": f[i], "Mode": mode})
                 for i, n in enumerate(ACT)]
         return out

@@ -56,16 +56,17 @@ class PlantFrames:
              status: Status | None) -> list[tuple[str, dict[str, float]]]:
         """Frames of one tick, in send order: sample ``y`` (ax, ay, az m/s^2, p, q, r rad/s)
         with ``Seq = seq``; ``status`` when due (classic) or every tick (FD: required)."""
+        v = y.tolist()  # plain floats: numpy scalars double the encoder's cost
         if self.fd:
             if status is None:
                 raise ValueError("the FD profile sends the status with every sample")
-            return [("PLANT_FD", {"Seq": seq, "AccelX": y[0], "AccelY": y[1], "AccelZ": y[2],
-                                  "RollRate": y[3], "PitchRate": y[4], "YawRate": y[5],
+            return [("PLANT_FD", {"Seq": seq, "AccelX": v[0], "AccelY": v[1], "AccelZ": v[2],
+                                  "RollRate": v[3], "PitchRate": v[4], "YawRate": v[5],
                                   **_fd_status(status)})]
         out = [] if status is None else [self.status(status)]
-        out += [("IMU_X", {"Seq": seq, "AccelX": y[0], "RollRate": y[3]}),
-                ("IMU_Y", {"Seq": seq, "AccelY": y[1], "PitchRate": y[4]}),
-                ("IMU_Z", {"Seq": seq, "AccelZ": y[2], "YawRate": y[5]})]
+        out += [("IMU_X", {"Seq": seq, "AccelX": v[0], "RollRate": v[3]}),
+                ("IMU_Y", {"Seq": seq, "AccelY": v[1], "PitchRate": v[4]}),
+                ("IMU_Z", {"Seq": seq, "AccelZ": v[2], "YawRate": v[5]})]
         return out
 
     def status(self, status: Status, seq: int = 0,

@@ -109,6 +109,7 @@ class Plant:
         self.Cb, self.Db = fullcar.body_acceleration_output(p)
         lever = np.array([1.0, -p.ex, p.ey])
         self.c_az, self.d_az = lever @ self.Cb, lever @ self.Db
+        self._C4, self._D4 = np.vstack([self.Cb, self.c_az]), np.vstack([self.Db, self.d_az])
         self.imu = Imu((p.ex, p.ey, p.ez), self.rate_hz, self.vehicle.imu_noise,
                        self.vehicle.imu_bias, seed)
         #: Whether :meth:`tick` adds its row to the trace (a node that idles for hours turns it
@@ -147,10 +148,12 @@ class Plant:
             The measured IMU sample ``y_k`` ``[ax, ay, az, p, q, r]``.
         """
         u = np.concatenate([_vec4(q, "q"), _vec4(forces, "forces")])
-        x = self.s[:15]
-        acc = self.Cb @ x + self.Db @ u
-        az = float(self.c_az @ x + self.d_az @ u)
-        truth: FloatArray = np.array(truth_sample(self.s[15:18], self.s[8:11], acc, self.imu.r))
+        s = self.s
+        out = self._C4 @ s[:15] + self._D4 @ u  # acc (3,) and az, one product (time: a tick)
+        acc = out[:3]
+        az = float(out[3])
+        sl, al = s.tolist(), acc.tolist()  # plain floats: numpy scalars cost 3x in truth_sample
+        truth: FloatArray = np.array(truth_sample(sl[15:18], sl[8:11], al, self.imu.r))
         noise = self.imu.sigma * self.imu.rng.standard_normal(6)
         y = truth + self.imu.bias + noise
         if self.record:
@@ -201,7 +204,9 @@ class Plant:
 
 
 def _vec4(v: ArrayLike, name: str) -> FloatArray:
-    arr = np.asarray(v, dtype=float).reshape(-1)
+    arr = v if type(v) is np.ndarray and v.dtype == np.float64 else np.asarray(v, dtype=float)
+    if arr.shape != (4,):
+        arr = arr.reshape(-1)
     if arr.shape != (4,) or not np.isfinite(arr).all():
         raise ValueError(f"plant input {name}={v!r}: expected 4 finite values FL FR RL RR")
     return arr

@@ -140,3 +140,29 @@ def test_the_writer_flushes_while_the_node_is_quiet(tmp_path: Path) -> None:
         assert frames == 300
     finally:
         log.close()
+
+
+def test_a_bad_item_in_a_batch_costs_only_itself(tmp_path: Path) -> None:
+    """The writer's batch path keeps order across frames and other items, and reports a bad
+    item without dropping its neighbours."""
+    from bridge.mcap_proc import _apply_batch, _frame
+
+    frames = list(can.LogReader(str(FIXTURES / "logfile.asc")))[:6]
+    ops = [_frame(frames[0], "tx", None), _frame(frames[1], "rx", "ok"),
+           ("r", "/plant/truth", {"tick": 1.0}, 5), ("r", "no-slash", {"x": 1.0}, 6),
+           ("?", 1), _frame(frames[2], "rx", None), ("e", "marker", 7, {}),
+           _frame(frames[3], "tx", None)]
+    for fast in (True, False):
+        path = tmp_path / f"batch-{fast}.mcap"
+        with McapLogger(path, flush_interval=None) as log:
+            errors = _apply_batch(log, ops, fast=fast)
+        assert [type(e) for e in errors] == [ValueError, ValueError], fast
+        with path.open("rb") as fh:  # file order, not time order
+            topics = [ch.topic for _, ch, _ in make_reader(fh).iter_messages(
+                log_time_order=False)]
+        assert topics == [FRAMES_TOPIC, FRAMES_TOPIC, "/plant/truth", FRAMES_TOPIC, "/events",
+                          FRAMES_TOPIC], fast
+        if fast:
+            first = _messages(path)
+        else:
+            assert _messages(path) == first  # the fast path writes the same bytes
