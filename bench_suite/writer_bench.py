@@ -11,10 +11,10 @@ writes.
 Sampled every 10 simulated seconds: the writer's RSS from ``/proc/PID/smaps``, split into the C
 heap, anonymous mappings (pymalloc's arenas, large blocks) and file-backed pages. The slope after
 a 120 s warm-up is in MB per simulated hour. Also the writer's CPU time per simulated second
-(~200 ms: a fifth of a core at 1 kHz). Measured at 87839c4 with this bench: a writer whose
-flush thread wrote every chunk grew 148 MB per simulated hour, one whose main thread wrote them
-3.5 (docs/bridge-logging.md). A slope is only meaningful if the writer kept up
-(``max_backlog`` a few hundred items).
+(~170 ms at 203bec5, 203 before: a sixth to a fifth of a core at 1 kHz). Measured at 87839c4
+with this bench: a writer whose flush thread wrote every chunk grew 148 MB per simulated hour,
+one whose main thread wrote them 3.5 (docs/bridge-logging.md). A slope is only meaningful if
+the writer kept up (``max_backlog`` a few hundred items).
 
 ``python -m bench_suite writer`` -> ``bench/results/writer.json``.
 """
