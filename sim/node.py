@@ -230,6 +230,7 @@ class PlantNode:
             self.road, self.test_info, build_s = built
             self.test_id = self.test_info["test_id"]
             self._new_sequence("road_test")
+            self.plant.reserve(self.road.v.shape[0])  # the trace never grows in a tick
             self._event("road_test_start", **self.test_info, build_s=round(build_s, 4))
 
     def _event(self, kind: str, **fields: Any) -> None:

@@ -122,7 +122,17 @@ class Plant:
         self.k = 0
         self.s = np.zeros(N_AUG)
         self.imu.reset()
-        self._rows: list[FloatArray] = []
+        # a new buffer, not the old one emptied: a trace handed out keeps its rows
+        self._buf: FloatArray = np.empty((0, _ROW_WIDTH))
+        self._n = 0
+
+    def reserve(self, n_rows: int) -> None:
+        """Make room for ``n_rows`` recorded ticks in all (a node calls it at a road test's
+        start, so no tick copies the record to grow it). Pages are touched only when written."""
+        if n_rows > self._buf.shape[0]:
+            buf = np.empty((int(n_rows), _ROW_WIDTH))
+            buf[:self._n] = self._buf[:self._n]
+            self._buf = buf
 
     @property
     def state(self) -> FloatArray:
@@ -157,17 +167,20 @@ class Plant:
         noise = self.imu.sigma * self.imu.rng.standard_normal(6)
         y = truth + self.imu.bias + noise
         if self.record:
-            self._rows.append(np.concatenate([[self.k * self.dt], self.s, u, acc, [az], truth,
-                                              y]))
+            n = self._n
+            if n == self._buf.shape[0]:
+                self.reserve(max(1024, 2 * n))
+            np.concatenate([[self.k * self.dt], self.s, u, acc, [az], truth, y], out=self._buf[n])
+            self._n = n + 1
         self.s = self.Ad @ self.s + self.Bd @ u
         self.k += 1
         return y
 
     def trace(self) -> PlantTrace:
-        """What the ticks so far recorded."""
-        if not self._rows:
-            return _trace_from(np.zeros((0, _ROW_WIDTH)))
-        return _trace_from(np.vstack(self._rows))
+        """What the ticks so far recorded: views of the record, not a copy (one copy of a 30 s
+        road's 11 MB held the GIL ~20 ms, 20 ticks of a 1 kHz loop). Rows once written never
+        change: ticks only append and :meth:`reset` starts a new record."""
+        return _trace_from(self._buf[:self._n])
 
     def run(self, q_seq: ArrayLike, f_seq: ArrayLike | None = None) -> PlantTrace:
         """Whole-road batch run from rest (same numbers as ``reset()`` + ``tick()`` per row).
@@ -199,7 +212,7 @@ class Plant:
         y = truth + self.imu.bias + self.imu.sigma * self.imu.rng.standard_normal(truth.shape)
         t = np.arange(n) * self.dt
         rows = np.hstack([t[:, None], S, U, acc, az[:, None], truth, y])
-        self._rows = [rows]
+        self._buf, self._n = rows, n
         return _trace_from(rows)
 
 

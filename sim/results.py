@@ -50,12 +50,17 @@ class RoadResults:
         self._threads: list[threading.Thread] = []
 
     def finish(self, plant: Plant, n_ticks: int, info: dict[str, Any]) -> None:
-        """Compute the metrics of the first ``n_ticks`` of ``plant``'s trace in a helper."""
+        """Compute the metrics of the first ``n_ticks`` of ``plant``'s trace in a helper.
+
+        The trace is taken here, before the loop goes on (views, no copy): a road test started
+        before the helper ran resets the plant's record.
+        """
+        whole = plant.trace()
 
         def work() -> None:
             follow_main_priority()
-            tr = plant.trace()
-            tr = PlantTrace(**{f.name: getattr(tr, f.name)[:n_ticks] for f in fields(PlantTrace)})
+            tr = PlantTrace(**{f.name: getattr(whole, f.name)[:n_ticks]
+                               for f in fields(PlantTrace)})
             metrics = trace_metrics(tr, plant.params, self.rate_hz)
             self._done.append(({**info, "metrics": metrics}, plant))
 

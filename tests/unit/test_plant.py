@@ -110,3 +110,29 @@ def test_record_off_keeps_the_trace_and_the_outputs() -> None:
     b.record = True
     b.tick(q[0], f[0])
     assert b.trace().t.shape == (1,) and b.trace().t[0] == pytest.approx(50 * b.dt)
+
+
+def test_a_trace_handed_out_keeps_its_rows() -> None:
+    """trace() gives views of the record (no copy at a road test's end): later ticks, a reset
+    and a new road test leave it as it was; growing past reserve() or 1,024 rows loses none."""
+    rng = np.random.default_rng(5)
+    q, f = rng.normal(0, 0.1, (1500, 4)), rng.normal(0, 100, (1500, 4))
+    a = Plant(default_vehicle(), seed=1)
+    a.reserve(10)  # too small on purpose: the record grows twice
+    for i in range(1500):
+        a.tick(q[i], f[i])
+    tr = a.trace()
+    kept = {name: np.array(getattr(tr, name)) for name in ("t", "x", "imu", "forces")}
+    b = Plant(default_vehicle(), seed=1)
+    ref = b.run(q, f)
+    np.testing.assert_allclose(tr.x, ref.x, atol=1e-12)
+    np.testing.assert_array_equal(tr.forces, f)
+    for i in range(20):  # more ticks, then a new sequence written over nothing old
+        a.tick(q[i], f[i])
+    a.reset()
+    a.reserve(1500)
+    for i in range(1500):
+        a.tick(-q[i], -f[i])
+    for name, want in kept.items():
+        np.testing.assert_array_equal(getattr(tr, name), want)
+    assert a.trace().t.shape == (1500,) and np.array_equal(a.trace().forces, -f)
