@@ -62,6 +62,9 @@ class Durations:
             raise ValueError(f"exact_cap={exact_cap!r}: expected >= 1")
         self.exact_cap = exact_cap
         self._raw = array("d")
+        # counted from the first value on, ~0.5 us an append: folding 200,000 raw values at the
+        # cap in one go stalled a 1 kHz loop ~0.3 s (both nodes, 200 s into every soak)
+        self._counts = array("q", bytes(8 * N_BINS))
         self._hist: array | None = None
         self.n = 0
         self.max = -math.inf
@@ -74,20 +77,12 @@ class Durations:
             self.max = x
         if x < self.min:
             self.min = x
-        hist = self._hist
-        if hist is None:
+        self._counts[_bin(x)] += 1
+        if self._hist is None:
             if len(self._raw) < self.exact_cap:
                 self._raw.append(x)
                 return
-            hist = self._fold()
-        hist[_bin(x)] += 1
-
-    def _fold(self) -> array:
-        hist = array("q", bytes(8 * N_BINS))
-        for v in self._raw:
-            hist[_bin(v)] += 1
-        self._hist, self._raw = hist, array("d")
-        return hist
+            self._hist, self._raw = self._counts, array("d")  # from now on, the histogram
 
     def __len__(self) -> int:
         return self.n

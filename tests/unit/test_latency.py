@@ -40,6 +40,7 @@ def test_histogram_after_the_cap_within_half_a_percent() -> None:
     assert got["p1"] == pytest.approx(_exact(xs, 1), rel=0.005)
     assert got["max"] == 5e9 and got["n"] == len(xs)  # exact, beyond the last bin
     assert d._hist is not None and len(d._hist) == N_BINS  # memory: fixed
+    assert sum(d._hist) == len(xs)  # every value counted once, before the cap and after
 
 
 def test_bad_cap() -> None:
