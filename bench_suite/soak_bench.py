@@ -20,6 +20,7 @@ from __future__ import annotations
 import json
 import os
 import re
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -144,6 +145,16 @@ def scan_controller(path: Path, t0_ns: int) -> dict[str, Any]:
     return {"lat_t": lat_t, "lat": lat, "rec_t": rec_t, "frames": frames}
 
 
+def _cpu_s(pid: int) -> list[float] | None:
+    """``[on CPU, waiting for a CPU]`` seconds of process ``pid``'s main thread so far
+    (``/proc/PID/schedstat``): a loop or writer starved of CPU shows as a growing wait."""
+    try:
+        run_ns, wait_ns = Path(f"/proc/{pid}/schedstat").read_text().split()[:2]
+    except (OSError, ValueError):
+        return None
+    return [int(run_ns) / 1e9, int(wait_ns) / 1e9]
+
+
 def _soak(seconds: float, folder: Path, port: int, model: Path) -> dict[str, Any]:
     common = ["--rate", repr(RATE), "--port", str(port), "--realtime"]
     cli = [sys.executable, "-m", "tools.cli"]
@@ -160,6 +171,7 @@ def _soak(seconds: float, folder: Path, port: int, model: Path) -> dict[str, Any
                                        cwd=ROOT, stderr=errs["controller"]),
     }
     samples: dict[str, list[Any]] = {"t": [], "load1": [], **{f"rss_{n}": [] for n in MEMBERS},
+                                     **{f"cpu_{n}": [] for n in MEMBERS},
                                      **{f"size_{n}": [] for n in procs}}
     writers: dict[str, int] = {}
     from bridge.codec import Codec
@@ -185,6 +197,8 @@ def _soak(seconds: float, folder: Path, port: int, model: Path) -> dict[str, Any
                                                   else None)
                 samples[f"size_{n}"].append(paths[n].stat().st_size if paths[n].exists()
                                             else 0)
+                samples[f"cpu_{n}"].append(_cpu_s(p.pid))
+                samples[f"cpu_{n}_writer"].append(_cpu_s(writers[n]) if n in writers else None)
                 if p.poll() is not None:
                     raise RuntimeError(f"soak: {n} node exited early ({p.returncode}); see "
                                        f"its stderr: {folder / (n + '.err')}")
@@ -208,6 +222,8 @@ def _soak(seconds: float, folder: Path, port: int, model: Path) -> dict[str, Any
                 exit_s[n] = None
         for f in errs.values():
             f.close()
+        # kept for a failed run (run() saves it): what each process did up to the failure
+        (folder / "samples.json").write_text(json.dumps(samples))
     if None in exit_s.values():
         raise RuntimeError(f"soak: node(s) still writing their MCAP {STOP_TIMEOUT_S:g} s after "
                            f"Ctrl-C, killed: {exit_s}")
@@ -297,7 +313,15 @@ def run() -> dict[str, Any]:
     port = 47000 + os.getpid() % 500
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
-        raw = _soak(seconds, folder, port, _model(RATE, folder))
+        try:
+            raw = _soak(seconds, folder, port, _model(RATE, folder))
+        except Exception as exc:
+            keep = ROOT / "bench" / "results" / "soak-failed"
+            keep.mkdir(parents=True, exist_ok=True)
+            for f in (*folder.glob("*.err"), *folder.glob("*.json")):
+                shutil.copy2(f, keep / f.name)
+            raise RuntimeError(f"{exc} (the nodes' stderr, stats and the samples are kept in "
+                               f"{keep})") from None
         result = analyse(seconds, raw)
     print(json.dumps({"verdict": result["verdict"], "memory": result["memory"],
                       "p99_last_over_first": result["p99_last_over_first"]}), flush=True)

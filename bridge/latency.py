@@ -62,8 +62,9 @@ class Durations:
             raise ValueError(f"exact_cap={exact_cap!r}: expected >= 1")
         self.exact_cap = exact_cap
         self._raw = array("d")
-        # counted from the first value on, ~0.5 us an append: folding 200,000 raw values at the
-        # cap in one go stalled a 1 kHz loop ~0.3 s (both nodes, 200 s into every soak)
+        # counted from the first value on (an append costs 1.6 us in all): folding 200,000 raw
+        # values at the cap in one go stalled a 1 kHz loop ~0.3 s (both nodes, 200 s into
+        # every soak)
         self._counts = array("q", bytes(8 * N_BINS))
         self._hist: array | None = None
         self.n = 0

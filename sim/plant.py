@@ -113,7 +113,7 @@ class Plant:
         self.imu = Imu((p.ex, p.ey, p.ez), self.rate_hz, self.vehicle.imu_noise,
                        self.vehicle.imu_bias, seed)
         #: Whether :meth:`tick` adds its row to the trace (a node that idles for hours turns it
-        #: off: a row is ~0.7 KB, 2.4 GB an hour at 1 kHz).
+        #: off: a row is 376 bytes, 1.4 GB an hour at 1 kHz).
         self.record = True
         self.reset()
 
