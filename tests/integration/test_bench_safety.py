@@ -129,7 +129,7 @@ def test_controller_goes_safe_and_exits_when_plant_stops(tmp_path: Path, model: 
         time.sleep(0.5)
         plant.send_signal(signal.SIGKILL)
         plant.wait(5)
-        t_kill = time.monotonic()
+        t_kill, t_kill_wall = time.monotonic(), time.time()
         after: list[dict] = []
         flags = 0
         while ctrl.poll() is None and time.monotonic() - t_kill < 6:
@@ -137,7 +137,9 @@ def test_controller_goes_safe_and_exits_when_plant_stops(tmp_path: Path, model: 
             if msg is None:
                 continue
             d = codec.decode(msg)
-            if d.name == "ACT_FL" and d.valid and time.monotonic() - t_kill > 0.05:
+            # by the frame's receive time (the kernel's), not when the rig got to it: frames
+            # queued in the rig during the sleep above were sent before the kill
+            if d.name == "ACT_FL" and d.valid and msg.timestamp > t_kill_wall + 0.05:
                 after.append(d.signals)
             if d.name == "CTRL_Status" and d.valid:
                 flags |= int(d.signals["FaultFlags"])
