@@ -17,6 +17,7 @@ against. Verdict: :mod:`bench_suite.soak_analysis`. Result: ``bench/results/soak
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import re
@@ -33,6 +34,7 @@ import numpy as np
 
 from bench_suite import soak_analysis as sa
 from bench_suite.rig import command_road_test
+from bench_suite.writer_bench import smaps_mb
 
 ROOT = Path(__file__).resolve().parents[1]
 RATE = 1000.0
@@ -40,6 +42,7 @@ STOP_TIMEOUT_S = 1200.0  # Ctrl-C to exit: the nodes first write what their logs
 ROAD_S = 30.0  # one road test; the plant's trace (for metrics) is freed at the next one
 ACT_IDS = (16, 17, 18, 19)
 MEMBERS = ("plant", "plant_writer", "controller", "controller_writer")  # RSS sampled
+SMAPS_EVERY_S = 10  # the writers' RSS split into C heap / anonymous / file pages this often
 IMU_Z = 26
 _ID = re.compile(rb'"id":(\d+)')
 _DATA = re.compile(rb'"data":"([0-9a-f]*)"')
@@ -155,6 +158,45 @@ def _cpu_s(pid: int) -> list[float] | None:
     return [int(run_ns) / 1e9, int(wait_ns) / 1e9]
 
 
+def _host_cpu_s() -> list[float]:
+    """``[busy, idle, steal]`` CPU seconds of the host so far, all CPUs summed (``/proc/stat``):
+    steal is time the hypervisor gave this VM's CPUs to others."""
+    f = [int(x) for x in Path("/proc/stat").read_text().split("\n", 1)[0].split()[1:]]
+    hz = os.sysconf("SC_CLK_TCK")
+    user, nice, system, idle, iowait, irq, softirq, steal = (f + [0] * 8)[:8]
+    return [(user + nice + system + irq + softirq) / hz, (idle + iowait) / hz, steal / hz]
+
+
+def _shares(t: list[float], cpu: list[list[float] | None]) -> dict[str, float] | None:
+    """Mean share of a core on CPU and waiting for one, first sample to last, percent."""
+    got = [(ti, c) for ti, c in zip(t, cpu, strict=True) if c is not None]
+    if len(got) < 2 or got[-1][0] <= got[0][0]:
+        return None
+    dt = got[-1][0] - got[0][0]
+    return {"run_pct": round(100 * (got[-1][1][0] - got[0][1][0]) / dt, 1),
+            "wait_pct": round(100 * (got[-1][1][1] - got[0][1][1]) / dt, 1)}
+
+
+def _parts(rows: list[dict[str, float]], warm: float) -> dict[str, Any]:
+    """A writer's RSS by part (C heap, anonymous, file): first, last and slope after warm-up,
+    MB and MB/h: a heap that grows while in-use memory does not is fragmentation."""
+    out: dict[str, Any] = {}
+    for part in ("heap", "anon", "file"):
+        t, y = [r["t"] for r in rows], [r[part] for r in rows]
+        slope = sa.slope_per_hour(t, y, warm)
+        out[part] = {"first_mb": round(y[0], 2) if y else None,
+                     "last_mb": round(y[-1], 2) if y else None,
+                     "slope_mb_per_hour": None if slope is None else round(slope, 2)}
+    return out
+
+
+def _steal_pct(t: list[float], host: list[list[float]]) -> float | None:
+    """Steal over the run, percent of one core (summed over the host's CPUs)."""
+    if len(host) < 2 or t[-1] <= t[0]:
+        return None
+    return round(100 * (host[-1][2] - host[0][2]) / (t[-1] - t[0]), 2)
+
+
 def _soak(seconds: float, folder: Path, port: int, model: Path) -> dict[str, Any]:
     common = ["--rate", repr(RATE), "--port", str(port), "--realtime"]
     cli = [sys.executable, "-m", "tools.cli"]
@@ -170,9 +212,11 @@ def _soak(seconds: float, folder: Path, port: int, model: Path) -> dict[str, Any
                                         "--no-progress", "--stats", str(stats["controller"])],
                                        cwd=ROOT, stderr=errs["controller"]),
     }
-    samples: dict[str, list[Any]] = {"t": [], "load1": [], **{f"rss_{n}": [] for n in MEMBERS},
+    samples: dict[str, list[Any]] = {"t": [], "load1": [], "host_cpu": [],
+                                     **{f"rss_{n}": [] for n in MEMBERS},
                                      **{f"cpu_{n}": [] for n in MEMBERS},
-                                     **{f"size_{n}": [] for n in procs}}
+                                     **{f"size_{n}": [] for n in procs},
+                                     **{f"smaps_{n}_writer": [] for n in procs}}
     writers: dict[str, int] = {}
     from bridge.codec import Codec
 
@@ -187,6 +231,7 @@ def _soak(seconds: float, folder: Path, port: int, model: Path) -> dict[str, Any
         while (now := time.monotonic()) < t0 + seconds:
             samples["t"].append(now - t0)
             samples["load1"].append(os.getloadavg()[0])
+            samples["host_cpu"].append(_host_cpu_s())
             for n, p in procs.items():
                 if n not in writers:  # the node's MCAP writer process (bridge.mcap_proc)
                     kids = sa.child_pids(p.pid)
@@ -199,6 +244,10 @@ def _soak(seconds: float, folder: Path, port: int, model: Path) -> dict[str, Any
                                             else 0)
                 samples[f"cpu_{n}"].append(_cpu_s(p.pid))
                 samples[f"cpu_{n}_writer"].append(_cpu_s(writers[n]) if n in writers else None)
+                if n in writers and len(samples["t"]) % SMAPS_EVERY_S == 1:
+                    with contextlib.suppress(OSError):
+                        samples[f"smaps_{n}_writer"].append({"t": now - t0,
+                                                             **smaps_mb(writers[n])})
                 if p.poll() is not None:
                     raise RuntimeError(f"soak: {n} node exited early ({p.returncode}); see "
                                        f"its stderr: {folder / (n + '.err')}")
@@ -292,6 +341,11 @@ def analyse(seconds: float, raw: dict[str, Any]) -> dict[str, Any]:
         "misses_per_window": sa.counts_per_window(miss_t, width, seconds),
         "totals": check, "logs": logs,
         "rss_samples": {"t": s["t"][::10], **{n: s[f"rss_{n}"][::10] for n in MEMBERS}},
+        # main threads' share of a core on CPU / waiting for one; the host's steal, % of a core
+        "cpu": {n: _shares(s["t"], s[f"cpu_{n}"]) for n in MEMBERS},
+        "writer_rss_parts": {n: _parts(s[f"smaps_{n}_writer"], warm) for n in ("plant",
+                                                                               "controller")},
+        "host_steal_pct": _steal_pct(s["t"], s["host_cpu"]),
     }
     ratios = {k: sa.first_last_ratio(v.p99_us) for k, v in lat.items()
               if k != "plant_tick_lateness"}

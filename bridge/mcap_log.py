@@ -25,11 +25,15 @@ Crash safety
 The writer groups messages into chunks and only writes a chunk when it is full. With
 ``flush_interval`` set (default 0.5 s) the open chunk is written and the file flushed once its
 oldest data is ``0.75 * flush_interval`` old: by the thread that logs, at its next message, and
-by a background thread (every ``flush_interval / 4``) when no message comes for a while. So a
-writer killed by SIGKILL loses at most the last ~``flush_interval`` seconds (the bytes are in the
-kernel's page cache; no ``fsync``, so a power cut can lose more). Chunks are written by the
-logging thread while messages flow because a second thread writing them made glibc's heap
-fragment: 148 MB an hour in a 1 kHz writer (docs/bridge-logging.md). A killed file has no
+by a background thread (every ``flush_interval / 4``) once no message has come for
+``flush_interval / 4``. So a writer killed by SIGKILL loses at most the last
+~``1.25 * flush_interval`` seconds (the bytes are in the kernel's page cache; no ``fsync``, so a
+power cut can lose more). Chunks are written by the logging thread while messages flow because
+a second thread writing them made glibc's heap fragment: 148 MB an hour in a 1 kHz writer
+(docs/bridge-logging.md). The background thread waits for a quiet logger, not only for a due
+chunk: otherwise it could still win the race for a chunk that fell due between two batches of
+a writer process (a 5 ms gap against its 250 ms period: about one chunk in fifty, estimated),
+and what it allocated went to its own glibc arena. A killed file has no
 summary or footer: read it with :func:`bridge.logs.read_mcap_tolerant`.
 
 Closing
@@ -159,7 +163,10 @@ class McapLogger(can.Listener):
         self._frames_ch = self._channel(FRAMES_TOPIC, FRAME_SCHEMA)
         self._events_ch = self._channel(EVENTS_TOPIC, EVENT_SCHEMA)
         self._dirty_since: float | None = None
+        self._last_write = 0.0  # monotonic time of the last message
         self.frames = 0
+        self.busy_flushes = 0  # chunks written by the thread that logs
+        self.idle_flushes = 0  # chunks written by the background thread (a quiet logger)
         self._flush_interval = flush_interval
         self._flush_due = None if flush_interval is None else 0.75 * flush_interval
         self._stop = threading.Event()
@@ -196,12 +203,14 @@ class McapLogger(can.Listener):
     def _written(self) -> None:
         """After a write: write the open chunk here once its oldest data is due (the lock is
         held)."""
+        now = self._last_write = time.monotonic()
         since = self._dirty_since
         if since is None:
-            self._dirty_since = time.monotonic()
-        elif self._flush_due is not None and time.monotonic() - since >= self._flush_due:
+            self._dirty_since = now
+        elif self._flush_due is not None and now - since >= self._flush_due:
             self._writer.flush()  # here, not in the flush thread (the module docstring)
             self._dirty_since = None
+            self.busy_flushes += 1
 
     def _flush_loop(self) -> None:
         assert self._flush_interval is not None
@@ -210,18 +219,20 @@ class McapLogger(can.Listener):
             self.poll_flush()
 
     def poll_flush(self) -> bool:
-        """Write the open chunk if its oldest data is ``0.75 * flush_interval`` old; True if it
-        did. For a quiet logger (a busy one flushes as it logs): the background thread calls this
-        every ``flush_interval / 4``.
+        """Write the open chunk if its oldest data is ``0.75 * flush_interval`` old and nothing
+        was logged for ``flush_interval / 4``; True if it did. For a quiet logger (a busy one
+        flushes as it logs): the background thread calls this every ``flush_interval / 4``.
         """
-        if self._flush_due is None:
+        if self._flush_due is None or self._flush_interval is None:
             return False
         with self._lock:
-            since = self._dirty_since
-            if self._closed or since is None or time.monotonic() - since < self._flush_due:
+            since, now = self._dirty_since, time.monotonic()
+            if (self._closed or since is None or now - since < self._flush_due
+                    or now - self._last_write < self._flush_interval / 4):
                 return False
             self._writer.flush()
             self._dirty_since = None
+            self.idle_flushes += 1
             return True
 
     def flush(self) -> None:

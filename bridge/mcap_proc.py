@@ -49,6 +49,7 @@ from typing import IO, Any, NamedTuple, cast
 
 from bridge.clock import follow_main_priority
 from bridge.errors import BridgeError
+from bridge.heaptrim import HeapTrimmer
 from bridge.mcap_records import frame_json
 
 _LEN = struct.Struct("<I")
@@ -323,6 +324,7 @@ def writer_main(argv: list[str] | None = None) -> int:
         db = load_database()
     src = sys.stdin.buffer
     errors = 0
+    trimmer = HeapTrimmer()  # RSS follows what is in use (bridge/heaptrim.py)
     # blocking reads; the logger writes chunks in this thread while records flow, its flush
     # thread only when the node is quiet (see the module docstring)
     with os.fdopen(args.fd, "wb") as f, McapLogger(f, db=db, flush_interval=args.flush,
@@ -338,6 +340,7 @@ def writer_main(argv: list[str] | None = None) -> int:
                 if errors == 1:
                     print(f"mcap writer {args.name}: record not written: {exc}",
                           file=sys.stderr)
+            trimmer.poll()
     return 1 if errors else 0
 
 

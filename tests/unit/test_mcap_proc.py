@@ -166,3 +166,43 @@ def test_a_bad_item_in_a_batch_costs_only_itself(tmp_path: Path) -> None:
             first = _messages(path)
         else:
             assert _messages(path) == first  # the fast path writes the same bytes
+
+
+def test_a_busy_logger_writes_its_chunks_in_its_own_thread(tmp_path: Path) -> None:
+    """While messages flow the background thread writes no chunk (its allocations fragmented
+    glibc's arenas); once the logger goes quiet it writes the last one."""
+    from bridge.logs import read_mcap_tolerant
+
+    path = tmp_path / "busy.mcap"
+    with McapLogger(path, flush_interval=0.4, chunk_size=64 << 20) as log:
+        t_end = time.monotonic() + 3.0
+        n = 0
+        while time.monotonic() < t_end:
+            log.log_tx(can.Message(timestamp=n * 1e-3, arbitration_id=0x100, data=bytes(8)))
+            n += 1
+            time.sleep(0.002)
+        busy, idle = log.busy_flushes, log.idle_flushes
+        deadline = time.monotonic() + 10
+        while log.idle_flushes == idle and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert log.idle_flushes == idle + 1
+        assert sum(t == FRAMES_TOPIC for t, _, _ in read_mcap_tolerant(path)) == n
+    assert busy >= 5  # 3 s of messages, a chunk due every 0.3 s
+    assert idle == 0
+
+
+def test_heap_trimmer_trims_at_most_every_period() -> None:
+    from bridge.heaptrim import HeapTrimmer
+
+    now = [0.0]
+    trimmer = HeapTrimmer(every_s=10.0, clock=lambda: now[0])
+    done = []
+    for k in range(100):
+        now[0] = k * 0.5
+        done.append(trimmer.poll())
+    if not trimmer.available:
+        pytest.skip("no malloc_trim in this C library (not glibc)")
+    assert [k for k, d in enumerate(done) if d] == [20, 40, 60, 80]
+    assert trimmer.trims == 4 and trimmer.total_s > 0
+    with pytest.raises(ValueError, match="every_s"):
+        HeapTrimmer(every_s=0)
