@@ -71,6 +71,37 @@ def slope_per_hour(t_s: Sequence[float], y: Sequence[float], warmup_s: float) ->
     return float(slope * 3600.0)
 
 
+def cpu_shares(t: list[float], cpu: list[list[float] | None]) -> dict[str, float] | None:
+    """Mean share of a core on CPU and waiting for one, first sample to last, percent."""
+    got = [(ti, c) for ti, c in zip(t, cpu, strict=True) if c is not None]
+    if len(got) < 2 or got[-1][0] <= got[0][0]:
+        return None
+    dt = got[-1][0] - got[0][0]
+    return {"run_pct": round(100 * (got[-1][1][0] - got[0][1][0]) / dt, 1),
+            "wait_pct": round(100 * (got[-1][1][1] - got[0][1][1]) / dt, 1)}
+
+
+def rss_parts(rows: list[dict[str, float]], warm: float) -> dict[str, Any]:
+    """A writer's RSS by part: first, last and slope after warm-up, MB and MB/h. ``heap`` is
+    glibc's main arena; ``anon`` Python's object arenas, large blocks and threads' glibc arenas;
+    ``file`` the mapped code."""
+    out: dict[str, Any] = {}
+    for part in ("heap", "anon", "file"):
+        t, y = [r["t"] for r in rows], [r[part] for r in rows]
+        slope = slope_per_hour(t, y, warm)
+        out[part] = {"first_mb": round(y[0], 2) if y else None,
+                     "last_mb": round(y[-1], 2) if y else None,
+                     "slope_mb_per_hour": None if slope is None else round(slope, 2)}
+    return out
+
+
+def steal_pct(t: list[float], host: list[list[float]]) -> float | None:
+    """Steal over the run, percent of one core (summed over the host's CPUs)."""
+    if len(host) < 2 or t[-1] <= t[0]:
+        return None
+    return round(100 * (host[-1][2] - host[0][2]) / (t[-1] - t[0]), 2)
+
+
 def warmup_s(duration_s: float) -> float:
     """Warm-up excluded from the memory fit: a quarter of the run, at most 120 s."""
     return min(120.0, 0.25 * duration_s)

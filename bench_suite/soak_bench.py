@@ -6,13 +6,16 @@ MCAP, active ISO-C road tests of ``ROAD_S`` seconds commanded back to back by a 
 the bus only to send each command. Length: ``SOAK_SECONDS`` (``make soak``: 1800; ``make bench``
 and the default here: 60). Must run under ``scripts/hostlocal``.
 
-Sampled every second: RSS of both node processes (``/proc/PID/status``), both MCAP sizes, the
-load average. Read back from the MCAPs afterwards, per window (a minute): the plant's round trip
-(IMU sent -> fourth actuator frame received), the controller's latency (IMU_Z received -> fourth
-actuator frame encoded), the plant's tick lateness and deadline misses (from its ``/plant/truth``
-record times: a tick whose work ended after the next tick's start), records logged and bytes
-per record. The nodes' ``--stats`` give the whole-run totals the reconstruction is checked
-against. Verdict: :mod:`bench_suite.soak_analysis`. Result: ``bench/results/soak.json``.
+Sampled every second: RSS of both node processes and their writers (``/proc/PID/status``), both
+MCAP sizes, the load average, each process's main-thread CPU and run-queue wait
+(``/proc/PID/schedstat``), the host's steal (``/proc/stat``); every 10 s the writers' RSS by
+part (``/proc/PID/smaps``). Read back from the MCAPs afterwards, per window (a minute): the
+plant's round trip (IMU sent -> fourth actuator frame received), the controller's latency
+(IMU_Z received -> fourth actuator frame encoded), the plant's tick lateness and deadline misses
+(from its ``/plant/truth`` record times: a tick whose work ended after the next tick's start),
+records logged and bytes per record. The nodes' ``--stats`` give the whole-run totals the
+reconstruction is checked against. Verdict: :mod:`bench_suite.soak_analysis`. Result:
+``bench/results/soak.json``.
 """
 
 from __future__ import annotations
@@ -167,36 +170,6 @@ def _host_cpu_s() -> list[float]:
     return [(user + nice + system + irq + softirq) / hz, (idle + iowait) / hz, steal / hz]
 
 
-def _shares(t: list[float], cpu: list[list[float] | None]) -> dict[str, float] | None:
-    """Mean share of a core on CPU and waiting for one, first sample to last, percent."""
-    got = [(ti, c) for ti, c in zip(t, cpu, strict=True) if c is not None]
-    if len(got) < 2 or got[-1][0] <= got[0][0]:
-        return None
-    dt = got[-1][0] - got[0][0]
-    return {"run_pct": round(100 * (got[-1][1][0] - got[0][1][0]) / dt, 1),
-            "wait_pct": round(100 * (got[-1][1][1] - got[0][1][1]) / dt, 1)}
-
-
-def _parts(rows: list[dict[str, float]], warm: float) -> dict[str, Any]:
-    """A writer's RSS by part (C heap, anonymous, file): first, last and slope after warm-up,
-    MB and MB/h: a heap that grows while in-use memory does not is fragmentation."""
-    out: dict[str, Any] = {}
-    for part in ("heap", "anon", "file"):
-        t, y = [r["t"] for r in rows], [r[part] for r in rows]
-        slope = sa.slope_per_hour(t, y, warm)
-        out[part] = {"first_mb": round(y[0], 2) if y else None,
-                     "last_mb": round(y[-1], 2) if y else None,
-                     "slope_mb_per_hour": None if slope is None else round(slope, 2)}
-    return out
-
-
-def _steal_pct(t: list[float], host: list[list[float]]) -> float | None:
-    """Steal over the run, percent of one core (summed over the host's CPUs)."""
-    if len(host) < 2 or t[-1] <= t[0]:
-        return None
-    return round(100 * (host[-1][2] - host[0][2]) / (t[-1] - t[0]), 2)
-
-
 def _soak(seconds: float, folder: Path, port: int, model: Path) -> dict[str, Any]:
     common = ["--rate", repr(RATE), "--port", str(port), "--realtime"]
     cli = [sys.executable, "-m", "tools.cli"]
@@ -342,10 +315,10 @@ def analyse(seconds: float, raw: dict[str, Any]) -> dict[str, Any]:
         "totals": check, "logs": logs,
         "rss_samples": {"t": s["t"][::10], **{n: s[f"rss_{n}"][::10] for n in MEMBERS}},
         # main threads' share of a core on CPU / waiting for one; the host's steal, % of a core
-        "cpu": {n: _shares(s["t"], s[f"cpu_{n}"]) for n in MEMBERS},
-        "writer_rss_parts": {n: _parts(s[f"smaps_{n}_writer"], warm) for n in ("plant",
+        "cpu": {n: sa.cpu_shares(s["t"], s[f"cpu_{n}"]) for n in MEMBERS},
+        "writer_rss_parts": {n: sa.rss_parts(s[f"smaps_{n}_writer"], warm) for n in ("plant",
                                                                                "controller")},
-        "host_steal_pct": _steal_pct(s["t"], s["host_cpu"]),
+        "host_steal_pct": sa.steal_pct(s["t"], s["host_cpu"]),
     }
     ratios = {k: sa.first_last_ratio(v.p99_us) for k, v in lat.items()
               if k != "plant_tick_lateness"}

@@ -94,7 +94,8 @@ class ProcessLog:
     batch_s : float
         Longest time [s] an item waits in this process before it goes down the pipe.
     flush_s : float
-        Longest time [s] the writer holds data back before it writes a chunk to the file: what
+        Longest time [s] the writer holds data back while records flow before it writes a
+        chunk to the file (1.25 times it for what came just before the node went quiet): what
         a killed *writer* may lose (a killed node loses none of what reached the pipe). Each
         chunk leaves its index entry (the ``mcap`` package's ``ChunkIndex``, ~620 bytes with
         three channels, measured with :mod:`tracemalloc`) in the writer until the file is

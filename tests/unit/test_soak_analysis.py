@@ -103,3 +103,24 @@ def test_read_rss_of_this_process() -> None:
     mb = sa.read_rss_mb(os.getpid())
     assert mb is not None and 5 < mb < 10_000
     assert sa.read_rss_mb(2**22 + 12345) is None
+
+
+def test_cpu_shares_steal_and_rss_parts_from_cumulative_samples() -> None:
+    t = [0.0, 1.0, 2.0, 3.0, 4.0]
+    # a main thread on CPU 0.5 s and waiting 0.1 s a second; None before the process appeared
+    cpu = [None, [10.0, 1.0], [10.5, 1.1], [11.0, 1.2], [11.5, 1.3]]
+    assert sa.cpu_shares(t, cpu) == {"run_pct": 50.0, "wait_pct": 10.0}
+    assert sa.cpu_shares(t, [None, None, None, None, [1.0, 0.0]]) is None
+    host = [[0.0, 0.0, 5.0 + 0.002 * k] for k in range(5)]  # 2 ms of steal a second
+    assert sa.steal_pct(t, host) == pytest.approx(0.2)
+    assert sa.steal_pct([0.0], [[0.0, 0.0, 0.0]]) is None
+    rng = np.random.default_rng(3)
+    ts = np.arange(0.0, 3600.0, 10.0)
+    rows = [{"t": float(x), "heap": 5.0 + 4.0 * x / 3600 + rng.normal(0, 0.01), "anon": 12.0,
+             "file": 15.0} for x in ts]
+    parts = sa.rss_parts(rows, warm=120.0)
+    assert parts["heap"]["slope_mb_per_hour"] == pytest.approx(4.0, abs=0.1)
+    assert parts["anon"]["slope_mb_per_hour"] == pytest.approx(0.0, abs=1e-9)
+    assert parts["file"]["first_mb"] == 15.0
+    assert sa.rss_parts([], warm=120.0)["heap"] == {"first_mb": None, "last_mb": None,
+                                                    "slope_mb_per_hour": None}
