@@ -95,11 +95,11 @@ def rss_parts(rows: list[dict[str, float]], warm: float) -> dict[str, Any]:
     return out
 
 
-def steal_pct(t: list[float], host: list[list[float]]) -> float | None:
-    """Steal over the run, percent of one core (summed over the host's CPUs)."""
-    if len(host) < 2 or t[-1] <= t[0]:
+def steal_pct(t: list[float], steal_s: list[float]) -> float | None:
+    """Steal over the run, percent of one core, from cumulative steal seconds (all CPUs)."""
+    if len(steal_s) < 2 or t[-1] <= t[0]:
         return None
-    return round(100 * (host[-1][2] - host[0][2]) / (t[-1] - t[0]), 2)
+    return round(100 * (steal_s[-1] - steal_s[0]) / (t[-1] - t[0]), 2)
 
 
 def warmup_s(duration_s: float) -> float:

@@ -161,13 +161,11 @@ def _cpu_s(pid: int) -> list[float] | None:
     return [int(run_ns) / 1e9, int(wait_ns) / 1e9]
 
 
-def _host_cpu_s() -> list[float]:
-    """``[busy, idle, steal]`` CPU seconds of the host so far, all CPUs summed (``/proc/stat``):
-    steal is time the hypervisor gave this VM's CPUs to others."""
-    f = [int(x) for x in Path("/proc/stat").read_text().split("\n", 1)[0].split()[1:]]
-    hz = os.sysconf("SC_CLK_TCK")
-    user, nice, system, idle, iowait, irq, softirq, steal = (f + [0] * 8)[:8]
-    return [(user + nice + system + irq + softirq) / hz, (idle + iowait) / hz, steal / hz]
+def _steal_s() -> float:
+    """CPU seconds the hypervisor gave this VM's CPUs to others so far, all CPUs summed
+    (``/proc/stat``, the eighth field of the ``cpu`` line)."""
+    f = Path("/proc/stat").read_text().split("\n", 1)[0].split()
+    return int(f[8]) / os.sysconf("SC_CLK_TCK") if len(f) > 8 else 0.0
 
 
 def _soak(seconds: float, folder: Path, port: int, model: Path) -> dict[str, Any]:
@@ -185,7 +183,7 @@ def _soak(seconds: float, folder: Path, port: int, model: Path) -> dict[str, Any
                                         "--no-progress", "--stats", str(stats["controller"])],
                                        cwd=ROOT, stderr=errs["controller"]),
     }
-    samples: dict[str, list[Any]] = {"t": [], "load1": [], "host_cpu": [],
+    samples: dict[str, list[Any]] = {"t": [], "load1": [], "steal_s": [],
                                      **{f"rss_{n}": [] for n in MEMBERS},
                                      **{f"cpu_{n}": [] for n in MEMBERS},
                                      **{f"size_{n}": [] for n in procs},
@@ -204,7 +202,7 @@ def _soak(seconds: float, folder: Path, port: int, model: Path) -> dict[str, Any
         while (now := time.monotonic()) < t0 + seconds:
             samples["t"].append(now - t0)
             samples["load1"].append(os.getloadavg()[0])
-            samples["host_cpu"].append(_host_cpu_s())
+            samples["steal_s"].append(_steal_s())
             for n, p in procs.items():
                 if n not in writers:  # the node's MCAP writer process (bridge.mcap_proc)
                     kids = sa.child_pids(p.pid)
@@ -318,7 +316,7 @@ def analyse(seconds: float, raw: dict[str, Any]) -> dict[str, Any]:
         "cpu": {n: sa.cpu_shares(s["t"], s[f"cpu_{n}"]) for n in MEMBERS},
         "writer_rss_parts": {n: sa.rss_parts(s[f"smaps_{n}_writer"], warm) for n in ("plant",
                                                                                "controller")},
-        "host_steal_pct": sa.steal_pct(s["t"], s["host_cpu"]),
+        "host_steal_pct": sa.steal_pct(s["t"], s["steal_s"]),
     }
     ratios = {k: sa.first_last_ratio(v.p99_us) for k, v in lat.items()
               if k != "plant_tick_lateness"}

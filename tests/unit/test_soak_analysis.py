@@ -111,9 +111,9 @@ def test_cpu_shares_steal_and_rss_parts_from_cumulative_samples() -> None:
     cpu = [None, [10.0, 1.0], [10.5, 1.1], [11.0, 1.2], [11.5, 1.3]]
     assert sa.cpu_shares(t, cpu) == {"run_pct": 50.0, "wait_pct": 10.0}
     assert sa.cpu_shares(t, [None, None, None, None, [1.0, 0.0]]) is None
-    host = [[0.0, 0.0, 5.0 + 0.002 * k] for k in range(5)]  # 2 ms of steal a second
-    assert sa.steal_pct(t, host) == pytest.approx(0.2)
-    assert sa.steal_pct([0.0], [[0.0, 0.0, 0.0]]) is None
+    steal = [5.0 + 0.002 * k for k in range(5)]  # 2 ms of steal a second
+    assert sa.steal_pct(t, steal) == pytest.approx(0.2)
+    assert sa.steal_pct([0.0], [0.0]) is None
     rng = np.random.default_rng(3)
     ts = np.arange(0.0, 3600.0, 10.0)
     rows = [{"t": float(x), "heap": 5.0 + 4.0 * x / 3600 + rng.normal(0, 0.01), "anon": 12.0,
