@@ -2,7 +2,8 @@
 
 Offline, no bus, deterministic. Passive by default; ``--controller lqg|preview-lqg`` hands over to
 ``tools.offline.run_controlled`` (the closed-loop runner), which reuses :func:`build_road` and
-:func:`build_vehicle` from here.
+:func:`build_vehicle` from here; the rungs of the ladder of limits that need the truth
+(``full-state-lqr``, ``clairvoyant``, ``clairvoyant-minimax``) to ``tools.limits.run_limit``.
 """
 
 from __future__ import annotations
@@ -24,7 +25,9 @@ from tools.checks import number, output_file
 from tools.errors import BenchError
 
 ROADS = ("bumpy", *(f"iso-{c}" for c in ISO_CLASSES))
-CONTROLLERS = ("passive", "lqg", "preview-lqg")
+#: The rungs of the ladder of limits that need the truth (``tools.limits.CONTROLLERS``).
+LIMITS = ("full-state-lqr", "clairvoyant", "clairvoyant-minimax")
+CONTROLLERS = ("passive", "lqg", "preview-lqg", *LIMITS)
 MAX_RATE_HZ = 100_000.0  # far past any IMU or actuator; above it the run is a typo
 ISO_NOTE = (
     "paper's ISO road: class C, but its passive values sit ~20% below Gd(n0) = 256e-6 m^3 "
@@ -53,7 +56,9 @@ def add_subparser(subparsers: Any) -> None:
     p.add_argument("--json", default=None, metavar="FILE|-",
                    help="write the result as one JSON object to FILE (- for stdout)")
     p.add_argument("--controller", default="passive", choices=CONTROLLERS,
-                   help="passive (default) or a closed-loop controller")
+                   help="passive (default), a closed-loop controller (lqg, preview-lqg) or a "
+                        "rung of the ladder of limits that uses the truth (full-state-lqr, "
+                        "clairvoyant, clairvoyant-minimax)")
     p.add_argument("--method", default="grey-box", choices=("grey-box", "black-box"),
                    help="identification method for the controllers (default grey-box)")
     p.add_argument("--cg-shift", type=float, default=0.0, metavar="FRACTION",
@@ -98,6 +103,8 @@ def run(args: argparse.Namespace) -> int:
     metrics: dict[str, Any] = {}
     if args.controller == "passive":
         metrics = run_passive(args, vehicle, road)
+    elif args.controller in LIMITS:
+        offline = importlib.import_module("tools.limits")
     else:
         try:
             offline = importlib.import_module("tools.offline")
@@ -111,6 +118,8 @@ def run(args: argparse.Namespace) -> int:
     }
     if args.controller == "passive":
         result["metrics"] = metrics
+    elif args.controller in LIMITS:
+        result.update(offline.run_limit(args, vehicle, road))
     else:
         # metrics, passive_metrics, oracle_metrics, identification (and design details)
         result.update(offline.run_controlled(args, vehicle, road))
@@ -187,3 +196,5 @@ def print_table(result: dict[str, Any]) -> None:
     console.print(table)
     if comparable and result["road"] == "iso-C":
         console.print(ISO_NOTE)
+    if result.get("limits"):
+        console.print(importlib.import_module("tools.limits").limits_line(result))

@@ -36,6 +36,7 @@ from sim.metrics import trace_metrics
 from sim.plant import Plant, PlantTrace
 from sim.roads import Road
 from sim.vehicle import VehicleParams
+from tools.limits import limits_summary
 
 FloatArray = NDArray[np.float64]
 
@@ -177,10 +178,13 @@ def run_controlled(args: argparse.Namespace, vehicle: VehicleParams, road: Road)
         identification["jacobian_condition"] = ident.greybox.jacobian_condition
         identification["fit_time_s"] = ident.greybox.fit_time_s
     report = session.report
+    metrics = trace_metrics(active, plant.params, rate)
+    passive_metrics = trace_metrics(passive_trace, plant.params, rate)
     return {
         "controller": controller,
-        "metrics": trace_metrics(active, plant.params, rate),
-        "passive_metrics": trace_metrics(passive_trace, plant.params, rate),
+        "metrics": metrics,
+        "passive_metrics": passive_metrics,
+        "limits": limits_summary(active, plant.params, metrics, passive_metrics, road.name),
         "oracle_metrics": trace_metrics(oracle, plant.params, rate),
         "identification": identification,
         "design": None if report is None else {
