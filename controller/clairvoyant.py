@@ -113,6 +113,8 @@ class ClairvoyantResult:
         Clarabel's status (``"Solved"`` when optimal).
     solve_time_s : float
         Assembly and solve, s (wall clock).
+    solve_cpu_s : float
+        The same, CPU time of the process, s (what a loaded host does not inflate).
     iterations : int
     n_variables : int
     """
@@ -121,6 +123,7 @@ class ClairvoyantResult:
     objective: float
     status: str
     solve_time_s: float
+    solve_cpu_s: float
     iterations: int
     n_variables: int
 
@@ -165,7 +168,7 @@ def solve_clairvoyant(model: QpModel, q: FloatArray, *, objective: str = "lqr",
     rattle : bool
         Whether ``|x_i| <= zmax`` is imposed.
     """
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     q = np.asarray(q, dtype=float)
     if q.ndim != 2 or q.shape[1] != 4 or q.shape[0] < 2:
         raise ValueError(f"road velocities shape {q.shape}: expected (N >= 2, 4)")
@@ -244,4 +247,5 @@ def solve_clairvoyant(model: QpModel, q: FloatArray, *, objective: str = "lqr",
     obj = float(sol.obj_val)
     return ClairvoyantResult(forces=forces, objective=obj, status=str(sol.status),
                              solve_time_s=time.perf_counter() - t0,
+                             solve_cpu_s=time.process_time() - c0,
                              iterations=int(sol.iterations), n_variables=n)

@@ -99,7 +99,8 @@ def _clairvoyant_run(plant: Plant, road: Road, limit: float, objective: str,
         raise RuntimeError(f"clairvoyant program: solver status {res.status}")
     trace = plant.run(road.v, res.forces)
     return trace, {"objective": objective, "optimum": res.objective, "status": res.status,
-                   "solve_time_s": res.solve_time_s, "iterations": res.iterations,
+                   "solve_time_s": res.solve_time_s, "solve_cpu_s": res.solve_cpu_s,
+                   "iterations": res.iterations,
                    "n_variables": res.n_variables}
 
 
@@ -144,5 +145,8 @@ def limits_line(result: dict[str, Any]) -> str | None:
         return None
     line = (f"worst/paper {lim['worst_over_paper']:.3f}, objective cost "
             f"{lim['objective_cost']:.4g}")
-    solve = (result.get("design") or {}).get("solve_time_s")
-    return line if solve is None else f"{line}, solved in {solve:.1f} s"
+    design = result.get("design") or {}
+    if "solve_time_s" not in design:
+        return line
+    return (f"{line}, solved in {design['solve_time_s']:.1f} s "
+            f"({design['solve_cpu_s']:.1f} s CPU)")

@@ -31,7 +31,7 @@ def _args(controller: str) -> argparse.Namespace:
 @pytest.fixture(scope="module", params=sorted(CAUSAL))
 def ladder(request: pytest.FixtureRequest) -> tuple[str, dict[str, dict[str, Any]]]:
     vehicle = build_vehicle(request.param, None)
-    road = build_road("bumpy", None, None, vehicle, 500.0, 0)
+    road = build_road("bumpy", None, 3.0, vehicle, 500.0, 0)
     runs = {c: run_limit(_args(c), vehicle, road) for c in ("clairvoyant", "clairvoyant-minimax")}
     for c in CAUSAL[request.param]:
         run = run_controlled if c in ("lqg", "preview-lqg") else run_limit
