@@ -167,3 +167,18 @@ def test_bad_inputs_give_clear_errors(tmp_path: Path) -> None:
     if importlib.util.find_spec("ray") is None:
         with pytest.raises(BenchError, match="ray"):
             run_all(run_study, [{"kind": "nope", "id": "x"}], 1, "ray", quiet=True)
+
+
+def test_limits_table_puts_every_design_above_the_clairvoyant_bound(
+        report: dict[str, Any]) -> None:
+    table = report["json"]["tables"]["limits"]
+    cost = _col(table, "cost / QP")
+    bound = _row(table, "paper_sedan bumpy: clairvoyant, LQR cost (QP bound on the cost)")
+    assert bound[cost] == pytest.approx(1.0)
+    causal = [_row(table, f"paper_sedan bumpy: {label}") for label in
+              ("full-state LQR (true state, no preview)", "LQG (identified, the product)",
+               "oracle (the LQG's design on the true model)")]
+    for row in causal:
+        assert row[cost] > 1.0, row[0]
+        assert row[_col(table, "worst/paper")] > bound[_col(table, "worst/paper")], row[0]
+    assert "limits.png" in report["json"]["figures"]

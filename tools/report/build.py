@@ -16,6 +16,7 @@ import numpy as np
 
 from tools.report import figures as fg
 from tools.report import tables as tb
+from tools.report.limits import fig_limits, limits_table
 from tools.report.page import Page
 from tools.report.plan import ROBUSTNESS, TABLE2_ROADS, road_key, settings
 
@@ -138,6 +139,7 @@ def build_report(results: dict[str, dict[str, Any]], out: Path, *, mode: str, jo
     tables["iso classes"] = tb.iso_classes(results)
     tables["vehicles"] = tb.vehicles(results)
     tables["robustness"] = tb.robustness(results, ran)
+    tables["limits"] = limits_table(results)
     not_run = list(NOT_RUN)
     if not any(k.startswith("preview-lqg") for k in results):
         not_run.append(f"preview-LQG: not run in --{mode} (or not available in controller/)")
@@ -186,6 +188,13 @@ def build_report(results: dict[str, dict[str, Any]], out: Path, *, mode: str, jo
         if key in ("iso classes", "vehicles", "robustness"):
             name = "bars_" + key.replace(" ", "_")
             page.fig(fg.fig_bars(tables[key], name, figs), tables[key]["title"])
+    page.h(1, "The ladder of limits")
+    page.p("From the clairvoyant bounds (the whole road and the true model known in advance) "
+           "through the full-state LQR (true state, no observer) to the product's LQG and "
+           "preview LQG; bus-free, offline lockstep, 5 kN, rattle space a hard bound.")
+    page.table(tables["limits"])
+    page.fig(fig_limits(tables["limits"], figs), "The ladder of limits: worst / paper per "
+             "design (dashed: the paper's LQG)")
     page.h(1, "Not run or left out")
     for line in not_run:
         page.p(line)

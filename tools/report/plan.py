@@ -85,6 +85,13 @@ def study_specs(quick: bool, tiny: bool = False) -> list[Spec]:
     if preview_available() and not tiny:
         specs += [{**grey, "id": f"preview-lqg {road}", "roads": [r], "preview_speed": r[1],
                    "oracle": False} for road, r in TABLE2_ROADS.items()]
+    limit_cars = ("paper_sedan",) if quick or tiny else ("paper_sedan", *VEHICLES)
+    limit_roads = ["bumpy"] if tiny else list(TABLE2_ROADS)
+    specs += [{"kind": "limits", "id": f"limits {car} {road}", "vehicle": car,
+               "roads": [TABLE2_ROADS[road]],
+               # the test's setting leaves out the minimax program (the costliest solve)
+               **({"controllers": ["clairvoyant", "full-state-lqr"]} if tiny else {})}
+              for car in limit_cars for road in limit_roads]
     if not quick and not tiny:
         specs.append({**black, "id": "paper IMU noise black-box", "imu_noise": "paper",
                       "roads": main_roads})

@@ -32,8 +32,10 @@ from sim.metrics import trace_metrics
 from sim.plant import Plant, PlantTrace
 from sim.roads import Road
 from tools.cmd_simulate import build_road, build_vehicle
+from tools.limits import limits_summary
 from tools.offline import nrmse_percent, oracle_lqg, road_test, run_campaign, run_controlled
 from tools.report.artefacts import identification_artefacts
+from tools.report.limits import limits_study
 from tools.report.plan import road_key
 
 FloatArray = NDArray[np.float64]
@@ -50,7 +52,7 @@ def run_study(spec: Spec) -> dict[str, Any]:
     """Run one study spec; the result carries the spec back under ``"spec"``."""
     kind = spec.get("kind")
     funcs = {"pipeline": pipeline, "observer": observer, "measurement": measurement,
-             "offline": offline_reference}
+             "offline": offline_reference, "limits": limits_study}
     if kind not in funcs:
         raise ValueError(f"study kind {kind!r}: expected one of {sorted(funcs)}")
     t0 = time.perf_counter()
@@ -141,12 +143,16 @@ def pipeline(spec: Spec) -> dict[str, Any]:
             "active": trace_metrics(active, plant.params, RATE_HZ),
             "passive": trace_metrics(passive, plant.params, RATE_HZ),
         }
+        entry["limits"] = limits_summary(active, plant.params, entry["active"], entry["passive"],
+                                         r[0])
         if oracle is not None:
             osess = ControllerSession(session.config, session.plan)
             osess.calibration = session.calibration
             osess.engage(oracle)
             otrace = delayed_road_test(osess, plant, road, delay)
             entry["oracle"] = trace_metrics(otrace, plant.params, RATE_HZ)
+            entry["oracle_limits"] = limits_summary(otrace, plant.params, entry["oracle"],
+                                                    entry["passive"], r[0])
         if key in keep:
             entry["trace_active"] = _decimated(active, plant, 2)
             entry["trace_passive"] = _decimated(passive, plant, 2)
