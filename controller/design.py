@@ -281,7 +281,8 @@ def design_lqg(model: DesignModel, noise_var: FloatArray, *, method: str = "grey
         (:func:`blackbox_deflection_estimate`) is at most ``weights.blackbox_target_peak_mu``;
         without it, the fixed :data:`BLACKBOX_FORCE_WEIGHT` (no check possible).
     weights : DesignWeights, optional
-        Default :func:`default_weights` for the measured noise.
+        Default :func:`default_weights` for the measured noise (the preview set with
+        ``preview_speed``).
     force_limit : float
         Actuator saturation, N.
     design_road : ndarray (n, 4), optional
@@ -299,7 +300,7 @@ def design_lqg(model: DesignModel, noise_var: FloatArray, *, method: str = "grey
         raise ValueError(f"force_limit={force_limit!r}: expected a force > 0 N")
     if method not in ("grey-box", "black-box"):
         raise ValueError(f"method={method!r}: expected 'grey-box' or 'black-box'")
-    w = weights or default_weights(noise_var)
+    w = weights or default_weights(noise_var, preview=preview_speed is not None)
     speed = 20.0 if preview_speed is None else float(preview_speed)
     q = (design_road if design_road is not None
          else bumpy_road(1.0 / model.dt, model.wheelbase, speed=speed))

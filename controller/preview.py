@@ -2,26 +2,25 @@
 
 At a known speed ``V`` the rear road input is the front one delayed by ``tau = (a + b) / V``
 (exact for the bench's roads, which put each rear wheel on its front wheel's track). The design
-model (14 warp-free states) is augmented with
-
-* ``r`` (2): the front road velocities FL, FR, modelled as a first-order (Gauss-Markov) process
-  ``r+ = alpha r + w`` with ``alpha = exp(-dt / T)`` (``DesignWeights.preview_corr_s``) and
-  driving-noise std ``DesignWeights.preview_std`` per sample;
-* a delay line ``d_1 .. d_{N+1}`` (2 each) of past front road velocities, ``d_1+ = r``,
-  ``d_{j+1}+ = d_j``; the rear road input is ``(1 - f) d_N + f d_{N+1}`` with
-  ``tau / dt = N + f`` (linear interpolation of a fractional delay).
+model (14 warp-free states) is augmented with a delay line ``d_1 .. d_{N+1}`` (2 each) of past
+front road velocities, ``d_{j+1}+ = d_j``; the rear road input is ``(1 - f) d_N + f d_{N+1}``
+with ``tau / dt = N + f`` (linear interpolation of a fractional delay). The front road velocity
+(FL, FR) is, by default, white noise ``w`` (``DesignWeights.preview_std`` per sample, left and
+right independent): the same sample drives the front tyres and enters the delay line,
+``d_1+ = w``; no noise of its own on the rear road. Optionally
+(``DesignWeights.preview_corr_s > 0``) it is a first-order Gauss-Markov state ``r`` instead,
+``r+ = alpha r + w``, ``d_1+ = r``; that makes the regulator extrapolate the front road.
 
 The rear road is then a *state*, not noise: the Kalman filter on the augmented model estimates
 the front road from the IMU and, because the delay line is part of the state, keeps refining the
-stored values (a fixed-lag smoother for free); the LQR on the augmented model is the classic
-preview LQR (the gain on the delay line is the feed-forward of the road the rear will meet).
+stored values (a fixed-lag smoother for free), so the filter knows the road the rear wheels are
+on; the LQR on the augmented model is the classic preview LQR (the gain on the delay line is the
+feed-forward of the road the rear will meet). Its default weights are
+:data:`controller.weights.PREVIEW_WEIGHTS` (measured in docs/control.md).
 
-Status (measured, docs/control.md): stable and within the tick, but **not yet better than the
-plain LQG** on the bumpy road (higher LQR cost at equal weights; a test records it as an
-expected failure). Experimental.
 The runtime is the plain :class:`controller.design.Lqg` with the augmented matrices; per tick it
-is one (n_aug x n_aug) matrix-vector product (n_aug = 16 + 2 (N + 1), ~152 at 500 Hz and
-20 m/s).
+is one (n_aug x n_aug) matrix-vector product (n_aug = 14 + 2 (N + 1), 148 at 500 Hz and
+20 m/s for the sedan).
 
 Written by hand: the augmentation only; Riccati solutions are python-control's.
 """
@@ -41,28 +40,33 @@ from controller.lqr import LqrGain, dlqr_gain, output_cost
 FloatArray = NDArray[np.float64]
 
 
-def preview_model(model: DesignModel, speed: float, corr_s: float) -> DesignModel:
-    """The design model augmented with the front road states and the wheelbase delay line.
+def preview_model(model: DesignModel, speed: float, corr_s: float = 0.0) -> DesignModel:
+    """The design model augmented with the wheelbase delay line (and a front road state).
 
     Parameters
     ----------
     model : DesignModel
-        Physical (grey-box) design model; road inputs ordered FL FR RL RR.
+        Physical (grey-box) design model; road inputs ordered FL FR RL RR, no road
+        feed-through to the IMU outputs (``Dq = 0``, true of the physical model).
     speed : float
         Vehicle speed, m/s (> 0).
     corr_s : float
-        Correlation time of the front road-velocity model, s (> 0).
+        0 (default): the front road velocity is white noise ``w`` (2), which drives the front
+        tyres and the delay line's first slot; states ``[x (n), d_1 .. d_{N+1} (2 each)]``.
+        > 0: a Gauss-Markov front road state ``r`` of this correlation time, s, driven by
+        ``w``; states ``[x (n), r (2), d_1 .. d_{N+1}]``.
 
     Returns
     -------
     DesignModel
-        States ``[x (n), r (2), d_1 .. d_{N+1} (2 each)]``; ``Bq`` (n_aug, 2) is where the front
-        road's driving noise enters; ``Dq`` is zero (the road is a state); ``Cz`` padded.
+        ``Bq`` (n_aug, 2) is where ``w`` enters; ``Dq`` is zero; ``Cz`` padded.
     """
     if not speed > 0:
         raise ValueError(f"preview speed={speed!r}: expected a speed > 0 m/s")
-    if not corr_s > 0:
-        raise ValueError(f"preview correlation time={corr_s!r}: expected > 0 s")
+    if not corr_s >= 0:
+        raise ValueError(f"preview correlation time={corr_s!r}: expected >= 0 s")
+    if np.any(model.Dq != 0):
+        raise ValueError("preview: the design model's outputs feel the road directly (Dq != 0)")
     dt = model.dt
     lag = model.wheelbase / speed / dt
     N = int(np.floor(lag))
@@ -70,29 +74,32 @@ def preview_model(model: DesignModel, speed: float, corr_s: float) -> DesignMode
     if N < 1:
         raise ValueError(f"wheelbase delay {lag:.2f} samples at {speed} m/s: expected >= 1")
     n = model.n_states
-    na = n + 2 + 2 * (N + 1)
-    A = np.zeros((na, na))
-    ir = slice(n, n + 2)
+    nr = 2 if corr_s > 0 else 0
+    na = n + nr + 2 * (N + 1)
 
     def dslot(j: int) -> slice:  # d_j, j = 1..N+1
-        return slice(n + 2 * j, n + 2 * j + 2)
+        return slice(n + nr + 2 * (j - 1), n + nr + 2 * j)
 
+    A = np.zeros((na, na))
     rear = np.zeros((2, na))  # rear road velocity as a function of the state
     rear[:, dslot(N)] = (1.0 - f) * np.eye(2)
     rear[:, dslot(N + 1)] = f * np.eye(2)
     A[:n, :n] = model.A
-    A[:n, ir] = model.Bq[:, :2]
     A[:n] += model.Bq[:, 2:] @ rear
-    A[ir, ir] = np.exp(-dt / corr_s) * np.eye(2)
-    A[dslot(1), ir] = np.eye(2)
     for j in range(1, N + 1):
         A[dslot(j + 1), dslot(j)] = np.eye(2)
+    Bw = np.zeros((na, 2))
+    if corr_s > 0:
+        ir = slice(n, n + 2)
+        A[:n, ir] = model.Bq[:, :2]
+        A[ir, ir] = np.exp(-dt / corr_s) * np.eye(2)
+        A[dslot(1), ir] = np.eye(2)
+        Bw[ir] = np.eye(2)
+    else:  # the same white sample drives the front tyres now and enters the delay line
+        Bw[:n] = model.Bq[:, :2]
+        Bw[dslot(1)] = np.eye(2)
     C = np.zeros((model.C.shape[0], na))
     C[:, :n] = model.C
-    C[:, ir] = model.Dq[:, :2]
-    C += model.Dq[:, 2:] @ rear
-    Bw = np.zeros((na, 2))
-    Bw[ir] = np.eye(2)
     Bf = np.zeros((na, 4))
     Bf[:n] = model.Bf
     Cz = np.zeros((model.Cz.shape[0], na))
@@ -105,17 +112,23 @@ def build_preview_lqg(model: DesignModel, noise_var: FloatArray, W: FloatArray, 
                       ) -> tuple[Lqg, LqrGain]:
     """The preview LQG for output weights ``W`` and force weights ``Rf`` on ``model``.
 
-    The observer also keeps a white road-velocity noise on the front inputs of the vehicle
-    states (``weights.road_std``, front value) for what the Gauss-Markov model misses.
+    Observer process noise: the front road velocity, std ``weights.preview_std`` per sample
+    (left and right independent; no noise of its own on the rear road, which is the delay
+    line's). With a Gauss-Markov front road state (``weights.preview_corr_s > 0``) a white
+    road-velocity noise on the front inputs of the vehicle states (``weights.road_std``) is
+    added for what that model misses.
     """
     aug = preview_model(model, speed, weights.preview_corr_s)
     n = model.n_states
     Q, R, N = output_cost(aug.Cz, aug.Dz, W, Rf)
     gain = dlqr_gain(aug.A, aug.Bf, Q, R, N)
-    white = np.zeros((aug.n_states, 2))
-    white[:n] = model.Bq[:, :2]
-    Bw = np.hstack([aug.Bq, white])
-    std = np.array([weights.preview_std] * 2 + [weights.road_std] * 2)
+    if weights.preview_corr_s > 0:
+        white = np.zeros((aug.n_states, 2))
+        white[:n] = model.Bq[:, :2]
+        Bw = np.hstack([aug.Bq, white])
+        std = np.array([weights.preview_std] * 2 + [weights.road_std] * 2)
+    else:
+        Bw, std = aug.Bq, np.full(2, weights.preview_std)
     kf = design_kalman(aug.A, aug.Bf, Bw, aug.C, model.Df, np.diag(std**2),
                        np.asarray(noise_var, dtype=float), state_noise=weights.state_noise)
     H = R + aug.Bf.T @ gain.S @ aug.Bf

@@ -45,10 +45,11 @@ class DesignWeights:
         (:func:`blackbox_deflection_estimate`) is at most this (the estimate is approximate,
         hence a lower target than the grey-box route's).
     preview_std : float
-        Preview LQG: std per sample of the front road-velocity disturbance's driving noise, m/s
-        (:mod:`controller.preview`).
+        Preview LQG: std per sample of the front road velocity the observer assumes (white, or
+        the driving noise of a Gauss-Markov state), m/s (:mod:`controller.preview`).
     preview_corr_s : float
-        Preview LQG: correlation time of the front road-velocity model, s.
+        Preview LQG: correlation time of a Gauss-Markov front road-velocity state, s; 0: the
+        front road velocity is white noise (no road state).
     road_corr_s : float
         Plain LQG: correlation time of a Gauss-Markov road-velocity state per corner in the
         design model (:func:`controller.design_model.road_state_model`), s; 0: none (the road
@@ -72,8 +73,8 @@ class DesignWeights:
     mu_rear_ratio: float = 1.0
     road_std_rear_ratio: float = 1.0
     blackbox_target_peak_mu: float = 0.85
-    preview_std: float = 0.1
-    preview_corr_s: float = 0.5
+    preview_std: float = 0.2
+    preview_corr_s: float = 0.0
     road_corr_s: float = 0.0
     road_gm_std: float = 0.0
     road_lr_corr: float = 0.0
@@ -89,14 +90,24 @@ class DesignWeights:
 TUNED_WEIGHTS = DesignWeights()
 
 
-def default_weights(noise_var: FloatArray) -> DesignWeights:
+#: The preview LQG's default (:func:`default_weights` with ``preview=True``): the front road
+#: velocity white in the observer, no road state, no noise of its own on the rear road (the
+#: delay line carries it), and weights retuned for it (accelerations 1, 1.1, 4; tyre loads
+#: front 1.6, rear 1.44; deflections front 0.0584, rear 0.105; force 2.76e-3 per kN^2).
+PREVIEW_WEIGHTS = DesignWeights(acc=(1.0, 1.1, 4.0), eta=1.6, eta_rear_ratio=0.9, mu=0.0584,
+                                mu_rear_ratio=0.105 / 0.0584, force=2.76e-3, preview_std=0.2,
+                                preview_corr_s=0.0)
+
+
+def default_weights(noise_var: FloatArray, preview: bool = False) -> DesignWeights:
     """Default design weights for the calibrated IMU noise variance ``[az, q, p]`` (3,).
 
     The controller knows its sensor's noise from the calibration, so it may pick its weights
     from it (the truth is never used). The same set serves both noise profiles of the bench
     (``realistic`` and ``paper``): no noise-dependent set found in the study
     (``bench_suite.control_study``, docs/control.md) beat it on the real plant with the 5 kN
-    limit; the deflection-weight search adapts it to each car's rattle space.
+    limit; the deflection-weight search adapts it to each car's rattle space. ``preview``:
+    the wheelbase-preview LQG's set, :data:`PREVIEW_WEIGHTS`.
     """
     del noise_var
-    return TUNED_WEIGHTS
+    return PREVIEW_WEIGHTS if preview else TUNED_WEIGHTS

@@ -85,3 +85,13 @@ def test_the_clairvoyant_program_is_reproducible_for_a_road_seed() -> None:
     assert np.array_equal(first, solve(4))
     assert not np.allclose(first, solve(5))
     assert np.max(np.abs(first)) > 100.0  # it did act
+
+
+def test_preview_beats_the_lqg_on_the_worst_row_and_loses_none_by_5_percent(
+        ladder: tuple[str, dict]) -> None:
+    car, runs = ladder
+    if "preview-lqg" not in runs:
+        pytest.skip(f"preview LQG not run on {car}")
+    prev, lqg = runs["preview-lqg"]["limits"], runs["lqg"]["limits"]
+    assert prev["worst_over_paper"] < lqg["worst_over_paper"]
+    assert np.all(np.array(prev["ratios"]) <= 1.05 * np.array(lqg["ratios"]))

@@ -5,12 +5,10 @@ from __future__ import annotations
 import time
 
 import numpy as np
-import pytest
 
 from controller.design import (
     DesignWeights,
     _weights_vectors,
-    build_lqg,
     bumpy_road,
     physical_design_model,
     simulate_design,
@@ -43,8 +41,24 @@ def test_augmented_model_is_the_car_on_the_delayed_road() -> None:
     assert np.abs(q[:, 2]).max() > 0.1  # the rear did meet the bump within the window
 
 
-def _cost(z: np.ndarray, F: np.ndarray, W: np.ndarray, Rf: np.ndarray) -> float:
-    return float(np.sum(z**2 * W) + np.sum(F**2 * Rf))
+def test_white_road_model_is_the_car_on_the_delayed_road() -> None:
+    m = physical_design_model(FullCarParams(), DT)
+    aug = preview_model(m, SPEED)  # white front road: it is the noise input
+    q = bumpy_road(500.0, m.wheelbase, speed=SPEED, right_lag_m=0.5)[:600]
+    rng = np.random.default_rng(1)
+    F = rng.normal(0, 200, (q.shape[0], 4))
+    x, xa = np.zeros(m.n_states), np.zeros(aug.n_states)
+    err = scale = 0.0
+    for k in range(q.shape[0]):
+        y = m.C @ x + m.Dq @ q[k] + m.Df @ F[k]
+        err = max(err, float(np.max(np.abs(y - (aug.C @ xa + aug.Df @ F[k])))))
+        scale = max(scale, float(np.max(np.abs(y))))
+        x = m.A @ x + m.Bq @ q[k] + m.Bf @ F[k]
+        xa = aug.A @ xa + aug.Bq @ q[k, :2] + aug.Bf @ F[k]
+    assert err < 1e-9 * scale
+    lag = m.wheelbase / SPEED / DT  # ~67 samples at 20 m/s
+    assert aug.n_states == m.n_states + 2 * (int(np.floor(lag)) + 1)
+    assert np.abs(q[:, 2]).max() > 0.1
 
 
 def test_preview_closed_loop_is_stable_and_fast() -> None:
@@ -59,20 +73,3 @@ def test_preview_closed_loop_is_stable_and_fast() -> None:
     for _ in range(200):
         prev.on_measurement(np.zeros(3), np.zeros(4))
     assert (time.perf_counter() - t0) / 200 < 2e-3  # loose: the real figure is in the docs
-
-
-@pytest.mark.xfail(strict=True, reason="known shortfall (docs/control.md): sedan bumpy, realistic "
-                   "IMU, ratios heave/pitch/roll/eta1-4: preview .351 .200 .238 .456 .529 .188 "
-                   ".172 (peak_mu .70) vs LQG .231 .237 .291 .370 .365 .219 .142 (.88); "
-                   "changing the deflection weight does not close the gap")
-def test_preview_beats_lqg_on_the_bumpy_road() -> None:
-    m = physical_design_model(FullCarParams(), DT)
-    w = DesignWeights(mu=0.05)
-    W, Rf = _weights_vectors(m, w)
-    plain, _ = build_lqg(m, NOISE_VAR, W, Rf, w.road_std_vector(), 5000.0)
-    prev, g1 = build_preview_lqg(m, NOISE_VAR, W, Rf, w, 5000.0, SPEED)
-    assert g1.spectral_radius < 1 and np.max(np.abs(prev.kf.error_poles())) < 1
-    q = bumpy_road(500.0, m.wheelbase, speed=SPEED)
-    a, b = simulate_design(m, plain, q), simulate_design(m, prev, q)
-    assert np.all(np.isfinite(b["z"])) and np.abs(b["z"][-100:]).max() < 0.05
-    assert _cost(b["z"], b["F"], W, Rf) < _cost(a["z"], a["F"], W, Rf)
