@@ -5,9 +5,6 @@ from __future__ import annotations
 import time
 from typing import Any
 
-CTRL_STATUS_ID = 257
-PHASE_CLOSED_LOOP = 5
-
 
 def command_road_test(codec: Any, port: int, duration: float, wait_ready: bool = True,
                       wait_s: float = 60.0) -> None:
@@ -18,18 +15,19 @@ def command_road_test(codec: Any, port: int, duration: float, wait_ready: bool =
     the bus at once, so no third receiver loads it during the measurement.
     """
     from bridge.bus import NodeBus, open_bus
+    from bridge.protocol import BenchCommand, ControllerMode, FrameId, Phase, RoadId
 
     bus = NodeBus.for_node(open_bus("udp_multicast", port=port), codec)
     try:
         end = time.monotonic() + wait_s
         while wait_ready and time.monotonic() < end:
             msg = bus.recv(0.1)
-            if msg is not None and msg.arbitration_id == CTRL_STATUS_ID:
+            if msg is not None and msg.arbitration_id == FrameId.CTRL_Status:
                 d = codec.decode(msg)
-                if d.valid and d.signals["Phase"] == PHASE_CLOSED_LOOP:
+                if d.valid and d.signals["Phase"] == Phase.closed_loop:
                     break
         bus.send(codec.encode("BENCH_Command", {
-            "Command": 1, "RoadId": 3, "Speed": 10.0, "Duration": duration, "Seed": 0,
-            "ControllerMode": 1}))
+            "Command": BenchCommand.start_road_test, "RoadId": RoadId.iso_C, "Speed": 10.0,
+            "Duration": duration, "Seed": 0, "ControllerMode": ControllerMode.active}))
     finally:
         bus.shutdown()

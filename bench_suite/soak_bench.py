@@ -38,15 +38,16 @@ import numpy as np
 from bench_suite import soak_analysis as sa
 from bench_suite.rig import command_road_test
 from bench_suite.writer_bench import smaps_mb
+from bridge.protocol import ACT, FrameId
 
 ROOT = Path(__file__).resolve().parents[1]
 RATE = 1000.0
 STOP_TIMEOUT_S = 1200.0  # Ctrl-C to exit: the nodes first write what their logs still hold
 ROAD_S = 30.0  # one road test; the plant's trace (for metrics) is freed at the next one
-ACT_IDS = (16, 17, 18, 19)
+ACT_IDS = tuple(int(FrameId[n]) for n in ACT)
 MEMBERS = ("plant", "plant_writer", "controller", "controller_writer")  # RSS sampled
 SMAPS_EVERY_S = 10  # the writers' RSS split into C heap / anonymous / file pages this often
-IMU_Z = 26
+IMU_Z = int(FrameId.IMU_Z)
 _ID = re.compile(rb'"id":(\d+)')
 _DATA = re.compile(rb'"data":"([0-9a-f]*)"')
 _TICK = re.compile(rb'"tick":(\d+)')

@@ -15,10 +15,8 @@ import numpy as np
 
 from bridge.codec import Codec
 from bridge.fastenc import FastEncoder
+from bridge.protocol import ACT, CORNERS, POST, ActuatorMode
 
-ACT = ("ACT_FL", "ACT_FR", "ACT_RL", "ACT_RR")
-POST = ("POST_FL", "POST_FR", "POST_RL", "POST_RR")
-CORNERS = ("FL", "FR", "RL", "RR")
 IMU = {"IMU_X": (0, "AccelX", 3, "RollRate"), "IMU_Y": (1, "AccelY", 4, "PitchRate"),
        "IMU_Z": (2, "AccelZ", 5, "YawRate")}
 _FD_SAMPLE = ("AccelX", "AccelY", "AccelZ", "RollRate", "PitchRate", "YawRate")
@@ -78,7 +76,7 @@ class ControllerFrames:
     def answer(self, seq: int, forces: np.ndarray, post_disp: np.ndarray, post_vel: np.ndarray,
                posts: bool, active: bool) -> list[tuple[str, dict[str, float]]]:
         """The frames answering sample ``seq`` in send order (forces N, posts m and m/s)."""
-        mode = 1 if active else 0
+        mode = int(ActuatorMode.active if active else ActuatorMode.passive)
         # plain floats: numpy scalars double the encoder's cost
         f, d, v = (np.asarray(forces).tolist(), np.asarray(post_disp).tolist(),
                    np.asarray(post_vel).tolist())

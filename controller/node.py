@@ -46,12 +46,11 @@ from bridge.gcwatch import GcPacer
 from bridge.latency import Durations
 from bridge.mcap_log import McapLogger
 from bridge.mcap_proc import ProcessLog
+from bridge.protocol import BenchCommand, ControllerMode, Phase, PlantMode
 from controller.excitation import multisine_plan
 from controller.frames import ControllerFrames
-from controller.session import PHASES, Command, ControllerSession, SessionConfig
+from controller.session import Command, ControllerSession, SessionConfig
 
-PLANT_CAMPAIGN, PLANT_ROAD = 3, 2
-CMD_ROAD, CMD_STOP = 1, 2
 BIT_IMU_TIMEOUT, BIT_E2E, BIT_IDENT, BIT_DESIGN = 1, 2, 4, 8
 _ZERO4 = np.zeros(4)
 
@@ -143,7 +142,7 @@ class ControllerNode:
         pct = 0.0 if s is None else 100.0 * s.progress
         flags = (self.faults | self._fault_seen) & 0xFF
         self._fault_seen = 0
-        self._send("CTRL_Status", {"Phase": PHASES.index(self.phase), "Channel": 0,
+        self._send("CTRL_Status", {"Phase": Phase[self.phase], "Channel": 0,
                                    "Progress": round(pct), "FaultFlags": flags})
         self._last_status = time.monotonic()
 
@@ -251,7 +250,7 @@ class ControllerNode:
         self.last_k = None
         self.frames.reset()
         s = self.session
-        if plant_mode == PLANT_CAMPAIGN and (s is None or s.phase == "waiting"):
+        if plant_mode == PlantMode.campaign and (s is None or s.phase == "waiting"):
             cfg = replace(self.cfg.session, autostart=False, auto_advance=False)
             extra = ({} if self.cfg.campaign_periods is None
                      else {"n_periods": int(self.cfg.campaign_periods)})
@@ -259,7 +258,7 @@ class ControllerNode:
             s = self.session = ControllerSession(cfg, plan)
             s.start()
             self._set_phase("calibrating", campaign_s=s.plan.n_samples / cfg.rate_hz)
-        elif plant_mode == PLANT_ROAD and s is not None and s.phase == "closed_loop":
+        elif plant_mode == PlantMode.road_test and s is not None and s.phase == "closed_loop":
             self.road_mode = self._next_mode
             if self.road_mode == "active":
                 s.restart_closed_loop()
@@ -268,8 +267,9 @@ class ControllerNode:
 
     def _on_bench(self, sig: dict[str, float]) -> None:
         cmd = int(sig["Command"])
-        if cmd == CMD_ROAD:  # takes effect when the plant starts the test (its tick 0)
-            self._next_mode = "active" if int(sig.get("ControllerMode", 1)) else "passive"
+        if cmd == BenchCommand.start_road_test:  # takes effect at the plant's tick 0 of the test
+            mode = int(sig.get("ControllerMode", ControllerMode.active))
+            self._next_mode = ControllerMode(mode).name
 
     # -- identification worker ---------------------------------------------------------------
     def _start_worker(self) -> None:

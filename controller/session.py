@@ -43,8 +43,6 @@ from controller.kalman import SteadyStateKalman
 from fullcar import FullCarParams
 
 FloatArray = NDArray[np.float64]
-PHASES = ("waiting", "calibrating", "exciting", "identifying", "designing", "closed_loop",
-          "stopped", "fault")
 #: IMU channel indices of the three measured outputs [az, q (pitch rate), p (roll rate)].
 IMU_OUTPUTS = (2, 4, 3)
 _ZERO4 = np.zeros(4)

@@ -16,9 +16,8 @@ from typing import Any
 
 import numpy as np
 
-ACT = ("ACT_FL", "ACT_FR", "ACT_RL", "ACT_RR")
-POST = ("POST_FL", "POST_FR", "POST_RL", "POST_RR")
-CORNERS = ("FL", "FR", "RL", "RR")
+from bridge.protocol import ACT, CORNERS, POST
+
 _ALL = (0, 1, 2, 3)
 
 

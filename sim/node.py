@@ -45,19 +45,9 @@ from bridge.gcwatch import GcPacer
 from bridge.latency import Durations
 from bridge.mcap_log import McapLogger
 from bridge.mcap_proc import ProcessLog
-from sim.frames import ACT, PlantFrames, Status
-from sim.node_config import (
-    BIT_CLIP,
-    BIT_E2E,
-    BIT_POST,
-    CMD_CAMPAIGN,
-    CMD_RESET,
-    CMD_ROAD,
-    CMD_STOP,
-    MODES,
-    ROAD_NAMES,
-    PlantNodeConfig,
-)
+from bridge.protocol import ACT, ROAD_NAMES, BenchCommand, ControllerMode, PlantMode
+from sim.frames import PlantFrames, Status
+from sim.node_config import BIT_CLIP, BIT_E2E, BIT_POST, PlantNodeConfig
 from sim.plant import Plant
 from sim.results import RoadResults
 from sim.road_builder import RoadBuilder
@@ -205,18 +195,18 @@ class PlantNode:
     def _apply_pending(self) -> None:
         for s in self._pending:
             cmd = int(s["Command"])
-            if cmd == CMD_ROAD:
+            if cmd == BenchCommand.start_road_test:
                 self._start_road(int(s["RoadId"]), float(s["Speed"]), float(s["Duration"]),
                                  int(s["Seed"]), int(s.get("ControllerMode", 1)))
-            elif cmd == CMD_CAMPAIGN:
+            elif cmd == BenchCommand.start_campaign:
                 self.roads.cancel()
                 self._new_sequence("campaign")
                 self._event("campaign_start")
-            elif cmd in (CMD_STOP, CMD_RESET):
-                self._event("stop" if cmd == CMD_STOP else "reset")
+            elif cmd in (BenchCommand.stop, BenchCommand.reset):
+                self._event(BenchCommand(cmd).name)
                 self.road = None
                 self.roads.cancel()
-                if cmd == CMD_RESET:
+                if cmd == BenchCommand.reset:
                     self._new_sequence("idle")
                 else:
                     self.mode = "idle"
@@ -256,7 +246,7 @@ class PlantNode:
             return
         name, wheelbase, rate = ROAD_NAMES[road_id], self.vehicle.params.wheelbase, self.cfg.rate_hz
         info = {"road": name, "speed_mps": speed, "duration_s": duration, "seed": seed,
-                "controller": "active" if controller_mode else "passive",
+                "controller": ControllerMode(controller_mode).name,
                 "test_id": (self.test_id + 1) & 0xFF}
         self.roads.request(lambda: make_road(name, speed, duration, wheelbase, rate, seed), info)
 
@@ -323,7 +313,7 @@ class PlantNode:
     def _status_now(self) -> Status:
         flags = self.faults | self._fault_seen
         self._fault_seen = 0
-        return Status(MODES[self.mode], flags, self.clock.misses, self.k, self.k * self.dt)
+        return Status(int(PlantMode[self.mode]), flags, self.clock.misses, self.k, self.k * self.dt)
 
     def _status(self) -> None:
         """A status frame alone (FD: ``PLANT_FD`` repeating the last sample and its Seq)."""
@@ -352,7 +342,7 @@ class PlantNode:
             self.log.log_record("/plant/truth", {
                 "tick": k, "t": k * self.dt, "x": x.tolist(), "q": q.tolist(),
                 "forces": forces.tolist(), "imu": y.tolist(),
-                "mode": MODES[self.mode]}, time.time_ns())
+                "mode": int(PlantMode[self.mode])}, time.time_ns())
         self.k = k + 1
         if self.mode == "road_test" and self.road is not None and self.k >= self.road.v.shape[0]:
             self.road_results.finish(self.plant, self.road.v.shape[0], self.test_info)

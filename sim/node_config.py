@@ -1,14 +1,9 @@
-"""The plant node's settings and the codes it shares with the bench commands (the DBC's)."""
+"""The plant node's settings and its fault-flag bits (the codes are :mod:`bridge.protocol`'s)."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
-from sim.roads import ISO_CLASSES
-
-ROAD_NAMES = ("bumpy", *(f"iso-{c}" for c in ISO_CLASSES))  # RoadId order of the DBC
-MODES = {"idle": 0, "passive": 1, "road_test": 2, "campaign": 3, "fault": 4}
-CMD_NONE, CMD_ROAD, CMD_STOP, CMD_RESET, CMD_CAMPAIGN = range(5)
 BIT_E2E, BIT_CLIP, BIT_POST = 1 << 4, 1 << 5, 1 << 6
 
 

@@ -24,14 +24,16 @@ import numpy as np
 from bridge.codec import Codec
 from bridge.logs import LogReadReport, iter_frames, log_format
 from bridge.mcap_io import McapScan, scan_mcap
+from bridge.protocol import FrameId
 from controller.node import ControllerNode, ControllerNodeConfig
 from tools.checks import input_file, number, output_file
 from tools.cmd_control import add_session_arguments, session_config
 from tools.errors import BenchError
 from tools.runfiles import check_rate, write_json
 
-CAMPAIGN_IDS = {24, 25, 26, 256, 48}  # IMU_X/Y/Z, PLANT_Status, BENCH_Command
-CAMPAIGN_IDS_FD = {28, 48}  # PLANT_FD (sample and status), BENCH_Command
+CAMPAIGN_IDS = {FrameId.IMU_X, FrameId.IMU_Y, FrameId.IMU_Z, FrameId.PLANT_Status,
+                FrameId.BENCH_Command}
+CAMPAIGN_IDS_FD = {FrameId.PLANT_FD, FrameId.BENCH_Command}  # PLANT_FD: sample and status
 
 
 class _NoBus:
@@ -89,7 +91,7 @@ def identify_log(path: Path, config: ControllerNodeConfig) -> ControllerNode:
         if msg.is_error_frame:
             continue
         if ids is None:
-            if msg.arbitration_id == 48:
+            if msg.arbitration_id == FrameId.BENCH_Command:
                 early.append(msg)
                 continue
             if msg.arbitration_id in CAMPAIGN_IDS_FD:

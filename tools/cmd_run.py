@@ -24,7 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from bridge.codec import Codec
-from sim.node import ROAD_NAMES
+from bridge.protocol import ROAD_NAMES, BenchCommand, ControllerMode, FrameId, Phase
 from tools.checks import node_options
 from tools.errors import BenchError
 from tools.nodeguard import check_faults, secoc_key
@@ -42,10 +42,8 @@ from tools.runfiles import (
 )
 
 PAPER_ROADS = (("bumpy", 20.0, 4.3), ("iso-C", 10.0, 10.0))
-PHASES = ("waiting", "calibrating", "exciting", "identifying", "designing", "closed_loop",
-          "stopped", "fault")
-WATCH = frozenset({256, 257, 512})  # PLANT_Status, CTRL_Status, PLANT_Result
-WATCH_FD = frozenset({28, 257, 512})  # --fd: PLANT_FD carries the plant status
+WATCH = frozenset({FrameId.PLANT_Status, FrameId.CTRL_Status, FrameId.PLANT_Result})
+WATCH_FD = frozenset({FrameId.PLANT_FD, FrameId.CTRL_Status, FrameId.PLANT_Result})  # --fd
 
 
 class InterruptedRunError(Exception):
@@ -135,7 +133,7 @@ class Rig:
             return
         s = d.signals
         if d.name == "CTRL_Status":
-            phase = PHASES[int(s["Phase"])]
+            phase = Phase(int(s["Phase"])).name
             self.progress = float(s["Progress"])
             self.ctrl_flags = int(s["FaultFlags"])
             if phase != self.phase:
@@ -245,7 +243,7 @@ def run_tests(rig: Rig, args: argparse.Namespace, roads: list[tuple[str, float, 
     if not args.model:
         rig.wait_for(lambda: rig.phase == "waiting", 10.0, "the controller to wait")
         log("rig: start_campaign")
-        rig.command(4)
+        rig.command(BenchCommand.start_campaign)
         rig.wait_for(lambda: rig.phase not in ("waiting",), 10.0, "the campaign to start")
     rig.wait_for(lambda: rig.phase in ("closed_loop", "fault", "stopped"), 600.0,
                  "the controller to reach closed loop")
@@ -258,15 +256,15 @@ def run_tests(rig: Rig, args: argparse.Namespace, roads: list[tuple[str, float, 
         for mode in ("passive", "active"):
             before = set(rig.results)
             log(f"rig: road test {name} {speed:g} m/s {duration:g} s, {mode}")
-            rig.command(1, ROAD_NAMES.index(name), speed, duration, args.seed,
-                        1 if mode == "active" else 0)
+            rig.command(BenchCommand.start_road_test, ROAD_NAMES.index(name), speed, duration,
+                        args.seed, ControllerMode[mode])
 
             def done(before: set[int] = before) -> bool:
                 return any(len(rig.results[t]) >= 14 for t in set(rig.results) - before)
 
             rig.wait_for(done, 60.0 + 20.0 * duration, f"the {name} {mode} result")
             ids.setdefault(name, {})[mode] = max(set(rig.results) - before)
-    rig.command(2)
+    rig.command(BenchCommand.stop)
     return ids
 
 

@@ -30,17 +30,15 @@ from typing import Any
 
 from bridge.bus import NodeBus, open_bus
 from bridge.codec import Codec
-from sim.node import ROAD_NAMES
+from bridge.protocol import ACT, ROAD_NAMES, BenchCommand, ControllerMode, FrameId, PlantMode
 from tools.cmd_run import Rig, stop_nodes
 from tools.errors import BenchError
 from tools.runfiles import StopFlag, enlarge_receive_buffer
 
-IMU_IDS = "ids=0x18-0x1A,direction=rx"
-ACT = ("ACT_FL", "ACT_FR", "ACT_RL", "ACT_RR")
+IMU_IDS = f"ids={FrameId.IMU_X:#x}-{FrameId.IMU_Z:#x},direction=rx"
 ROAD, SPEED = "iso-C", 10.0
 LOCKSTEP_TIMEOUT_S = 0.03
 ROGUE_FORCE = 1500.0  # N on every actuator: a harmful, plausible command
-PLANT_IDLE, PLANT_ROAD = 0, 2  # PLANT_Status.Mode
 
 
 @dataclass(frozen=True)
@@ -286,8 +284,8 @@ def _wait(rig: Rig, procs: dict[str, subprocess.Popen[bytes]], pred: Any, what: 
 def _road_test(ctx: Context, case: Case, rig: Rig, procs: dict[str, subprocess.Popen[bytes]],
                run: CaseRun, mode: str) -> None:
     before = set(rig.results)
-    rig.command(1, ROAD_NAMES.index(ROAD), SPEED, ctx.duration, ctx.seed,
-                1 if mode == "active" else 0)
+    rig.command(BenchCommand.start_road_test, ROAD_NAMES.index(ROAD), SPEED, ctx.duration,
+                ctx.seed, ControllerMode[mode])
     t_start = time.monotonic()
     killed = False
     victim = case.kill or case.gone
@@ -303,9 +301,9 @@ def _road_test(ctx: Context, case: Case, rig: Rig, procs: dict[str, subprocess.P
             return
         # the rig may miss the 7 result frames in a lockstep flood (a loaded host): a plant
         # status back to idle after the road-test mode also ends the test (metrics: plant.json)
-        if rig.plant_mode == PLANT_ROAD:
+        if rig.plant_mode == PlantMode.road_test:
             seen_road = True
-        elif seen_road and rig.plant_mode == PLANT_IDLE:
+        elif seen_road and rig.plant_mode == PlantMode.idle:
             if idle_since is None:
                 idle_since = time.monotonic()
             elif time.monotonic() - idle_since > 2.0:

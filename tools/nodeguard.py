@@ -24,11 +24,11 @@ import can
 from bridge.codec import Codec
 from bridge.fault_spec import FaultSpec
 from bridge.faults import FaultEvent, FaultyBus
+from bridge.protocol import ACT
 from bridge.secoc import SecOcSigner, SecOcVerifier, load_key, protect_message, verify_message
 from tools.errors import BenchError
 
 EXIT_BUS_GONE = 4
-ACT = ("ACT_FL", "ACT_FR", "ACT_RL", "ACT_RR")
 SECOC_PROFILE = "classic-act"
 
 

@@ -18,7 +18,6 @@ from matplotlib.figure import Figure
 
 OUT_NAMES = ("az (m/s^2)", "pitch rate q (rad/s)", "roll rate p (rad/s)")
 IN_NAMES = ("q1", "q2", "q3", "q4", "F1", "F2", "F3", "F4")
-CORNERS = ("FL", "FR", "RL", "RR")
 R = dict[str, Any]
 
 
