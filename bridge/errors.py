@@ -1,15 +1,22 @@
-"""Errors raised by the CAN bridge.
+"""The project's exceptions: one root, :class:`BenchError`, as python-can has ``CanError``.
 
-Every error a user can fix derives from :class:`BridgeError`, so a command line can catch the
-root and print one line. ``bridge`` depends on nothing else of ours, so these do not derive from
-``tools.errors.BenchError``; the CLI commands translate them.
+Every error this project raises on purpose derives from :class:`BenchError` (a problem the user
+can fix: a bad file, an impossible option, a bus that won't open, a plant that went silent), so a
+program using the bench catches one class and the command line prints one line for any of them.
+Errors that are also a kind of built-in error derive from both (``LineDamageError`` is a
+``ValueError`` too). The root lives here because ``bridge`` depends on nothing else of ours;
+``tools.errors`` and the packages' ``__init__`` re-export it.
 """
 
 from __future__ import annotations
 
 
-class BridgeError(Exception):
-    """Root of the bridge's errors: a problem the user can fix."""
+class BenchError(Exception):
+    """Root of every error of the bench: a problem the user can fix."""
+
+
+class BridgeError(BenchError):
+    """Root of the CAN bridge's errors."""
 
 
 class BusOpenError(BridgeError):

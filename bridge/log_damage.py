@@ -19,6 +19,7 @@ from typing import IO, Any
 import can
 from can.io.blf import BLFReader
 
+from bridge.errors import BridgeError
 from bridge.mcap_io import CountingReader
 
 _LOG_CONTAINER, _ZLIB = 10, 2  # BLF object type and compression method
@@ -57,7 +58,7 @@ _FREE_TEXT = re.compile(r"\s*(//|;|date\s)", re.IGNORECASE)
 _JUNK = re.compile("[\x00-\x08\x0b\x0c\x0e-\x1f\x7f\ufffd]")
 
 
-class LineDamageError(ValueError):
+class LineDamageError(BridgeError, ValueError):
     """A damaged line of a text log (``line`` is 1-based)."""
 
     def __init__(self, line: int, why: str) -> None:

@@ -42,6 +42,7 @@ import numpy as np
 
 from bridge.clock import follow_main_priority, percentiles_us
 from bridge.codec import Codec
+from bridge.errors import BenchError
 from bridge.gcwatch import GcPacer
 from bridge.latency import Durations
 from bridge.mcap_log import McapLogger
@@ -55,7 +56,7 @@ BIT_IMU_TIMEOUT, BIT_E2E, BIT_IDENT, BIT_DESIGN = 1, 2, 4, 8
 _ZERO4 = np.zeros(4)
 
 
-class PlantGoneError(Exception):
+class PlantGoneError(BenchError):
     """No IMU frame for ``plant_timeout_s``: the plant stopped or the bus is down."""
 
 

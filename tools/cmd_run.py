@@ -46,11 +46,11 @@ WATCH = frozenset({FrameId.PLANT_Status, FrameId.CTRL_Status, FrameId.PLANT_Resu
 WATCH_FD = frozenset({FrameId.PLANT_FD, FrameId.CTRL_Status, FrameId.PLANT_Result})  # --fd
 
 
-class InterruptedRunError(Exception):
+class InterruptedRunError(BenchError):
     """Ctrl-C / SIGTERM during the run."""
 
 
-class ChildCrashError(Exception):
+class ChildCrashError(BenchError):
     """A node process ended on its own."""
 
 

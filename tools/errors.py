@@ -1,5 +1,8 @@
-"""Errors the CLI reports as one line with exit code 2."""
+"""Errors the CLI reports as one line with exit code 2: the project's root, :class:`BenchError`.
 
+Defined in :mod:`bridge.errors` (the package everything else depends on) and re-exported here.
+"""
 
-class BenchError(Exception):
-    """A problem the user can fix: a bad file, an impossible option, a bus that won't open."""
+from bridge.errors import BenchError
+
+__all__ = ["BenchError"]

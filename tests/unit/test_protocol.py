@@ -1,4 +1,4 @@
-"""The protocol constants come from the DBC, each defined once."""
+"""The protocol constants come from the DBC, each defined once; every project error has one root."""
 
 from __future__ import annotations
 
@@ -9,6 +9,7 @@ import pytest
 
 from bridge import protocol
 from bridge.dbc import load_database
+from bridge.errors import BenchError
 from sim.roads import make_road
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -66,3 +67,24 @@ def test_no_copy_of_the_protocol_constants() -> None:
     assert _defined_once({"PHASES", "ACT", "POST", "CORNERS", "MODES", "ROAD_NAMES",
                           "CMD_ROAD", "CMD_STOP", "CMD_CAMPAIGN", "PLANT_CAMPAIGN",
                           "PLANT_ROAD", "PLANT_IDLE", "CTRL_STATUS_ID"}) == []
+
+
+def _exception_classes() -> list[tuple[str, ast.ClassDef]]:
+    out = []
+    for pkg in PACKAGES:
+        for path in sorted((ROOT / pkg).rglob("*.py")):
+            for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+                if isinstance(node, ast.ClassDef) and node.name.endswith("Error"):
+                    out.append((f"{path.relative_to(ROOT)}", node))
+    return out
+
+
+def test_every_project_error_derives_from_the_root() -> None:
+    import importlib
+
+    classes = _exception_classes()
+    assert len(classes) >= 5
+    for file, node in classes:
+        module = importlib.import_module(file.removesuffix(".py").replace("/", "."))
+        cls = getattr(module, node.name)
+        assert issubclass(cls, BenchError), f"{file}: {node.name}"
