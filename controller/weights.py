@@ -73,7 +73,7 @@ class DesignWeights:
     mu_rear_ratio: float = 1.0
     road_std_rear_ratio: float = 1.0
     blackbox_target_peak_mu: float = 0.85
-    preview_std: float = 0.2
+    preview_std: float = 0.3
     preview_corr_s: float = 0.0
     road_corr_s: float = 0.0
     road_gm_std: float = 0.0
@@ -95,7 +95,7 @@ TUNED_WEIGHTS = DesignWeights()
 #: delay line carries it), and weights retuned for it (accelerations 1, 1.1, 4; tyre loads
 #: front 1.6, rear 1.44; deflections front 0.0584, rear 0.105; force 2.76e-3 per kN^2).
 PREVIEW_WEIGHTS = DesignWeights(acc=(1.0, 1.1, 4.0), eta=1.6, eta_rear_ratio=0.9, mu=0.0584,
-                                mu_rear_ratio=0.105 / 0.0584, force=2.76e-3, preview_std=0.2,
+                                mu_rear_ratio=0.105 / 0.0584, force=2.76e-3, preview_std=0.3,
                                 preview_corr_s=0.0)
 
 
