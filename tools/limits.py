@@ -35,6 +35,7 @@ from sim.metrics import PAPER_ACTIVE, PAPER_PASSIVE, trace_metrics
 from sim.plant import Plant, PlantTrace
 from sim.roads import Road
 from sim.vehicle import VehicleParams
+from tools.errors import BenchError
 
 FloatArray = NDArray[np.float64]
 CONTROLLERS = ("full-state-lqr", "clairvoyant", "clairvoyant-minimax")
@@ -95,13 +96,20 @@ def _clairvoyant_run(plant: Plant, road: Road, limit: float, objective: str,
     scale = 1.0 / (metric_rows(passive) * paper_ratios(road.name))
     res = solve_clairvoyant(model, road.v, objective=objective, W=LQR_W, Rf=LQR_RF,
                             row_scale=scale, force_limit=limit)
-    if res.status != "Solved":
-        raise RuntimeError(f"clairvoyant program: solver status {res.status}")
+    if res.status not in ("Solved", "AlmostSolved"):  # AlmostSolved: Clarabel's reduced tolerances
+        raise BenchError(f"--controller {objective_name(objective)}: the solver ended with "
+                         f"status {res.status} (expected Solved; is the force limit "
+                         f"{limit:g} N too small to keep the rattle space?)")
     trace = plant.run(road.v, res.forces)
     return trace, {"objective": objective, "optimum": res.objective, "status": res.status,
                    "solve_time_s": res.solve_time_s, "solve_cpu_s": res.solve_cpu_s,
                    "iterations": res.iterations,
                    "n_variables": res.n_variables}
+
+
+def objective_name(objective: str) -> str:
+    """The controller name of a clairvoyant objective."""
+    return "clairvoyant-minimax" if objective == "minimax" else "clairvoyant"
 
 
 def run_limit(args: argparse.Namespace, vehicle: VehicleParams, road: Road) -> dict[str, Any]:
