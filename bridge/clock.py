@@ -15,7 +15,9 @@ earlier, e.g. after one frame); ``ready()`` says whether the answer to the previ
 (absolute deadlines, so errors never accumulate). It waits by calling ``poll`` until ``spin_s``
 before the deadline, then spins (still polling with a zero timeout), because OS sleeps overshoot
 by 50 us to 1 ms. A tick *misses its deadline* when its work ends after the next tick's start.
-It records each tick's start lateness (the jitter). When the loop falls more than ``max_lag``
+It records each tick's start lateness (the jitter; ``late_s`` is the current tick's). A tick
+that starts late still polls the bus once (zero timeout), so a node reads what arrived while it
+was stalled before it judges anyone's answer as missing. When the loop falls more than ``max_lag``
 ticks behind, the schedule is re-anchored at now (``slips`` counts it) instead of bursting.
 
 :class:`LockstepClock` starts tick ``k+1`` as soon as ``ready()`` is true, or after
@@ -101,6 +103,7 @@ class RealTimeClock:
         self.lateness = Durations()  # start lateness of each tick, s
         self._k = -1
         self._due = 0.0
+        self.late_s = 0.0  # start lateness of the current tick, s
 
     def start(self) -> None:
         """Anchor tick 0 at now."""
@@ -121,13 +124,18 @@ class RealTimeClock:
             self.t0 += (now - due)
             due = now
         spin = self.spin_s
+        polled = False
         while True:
             left = due - now
             if left <= 0:
                 break
             poll(left - spin if left > spin else 0.0)
+            polled = True
             now = self._now()
-        self.lateness.append(now - due)
+        self.late_s = now - due
+        if not polled:  # late: still read what came in meanwhile
+            poll(0.0)
+        self.lateness.append(self.late_s)
         self._k = k
         self._due = due
         self.ticks += 1
@@ -170,6 +178,7 @@ class LockstepClock:
         self.ticks = 0
         self.misses = 0  # lockstep never misses a deadline
         self.timeouts = 0
+        self.late_s = 0.0  # lockstep ticks are never late
         self.wait_s = Durations()
 
     def start(self) -> None:

@@ -11,8 +11,13 @@ brings all forces and posts; the mapping is :mod:`sim.frames`.
 
 Safety (each event logged on ``/events``):
 
-- an actuator without a valid frame answering one of the last ``timeout_ticks`` samples falls
-  back to zero force at once and raises its FaultFlags bit (0..3); E2E errors set bit 4;
+- an actuator whose controller is late falls back to zero force at once and raises its
+  FaultFlags bit (0..3); E2E errors set bit 4. Late is judged by :class:`sim.integrity.AnswerWatch`:
+  under the real-time clock, an answer is late when it has not come ``timeout_ticks - 0.5``
+  tick periods of wall time after its sample was sent (so a silent controller gives zero force
+  within 3 ticks); when the plant itself ran late (a stall, catch-up ticks back to back) its
+  samples are young in wall time, so it keeps the last valid forces and counts an overrun, no
+  fallback. Under lockstep the rule is in ticks: no fresh answer in the last ``timeout_ticks``;
 - forces are clipped to ``force_limit`` and rate limited to ``force_rate_limit`` (bit 5);
 - post velocity is clipped to ``post_vel_limit`` and the post travel to ``post_disp_limit``
   (bit 6); posts without a valid frame hold still.
@@ -22,7 +27,10 @@ zero. Under the real-time clock a road test starts at the first tick after its r
 off the loop (:mod:`sim.road_builder`, tens of ms); under lockstep, in the tick of the command.
 A road test ends after its ticks: the true metrics (:func:`sim.metrics.trace_metrics`) go to the
 MCAP (``road_test_result`` event) and out as ``PLANT_Result`` frames; the plant goes idle.
-Truth per tick is logged on ``/plant/truth`` during campaigns and road tests.
+Truth per tick is logged on ``/plant/truth`` during campaigns and road tests. Each road test
+and campaign has an integrity record (:mod:`sim.integrity`): deadline misses, overruns, late and
+missing answers, fallbacks, start jitter, ``valid``; a road test's goes with its result, all of
+them in :meth:`PlantNode.stats`. A campaign's record ends at the next sequence or ``stop``.
 
 Latency: round trip = last IMU frame sent (``time.time``) to the fourth ``ACT_*`` frame answering
 it (its receive timestamp, the receiver's kernel time on udp_multicast).
@@ -46,6 +54,7 @@ from bridge.latency import Durations
 from bridge.mcap_log import McapLogger
 from bridge.mcap_proc import ProcessLog
 from sim.frames import ACT, PlantFrames, Status
+from sim.integrity import AnswerWatch
 from sim.node_config import (
     BIT_CLIP,
     BIT_E2E,
@@ -97,9 +106,8 @@ class PlantNode:
         self._pending: list[dict[str, float]] = []
         self.cmd_force = np.zeros(4)
         self.applied = np.zeros(4)
-        self.last_act = np.full(4, -(10**9))  # tick of the last valid ACT per actuator
+        self.watch = AnswerWatch(config.rate_hz, config.timeout_ticks, clock.kind != "lockstep")
         self.post_vel = np.zeros(4)
-        self.last_post = np.full(4, -(10**9))
         self.post_z = np.zeros(4)
         self.faults = 0
         self._fault_seen = 0  # bits raised since the last status
@@ -162,31 +170,29 @@ class PlantNode:
         elif name == "BENCH_Command" and d.valid:
             self._pending.append(d.signals)
 
-    def _fresh(self, d: Decoded) -> bool:
-        if self._seq_sent < 0:  # nothing sent in this sequence yet: any answer is old
-            return False
-        age = (self._seq_sent - int(d.signals["ReplySeq"])) & 0xFF
-        return age < self.cfg.timeout_ticks
-
     def _on_command(self, name: str, d: Decoded) -> None:
         if not d.valid:
             self._raise(BIT_E2E, "e2e_error", frame=name, verdict=d.verdict.value)
             return
         cmd = self.frames.command(name, d.signals)
-        if cmd is None or not self._fresh(d):
+        if cmd is None:
+            return
+        watch = self.watch
+        j = watch.answer(cmd.reply_seq, cmd.actuators, cmd.posts, self.k, time.perf_counter())
+        if j is None:  # not fresh
             return
         current = cmd.reply_seq == (self._seq_sent & 0xFF)
         for i, force in zip(cmd.actuators, cmd.forces, strict=True):
-            self.cmd_force[i] = force
-            self.last_act[i] = self.k
+            if watch.applies(i, j):
+                self.cmd_force[i] = force
             if current and not self.answered[i]:
                 self.answered[i] = True
                 if all(self.answered) and self._rt_tick != self._seq_sent:
                     self._rt_tick = self._seq_sent
                     self.round_trip.append(d.timestamp - self._t_sent)
         for i, vel in zip(cmd.posts, cmd.post_vel, strict=True):
-            self.post_vel[i] = vel
-            self.last_post[i] = self.k
+            if watch.applies(4 + i, j):
+                self.post_vel[i] = vel
 
     def _raise(self, bit: int, kind: str, **fields: Any) -> None:
         new = not (self.faults & bit)
@@ -244,8 +250,7 @@ class PlantNode:
         self.applied[:] = 0.0
         self.post_vel[:] = 0.0
         self.post_z[:] = 0.0
-        self.last_act[:] = 0  # grace: the first answers are due after tick 0
-        self.last_post[:] = -(10**9)
+        self.watch.new_sequence(mode)
         self._seq_sent = -1
         self.answered = [False] * 4
 
@@ -266,13 +271,13 @@ class PlantNode:
         and rate limits. Plain floats: for 4 values numpy's clip/any cost ~30 us a tick."""
         cfg = self.cfg
         lim, step = cfg.force_limit, cfg.force_rate_limit * self.dt
-        k, timeout = self.k, cfg.timeout_ticks
-        target, last = self.cmd_force.tolist(), self.last_act.tolist()
+        timed_out = self.watch.timed_out(0, self.k, time.perf_counter())
+        target = self.cmd_force.tolist()
         applied = self.applied.tolist()
         res = [0.0] * 4
         clipped = False
         for i in range(4):
-            out = k - last[i] >= timeout
+            out = timed_out[i]
             if out != self._timed_out[i]:
                 self._timed_out[i] = out
                 if out:
@@ -299,7 +304,7 @@ class PlantNode:
             return self.road.v[self.k] if self.k < self.road.v.shape[0] else np.zeros(4)
         if self.mode != "campaign":
             return np.zeros(4)
-        live = self.k - self.last_post < cfg.timeout_ticks
+        live = ~np.array(self.watch.timed_out(4, self.k, time.perf_counter()))
         v = np.where(live, self.post_vel, 0.0)
         v = np.clip(v, -cfg.post_vel_limit, cfg.post_vel_limit)
         z_next = np.clip(self.post_z + v * self.dt, -cfg.post_disp_limit, cfg.post_disp_limit)
@@ -332,7 +337,8 @@ class PlantNode:
     def tick(self) -> None:
         """One plant tick (the module docstring)."""
         self._apply_pending()
-        self.road_results.poll()
+        self.watch.start_tick(self.mode, getattr(self.clock, "late_s", 0.0))
+        self.road_results.poll()  # after start_tick: a finished test's record is closed
         k = self.k
         forces = self._forces()
         q = self._road_input()
@@ -348,6 +354,7 @@ class PlantNode:
         for name, signals in self.frames.tick(seq, y, status):
             self._send(name, signals)
         self._t_sent = time.time()
+        self.watch.sent(k, time.perf_counter())
         if x is not None and self.log is not None:
             self.log.log_record("/plant/truth", {
                 "tick": k, "t": k * self.dt, "x": x.tolist(), "q": q.tolist(),
@@ -355,7 +362,8 @@ class PlantNode:
                 "mode": MODES[self.mode]}, time.time_ns())
         self.k = k + 1
         if self.mode == "road_test" and self.road is not None and self.k >= self.road.v.shape[0]:
-            self.road_results.finish(self.plant, self.road.v.shape[0], self.test_info)
+            self.road_results.finish(self.plant, self.road.v.shape[0],
+                                     {**self.test_info, "integrity": self.watch.record})
             self.mode, self.road = "idle", None
 
     def _truth_on(self) -> bool:
@@ -377,6 +385,7 @@ class PlantNode:
                 misses, mode, k = self.clock.misses, self.mode, self.k
                 self.tick()
                 self.clock.done()
+                self.watch.end_tick(self.clock.misses != misses)
                 if self.gc is not None:
                     self.gc.poll()
                 if self._throttle:
@@ -386,6 +395,7 @@ class PlantNode:
                     if len(self.miss_ticks) < 1000:
                         self.miss_ticks.append((mode, k))
         finally:
+            self.watch.close()
             with contextlib.suppress(can.CanError, OSError):
                 self.road_results.wait()
             self.applied[:] = 0.0
@@ -408,4 +418,4 @@ class PlantNode:
                 "frames": {"sent": dict(self.sent), "received": received,
                            "e2e_errors": errors, "lost": {n: s.lost for n, s in
                                                           st.messages.items() if s.lost}},
-                "results": self.road_results.results}
+                "integrity": self.watch.records, "results": self.road_results.results}
