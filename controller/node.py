@@ -87,6 +87,10 @@ class ControllerNode:
         self.session: ControllerSession | None = None
         if config.model_in is not None:
             self.session = ControllerSession.from_model(config.model_in, config.session)
+        # built now, not at the campaign's tick 0 (plan and session take ~170 ms: 85 samples
+        # at 500 Hz the plant would wait for and fall back on)
+        self._campaign: ControllerSession | None = (
+            self._campaign_session() if config.model_in is None else None)
         self.plant_seen = False
         self.road_mode = "active"
         self._next_mode = "active"
@@ -252,19 +256,23 @@ class ControllerNode:
         self.frames.reset()
         s = self.session
         if plant_mode == PLANT_CAMPAIGN and (s is None or s.phase == "waiting"):
-            cfg = replace(self.cfg.session, autostart=False, auto_advance=False)
-            extra = ({} if self.cfg.campaign_periods is None
-                     else {"n_periods": int(self.cfg.campaign_periods)})
-            plan = multisine_plan(cfg.rate_hz, seed=self.cfg.plan_seed, **extra)  # type: ignore[arg-type]
-            s = self.session = ControllerSession(cfg, plan)
+            s = self.session = self._campaign or self._campaign_session()
+            self._campaign = None
             s.start()
-            self._set_phase("calibrating", campaign_s=s.plan.n_samples / cfg.rate_hz)
+            self._set_phase("calibrating", campaign_s=s.plan.n_samples / s.config.rate_hz)
         elif plant_mode == PLANT_ROAD and s is not None and s.phase == "closed_loop":
             self.road_mode = self._next_mode
             if self.road_mode == "active":
                 s.restart_closed_loop()
             if self.log is not None:
                 self.log.log_event("road_test", mode=self.road_mode)
+
+    def _campaign_session(self) -> ControllerSession:
+        cfg = replace(self.cfg.session, autostart=False, auto_advance=False)
+        extra = ({} if self.cfg.campaign_periods is None
+                 else {"n_periods": int(self.cfg.campaign_periods)})
+        plan = multisine_plan(cfg.rate_hz, seed=self.cfg.plan_seed, **extra)  # type: ignore[arg-type]
+        return ControllerSession(cfg, plan)
 
     def _on_bench(self, sig: dict[str, float]) -> None:
         cmd = int(sig["Command"])
