@@ -10,6 +10,9 @@ road test on each paper road) and listens to ``CTRL_Status``, ``PLANT_Status`` a
 Ctrl-C: both children receive it too (same process group) and stop cleanly; this process waits
 for them and writes what it has. A child that dies is reported with its exit code and the end of
 its log; the other one is stopped (the plant falls back to passive by itself first).
+
+Exit codes: 0 done, every result valid; 1 the run failed; 2 a bad option; 3 a road test or the
+campaign is not valid (:mod:`tools.run_integrity`; ``--allow-invalid``: 0); 130 interrupted.
 """
 
 from __future__ import annotations
@@ -28,6 +31,7 @@ from sim.node import ROAD_NAMES
 from tools.checks import node_options
 from tools.errors import BenchError
 from tools.nodeguard import check_faults, secoc_key
+from tools.run_integrity import EXIT_INVALID, final_exit_code
 from tools.runfiles import (
     StopFlag,
     add_node_arguments,
@@ -57,8 +61,11 @@ class ChildCrashError(Exception):
 
 
 def add_subparser(subparsers: Any) -> None:
-    p = subparsers.add_parser("run", help="the whole bench: plant + controller processes, "
-                              "campaign, road tests, Table 2")
+    p = subparsers.add_parser(
+        "run", help="the whole bench: plant + controller processes, campaign, road tests, Table 2",
+        epilog=f"exit codes: 0 done, every result valid; 1 the run failed; 2 a bad option; "
+        f"{EXIT_INVALID} a road test or the campaign is not valid (a fallback, or more than "
+        "0.1 % of its ticks missed: see the Integrity table); 130 interrupted")
     add_node_arguments(p)
     p.add_argument("--out", default=None, metavar="DIR", help="run folder (default runs/<time>)")
     p.add_argument("--json", default=None, metavar="FILE|-", help="also write the summary here")
@@ -84,6 +91,8 @@ def add_subparser(subparsers: Any) -> None:
     p.add_argument("--lockstep-timeout", type=float, default=None, metavar="S",
                    help="lockstep: the plant's longest wait for the answer (default bench sim's "
                    "1 s; the summary counts the ticks that timed out)")
+    p.add_argument("--allow-invalid", action="store_true",
+                   help=f"exit 0 even when a test is not valid (default: exit {EXIT_INVALID})")
     p.add_argument("--start-timeout", type=float, default=30.0, metavar="S",
                    help="wait this long for both nodes to appear (default 30 s)")
     p.set_defaults(func=run)
@@ -247,6 +256,9 @@ def run_tests(rig: Rig, args: argparse.Namespace, roads: list[tuple[str, float, 
         log("rig: start_campaign")
         rig.command(4)
         rig.wait_for(lambda: rig.phase not in ("waiting",), 10.0, "the campaign to start")
+        rig.wait_for(lambda: rig.phase not in ("calibrating", "exciting"), 600.0,
+                     "the campaign to end")
+        rig.command(2)  # stop: the plant's campaign (and its integrity record) ends with it
     rig.wait_for(lambda: rig.phase in ("closed_loop", "fault", "stopped"), 600.0,
                  "the controller to reach closed loop")
     if rig.phase != "closed_loop":
@@ -320,4 +332,7 @@ def run(args: argparse.Namespace) -> int:
         write_json(args.json, summary)
     if not quiet:
         print_summary(summary)
-    return rc
+    if rc == 0 and not summary["valid"]:
+        log("bench run: not every result is the controller's (see the Integrity table)"
+            + ("" if args.allow_invalid else f"; exit {EXIT_INVALID}"))
+    return final_exit_code(summary, rc, args.allow_invalid)

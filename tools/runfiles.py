@@ -33,6 +33,14 @@ from bridge.faults import wrap_bus
 from bridge.mcap_proc import ProcessLog
 from tools.errors import BenchError
 from tools.nodeguard import check_faults
+from tools.run_integrity import (
+    campaign_integrity,
+    integrity_header,
+    integrity_rows,
+    mode_valid,
+    road_entry,
+    run_valid,
+)
 
 
 class StopFlag:
@@ -233,7 +241,7 @@ def build_summary(args: argparse.Namespace, folder: Path, rig_results: dict[int,
     plant, ctrl = _read_json(folder / "plant.json"), _read_json(folder / "controller.json")
     roads: dict[str, dict[str, Any]] = {}
     for res in plant.get("results", []):
-        roads.setdefault(res["road"], {})[res["controller"]] = res["metrics"]
+        roads.setdefault(res["road"], {})[res["controller"]] = road_entry(res)
     ident: dict[str, Any] = {"fit_percent": None}
     model = folder / "model.npz"
     if model.is_file():
@@ -241,9 +249,11 @@ def build_summary(args: argparse.Namespace, folder: Path, rig_results: dict[int,
         ident["model"] = str(model)
     by_phase = ctrl.get("latency_us_by_phase", {})
     clock = plant.get("clock", {})
-    return {
+    summary = {
         "bus": bus, "rate_hz": args.rate, "clock": args.clock, "seed": args.seed,
         "campaign_s": ctrl.get("campaign_s"), "identification": ident, "roads": roads,
+        "campaign": {"ran": not getattr(args, "model", None),
+                     "integrity": campaign_integrity(plant)},
         "paper": {"passive": PAPER_PASSIVE, "active": PAPER_ACTIVE},
         "latency_us": {
             "controller": by_phase.get("closed_loop_active", ctrl.get("latency_us")),
@@ -257,6 +267,8 @@ def build_summary(args: argparse.Namespace, folder: Path, rig_results: dict[int,
         "results_seen_by_rig": len(rig_results),
         "exit_codes": codes, "wall_s": wall_s, "error": error, "folder": str(folder),
     }
+    summary["valid"] = run_valid(summary)
+    return summary
 
 
 def _fmt(v: Any) -> str:
@@ -268,6 +280,15 @@ def _row_value(metrics: dict[str, Any] | None, name: str, i: int | None) -> Any:
         return None
     v = metrics[name]
     return v[i] if i is not None else v
+
+
+def table2_header(summary: dict[str, Any], road: str) -> list[str]:
+    """Table 2's columns; a road test that is not valid says so in its column."""
+    cols = ["measure", "paper passive", "ours passive", "paper active", "ours active"]
+    for i, mode in ((2, "passive"), (4, "active")):
+        if mode_valid(summary, road, mode) is False:
+            cols[i] += " (INVALID)"
+    return cols
 
 
 def table2_rows(summary: dict[str, Any], road: str) -> list[list[str]]:
@@ -297,6 +318,8 @@ def _headline(summary: dict[str, Any]) -> list[str]:
         f"max {_fmt(c.get('max'))}; round trip us: p50 {_fmt(r.get('p50'))} "
         f"p99 {_fmt(r.get('p99'))} max {_fmt(r.get('max'))}",
         f"plant deadline misses {dm.get('plant')} of {dm.get('ticks')} ticks",
+        "results: " + ("every test valid" if summary.get("valid") else
+                       "NOT every test valid (see Integrity: a host glitch is in them)"),
     ]
 
 
@@ -308,11 +331,17 @@ def print_summary(summary: dict[str, Any]) -> None:
     console = Console()
     for road in summary["roads"]:
         t = Table(title=f"Table 2, {road}: paper beside ours")
-        for col in ("measure", "paper passive", "ours passive", "paper active", "ours active"):
+        for col in table2_header(summary, road):
             t.add_column(col, justify="left" if col == "measure" else "right")
         for row in table2_rows(summary, road):
             t.add_row(*row)
         console.print(t)
+    t = Table(title="Integrity: each result is the controller's (valid) or not")
+    for col in integrity_header():
+        t.add_column(col, justify="left" if col == "test" else "right")
+    for row in integrity_rows(summary):
+        t.add_row(*row)
+    console.print(t)
     for line in _headline(summary):
         console.print(line)
     if summary.get("error"):
@@ -328,7 +357,13 @@ def write_markdown(path: Path, summary: dict[str, Any]) -> None:
         out.append(f"- **error**: {summary['error']}")
     for road in summary["roads"]:
         out += ["", f"## Table 2, {road}", "",
-                "| measure | paper passive | ours passive | paper active | ours active |",
+                "| " + " | ".join(table2_header(summary, road)) + " |",
                 "|---|---:|---:|---:|---:|"]
         out += ["| " + " | ".join(row) + " |" for row in table2_rows(summary, road)]
+    head = integrity_header()
+    out += ["", "## Integrity", "",
+            "A test is valid when no actuator fell back and at most 0.1 % of its ticks missed "
+            "their deadline (docs/bench.md).", "",
+            "| " + " | ".join(head) + " |", "|---|" + "---:|" * (len(head) - 1)]
+    out += ["| " + " | ".join(row) + " |" for row in integrity_rows(summary)]
     path.write_text("\n".join(out) + "\n", encoding="utf-8")

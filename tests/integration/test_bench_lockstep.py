@@ -22,6 +22,8 @@ ACTIVE_RTOL = 0.02
 def _scalars(m: dict) -> dict[str, float]:
     out = {}
     for k, v in m.items():
+        if isinstance(v, dict) or v is None:  # the integrity record rides along
+            continue
         if isinstance(v, list):
             out.update({f"{k}[{i}]": float(x) for i, x in enumerate(v)})
         else:

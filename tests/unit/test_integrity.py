@@ -1,0 +1,140 @@
+"""The plant's answer bookkeeping (sim/integrity.py): a late plant is not a late controller.
+
+Times are given explicitly (the watch takes them as arguments), so these are exact."""
+
+from __future__ import annotations
+
+from sim.integrity import AnswerWatch, integrity_valid
+from tools.run_integrity import EXIT_INVALID, final_exit_code, integrity_rows, run_valid
+
+DT = 1.0 / 500.0
+ALL = (0, 1, 2, 3)
+
+
+def _tick(w: AnswerWatch, k: int, t: float, late: float = 0.0,
+          mode: str = "road_test") -> list[bool]:
+    """Tick ``k`` starting at ``t``: judge the forces, send the sample; returns the fallback."""
+    w.start_tick(mode, late)
+    out = w.timed_out(0, k, t)
+    w.sent(k, t + 1e-4)
+    w.end_tick(False)
+    return out
+
+
+def test_on_time_answers_never_fall_back_and_count_nothing() -> None:
+    w = AnswerWatch(500.0, 3, wall=True)
+    w.new_sequence("road_test")
+    for k in range(100):
+        assert _tick(w, k, k * DT) == [False] * 4
+        assert w.answer(k & 0xFF, ALL, (), k + 1, k * DT + 5e-4) == k
+    rec = w.close()
+    assert rec is not None
+    assert (rec["ticks"], rec["late_answers"], rec["missing_answers"], rec["fallbacks"],
+            rec["overruns"], rec["forces_held_ticks"]) == (100, 0, 0, 0, 0, 0)
+    assert rec["valid"] and w.records == [rec]
+
+
+def test_a_silent_controller_falls_back_within_three_ticks() -> None:
+    w = AnswerWatch(500.0, 3, wall=True)
+    w.new_sequence("road_test")
+    for k in range(10):
+        _tick(w, k, k * DT)
+        w.answer(k, ALL, (), k + 1, k * DT + 5e-4)
+    # the controller dies after answering sample 9: ticks 10, 11, 12 hold, tick 13 falls back
+    outs = [_tick(w, k, k * DT)[0] for k in range(10, 20)]
+    assert outs == [False, False, False] + [True] * 7
+    rec = w.close()
+    assert rec is not None
+    assert rec["fallbacks"] == 4 and rec["fallback_ticks"] == 7  # onsets: one per actuator
+    assert rec["missing_answers"] == 9  # samples 10..18 (19's would act after the test)
+    assert not rec["valid"]
+
+
+def test_a_stalled_plant_keeps_the_forces_and_counts_overruns() -> None:
+    w = AnswerWatch(500.0, 3, wall=True)
+    w.new_sequence("road_test")
+    for k in range(10):
+        _tick(w, k, k * DT)
+        w.answer(k, ALL, (), k + 1, k * DT + 5e-4)
+    # a 20 ms stall after tick 9: ticks 10..19 run back to back from t = 38 ms, 0.2 ms apart;
+    # the controller answers each sample 0.8 ms after it was sent (four ticks behind here)
+    t0 = 9 * DT + 20e-3
+    for n, k in enumerate(range(10, 20)):
+        t = t0 + n * 2e-4
+        assert _tick(w, k, t, late=t - k * DT) == [False] * 4
+        if k >= 14:
+            w.answer((k - 4) & 0xFF, ALL, (), k + 1, t)
+    rec = w.close()
+    assert rec is not None
+    # ticks 10..18 started a period or more late; 19 (1.8 ms late) is back within one
+    assert rec["fallbacks"] == 0 and rec["overruns"] == 9 and rec["forces_held_ticks"] > 0
+    assert rec["late_answers"] > 0 and rec["max_start_jitter_us"] > 15_000
+
+
+def test_answers_too_old_in_wall_time_are_not_used() -> None:
+    w = AnswerWatch(500.0, 3, wall=True)
+    w.new_sequence("road_test")
+    for k in range(10):
+        _tick(w, k, k * DT)
+    # sample 5 answered 10 ms after it was sent, on schedule: 4 samples old and late in time
+    assert w.answer(5, ALL, (), 10, 15 * DT) is None
+    # a young sample is fresh; an older answer after it never replaces it
+    assert w.answer(9, ALL, (), 10, 9 * DT + 5e-4) == 9
+    assert w.answer(8, ALL, (), 10, 9 * DT + 6e-4) == 8 and not w.applies(0, 8)
+    # the future and the previous sequence are not answers
+    assert w.answer(200, ALL, (), 10, 9 * DT) is None
+    w.new_sequence("road_test")
+    assert w.answer(0, ALL, (), 0, 0.0) is None
+
+
+def test_lockstep_counts_in_ticks_whatever_the_wall_time() -> None:
+    w = AnswerWatch(500.0, 3, wall=False)
+    w.new_sequence("campaign")
+    outs = []
+    for k in range(8):
+        outs.append(_tick(w, k, 100.0 * k, mode="campaign")[0])  # wall time means nothing
+        if k < 3:
+            w.answer(k, ALL, (), k + 1, 100.0 * k)
+    # last answer during tick 3's wait (node_k 3): out from tick 6 on, as the tick rule says
+    assert outs == [False] * 6 + [True] * 2
+    # posts have no grace: not live until answered
+    assert w.timed_out(4, 8, 800.0) == [True] * 4
+
+
+def test_record_validity_and_the_run_exit_code() -> None:
+    ok = {"ticks": 10_000, "deadline_misses": 10, "fallbacks": 0}
+    assert integrity_valid(ok)
+    assert not integrity_valid({**ok, "deadline_misses": 11})
+    assert not integrity_valid({**ok, "fallbacks": 1})
+    rec = {**ok, "valid": True, "overruns": 0, "late_answers": 0, "missing_answers": 0,
+           "max_start_jitter_us": 12.5}
+    summary = {"campaign": {"ran": True, "integrity": rec},
+               "roads": {"bumpy": {"passive": {"integrity": rec},
+                                   "active": {"integrity": {**rec, "valid": False}}}}}
+    assert not run_valid(summary)
+    rows = integrity_rows(summary)
+    assert [r[0] for r in rows] == ["campaign", "bumpy passive", "bumpy active"]
+    assert rows[2][1] == "INVALID" and rows[0][1] == "yes"
+    assert final_exit_code(summary, 0, allow_invalid=False) == EXIT_INVALID
+    assert final_exit_code(summary, 0, allow_invalid=True) == 0
+    assert final_exit_code(summary, 1, allow_invalid=False) == 1  # a failed run stays failed
+    summary["roads"]["bumpy"]["active"]["integrity"]["valid"] = True
+    assert run_valid(summary) and final_exit_code(summary, 0, allow_invalid=False) == 0
+    summary["campaign"]["integrity"] = None  # a campaign ran but left no record: not valid
+    assert not run_valid(summary)
+
+
+def test_a_host_stall_of_both_nodes_is_the_plants_lateness_not_the_controllers() -> None:
+    w = AnswerWatch(500.0, 3, wall=True)
+    w.new_sequence("road_test")
+    for k in range(10):
+        _tick(w, k, k * DT)
+        w.answer(k, ALL, (), k + 1, k * DT + 5e-4)
+    # both processes frozen 6 ms after sample 10 was sent: tick 11 starts 4 ms late and the
+    # answer to sample 10 comes just after it; judged by wall time alone it would be 6 ms late
+    _tick(w, 10, 10 * DT)
+    assert _tick(w, 11, 10 * DT + 6e-3, late=4e-3) == [False] * 4
+    w.answer(10, ALL, (), 12, 10 * DT + 6.2e-3)
+    assert _tick(w, 12, 12 * DT) == [False] * 4
+    rec = w.close()
+    assert rec is not None and rec["fallbacks"] == 0 and rec["late_answers"] == 1
