@@ -2,7 +2,9 @@
 
 Offline, no bus, deterministic. Passive by default; ``--controller lqg|preview-lqg`` hands over to
 ``tools.offline.run_controlled`` (the closed-loop runner), which reuses :func:`build_road` and
-:func:`build_vehicle` from here.
+:func:`build_vehicle` from here. ``--model RUN/model.npz`` runs the road test with a saved
+controller instead of identifying again (``tools.offline.run_with_model``): the same seed gives
+what the bus run of that model should give.
 """
 
 from __future__ import annotations
@@ -20,7 +22,7 @@ from sim.metrics import PAPER_ACTIVE, PAPER_PASSIVE, trace_metrics
 from sim.plant import Plant
 from sim.roads import ISO_CLASSES, Road, make_road, road_defaults
 from sim.vehicle import VehicleParams, resolve_vehicle
-from tools.checks import number, output_file
+from tools.checks import input_file, number, output_file
 from tools.errors import BenchError
 
 ROADS = ("bumpy", *(f"iso-{c}" for c in ISO_CLASSES))
@@ -58,6 +60,9 @@ def add_subparser(subparsers: Any) -> None:
                    help="identification method for the controllers (default grey-box)")
     p.add_argument("--cg-shift", type=float, default=0.0, metavar="FRACTION",
                    help="true CG moved FRACTION*a forward and FRACTION*w left (default 0)")
+    p.add_argument("--model", default=None, metavar="FILE",
+                   help="closed loop with this saved controller (bench run's RUN/model.npz, "
+                   "bench control --save-model) instead of a campaign and identification")
     p.add_argument("--force-limit", type=float, default=5000.0, metavar="N",
                    help="actuator force saturation for the controllers (default 5000)")
     p.set_defaults(func=run)
@@ -90,6 +95,13 @@ def run(args: argparse.Namespace) -> int:
     number(args.rate, "--rate", lo=0.0, hi=MAX_RATE_HZ, unit="Hz")
     number(args.force_limit, "--force-limit", lo=0.0, unit="N")
     output_file(args.json, "--json")
+    model = getattr(args, "model", None)
+    if model is not None:
+        input_file(model, "--model")
+        if args.controller == "preview-lqg":
+            raise BenchError("--model with --controller preview-lqg: expected lqg (the saved "
+                             "controller is an LQG)")
+        args.controller = "lqg"
     vehicle = build_vehicle(args.vehicle, args.imu_noise)
     speed0, duration0 = road_defaults(args.road)
     speed = speed0 if args.speed is None else args.speed
@@ -113,7 +125,8 @@ def run(args: argparse.Namespace) -> int:
         result["metrics"] = metrics
     else:
         # metrics, passive_metrics, oracle_metrics, identification (and design details)
-        result.update(offline.run_controlled(args, vehicle, road))
+        result.update(offline.run_controlled(args, vehicle, road) if model is None
+                      else offline.run_with_model(args, vehicle, road, model))
     if args.json == "-":
         print(json.dumps(result))
         return 0

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import time
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -189,4 +190,44 @@ def run_controlled(args: argparse.Namespace, vehicle: VehicleParams, road: Road)
         },
         "wall_time_s": {"campaign_and_identification": t_ident - t0,
                         "total": time.perf_counter() - t0},
+    }
+
+
+def run_with_model(args: argparse.Namespace, vehicle: VehicleParams, road: Road,
+                   model: str | Path) -> dict[str, Any]:
+    """The road test with a saved controller (``bench simulate --model``), no identification.
+
+    The controller is :meth:`ControllerSession.from_model` of ``model`` (what ``bench control
+    --model`` runs), restarted from rest at tick 0 like the bus controller at a road test's
+    first status; the plant, road and seed are those of the run. Returns the same fields as
+    :func:`run_controlled` (the oracle uses the model's noise calibration), ``identification``
+    naming the model.
+    """
+    t0 = time.perf_counter()
+    rate = float(args.rate)
+    seed = int(getattr(args, "seed", 0))
+    noise = getattr(args, "imu_noise", None)
+    cg_shift = float(getattr(args, "cg_shift", 0.0) or 0.0)
+    limit = float(getattr(args, "force_limit", 5000.0) or 5000.0)
+    method = getattr(args, "method", "grey-box") or "grey-box"
+    config = SessionConfig(rate_hz=rate, method=method, nominal=vehicle.params,
+                           force_limit=limit)
+    session = ControllerSession.from_model(model, config)
+    plant = Plant(vehicle, rate_hz=rate, imu_noise=noise, seed=seed, cg_shift=cg_shift)
+    active, est = road_test(session, plant, road)
+    passive_trace = Plant(vehicle, rate_hz=rate, imu_noise=noise, seed=seed,
+                          cg_shift=cg_shift).run(road.v)
+    oracle_session = ControllerSession(config, plan=None)
+    oracle_session.calibration = session.calibration
+    oracle_session.engage(oracle_lqg(plant, session))
+    oracle, _ = road_test(oracle_session, plant, road)
+    return {
+        "controller": "lqg",
+        "metrics": trace_metrics(active, plant.params, rate),
+        "passive_metrics": trace_metrics(passive_trace, plant.params, rate),
+        "oracle_metrics": trace_metrics(oracle, plant.params, rate),
+        "identification": {"model": str(model), "method": method,
+                           "observer_accuracy_percent": nrmse_percent(_truth_outputs(active),
+                                                                      est)},
+        "wall_time_s": {"total": time.perf_counter() - t0},
     }

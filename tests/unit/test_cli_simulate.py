@@ -76,3 +76,33 @@ def test_cg_shift_option(capsys: pytest.CaptureFixture[str]) -> None:
     a = _json(capsys)
     b = _json(capsys, "--cg-shift", "0.1")
     assert b["metrics"]["rms_zddot_m"] != a["metrics"]["rms_zddot_m"]
+
+
+def test_saved_model_runs_the_road_test_without_identifying(
+        capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    from controller.excitation import multisine_plan
+    from controller.session import ControllerSession, SessionConfig
+    from sim.metrics import trace_metrics
+    from sim.plant import Plant
+    from tools.cmd_simulate import build_road, build_vehicle
+    from tools.offline import road_test, run_campaign
+
+    vehicle = build_vehicle(None)
+    session = ControllerSession(SessionConfig(nominal=vehicle.params),
+                                multisine_plan(500.0, n_periods=2))
+    run_campaign(session, Plant(vehicle, seed=4))
+    model = tmp_path / "model.npz"
+    session.save_model(model)
+    out = _json(capsys, "--model", str(model), "--seed", "2", "--duration", "1")
+    assert out["controller"] == "lqg" and out["identification"]["model"] == str(model)
+    # the session that saved the model, on the same road and seed, gives the same metrics
+    plant = Plant(vehicle, seed=2)
+    trace, _ = road_test(session, plant, build_road("bumpy", None, 1.0, vehicle, 500.0, 2))
+    want = trace_metrics(trace, plant.params, 500.0)
+    assert out["metrics"] == json.loads(json.dumps(want))
+    assert out["passive_metrics"] == _json(capsys, "--seed", "2", "--duration", "1")["metrics"]
+    assert out["metrics"]["rms_zddot_m"] < 0.7 * out["passive_metrics"]["rms_zddot_m"]
+    assert main(["simulate", "--model", str(model), "--rate", "1000"]) == 2
+    assert "500.0 Hz: expected 1000.0 Hz" in capsys.readouterr().err
+    assert main(["simulate", "--model", str(tmp_path / "none.npz")]) == 2
+    assert main(["simulate", "--model", str(model), "--controller", "preview-lqg"]) == 2
