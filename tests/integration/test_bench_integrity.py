@@ -116,8 +116,10 @@ def test_a_stalled_plant_overruns_and_never_falls_back(stall_run: StallRun) -> N
 def test_a_stalled_controller_falls_back_within_3_ticks(stall_run: StallRun) -> None:
     rec = _integrity(stall_run, "active")
     assert rec["fallbacks"] >= 1 and not rec["valid"], rec
-    # ~150 ticks without an answer at 500 Hz: missing answers and zero force for about as long
-    assert rec["missing_answers"] >= 50 and rec["fallback_ticks"] >= 50, rec
+    # ~150 samples at 500 Hz answered late (the queue, after SIGCONT) or never; zero force for
+    # about as long
+    assert rec["late_answers"] + rec["missing_answers"] >= 50, rec
+    assert rec["fallback_ticks"] >= 50, rec
     with (stall_run.folder / "plant.mcap").open("rb") as fh:
         rows = [json.loads(m.data) for _, _, m in make_reader(fh).iter_messages(
             topics=["/plant/truth"])]
