@@ -21,7 +21,7 @@ def test_bench_run_closed_loop_beats_passive(tmp_path: Path) -> None:
     out = tmp_path / "run"
     proc = subprocess.run(
         [sys.executable, "-m", "tools.cli", "run", "--campaign-periods", "2", "--roads", "bumpy",
-         "--port", str(PORT), "--out", str(out), "--json", "-"],
+         "--port", str(PORT), "--out", str(out), "--json", "-", "--allow-invalid"],
         cwd=ROOT, capture_output=True, text=True, timeout=240)
     assert proc.returncode == 0, proc.stderr[-3000:]
     s = json.loads(proc.stdout)
@@ -38,6 +38,18 @@ def test_bench_run_closed_loop_beats_passive(tmp_path: Path) -> None:
     for key in ("controller", "round_trip"):
         assert {"p50", "p99", "max"} <= set(s["latency_us"][key])
     assert s["deadline_misses"]["ticks"] > 10_000
+    # every test and the campaign say whether their result is the controller's (a loaded host
+    # may make them invalid: --allow-invalid keeps the exit code 0 then)
+    camp = s["campaign"]["integrity"]
+    assert s["campaign"]["ran"] and camp["mode"] == "campaign"
+    assert camp["ticks"] >= 0.99 * s["campaign_s"] * 500  # the excitation, not the fit
+    tests = [bumpy[m]["integrity"] for m in ("passive", "active")]
+    for rec in (camp, *tests):
+        assert rec["valid"] == (rec["fallbacks"] == 0
+                                and rec["deadline_misses"] <= 0.001 * rec["ticks"]), rec
+    assert [t["ticks"] for t in tests] == [2150, 2150]
+    assert s["valid"] == all(r["valid"] for r in (camp, *tests))
+    assert "## Integrity" in (out / "summary.md").read_text()
     for node in ("plant", "controller"):
         assert {"sent", "received", "e2e_errors"} <= set(s["frames"][node])
     for name in ("plant.mcap", "controller.mcap"):
