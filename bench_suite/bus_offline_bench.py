@@ -6,7 +6,8 @@ glitched run is still compared), then for each road ``bench simulate --model RUN
 with the same seed and rate, offline. Every Table 2 row of both modes, peaks included, is
 compared: ``ratio`` = bus / offline and whether it is within 2 %. Each test's integrity record
 (``roads.<road>.<mode>.integrity``) is kept beside its rows: an invalid test is expected to
-differ. Must run under ``scripts/hostlocal`` (``make bench`` does).
+differ. The run folders are temporary unless ``BUS_OFFLINE_OUT`` names a folder to keep them in.
+Must run under ``scripts/hostlocal`` (``make bench`` does).
 """
 
 from __future__ import annotations
@@ -96,10 +97,12 @@ def _print(rate: float, res: dict[str, Any]) -> None:
 def run() -> dict[str, Any]:
     seed = int(os.environ.get("BUS_OFFLINE_SEED", "0"))
     out: dict[str, Any] = {"tolerance": TOLERANCE, "rates": {}}
+    keep = os.environ.get("BUS_OFFLINE_OUT")
     with tempfile.TemporaryDirectory(prefix="bus_offline_") as tmp:
         for rate in _rates():
-            res = one_rate(rate, seed, Path(tmp) / f"run{rate:g}")
-            res["run"] = f"(temporary) run{rate:g}"
+            res = one_rate(rate, seed, Path(keep or tmp) / f"run{rate:g}")
+            if not keep:
+                res["run"] = f"(temporary) run{rate:g}"
             out["rates"][f"{rate:g}"] = res
             _print(rate, res)
     out["all_within_2pct"] = all(r["all_within_2pct"] for r in out["rates"].values())

@@ -38,8 +38,9 @@ answer is fresh when it answers one of the last ``timeout_ticks`` samples.
 Integrity record of a road test or a campaign (one dict, JSON ready): ``ticks``,
 ``deadline_misses``, ``overruns``, ``late_answers`` (complete answers, all four actuators, that
 arrived after the tick they should act on started), ``missing_answers`` (samples whose answer,
-apart from the last sample's, never came complete), ``fallbacks`` (onsets, any channel),
-``fallback_ticks``, ``forces_held_ticks``, ``max_start_jitter_us``, and ``valid``: no fallback
+apart from the last sample's, never came complete), ``fallbacks`` (actuator onsets),
+``fallback_ticks`` (actuators: a post without an answer holds still, and the controller stops
+commanding posts after its excitation), ``forces_held_ticks``, ``max_start_jitter_us``, and ``valid``: no fallback
 and at most :data:`MAX_MISS_SHARE` of the ticks missed their deadline.
 
 Written by hand: bookkeeping of this node's own protocol, no library has it.
@@ -218,9 +219,10 @@ class AnswerWatch:
             else:
                 out = k - self._got[ch] >= self.timeout
             res[n] = out
-            if out and not self.out[ch] and rec is not None:
+            if out and not self.out[ch] and rec is not None and ch < 4:
                 rec["fallbacks"] += 1
             self.out[ch] = out
-        self._fell = self._fell or any(res)
+        if first == 0:  # posts not answered hold still; the controller stops sending them
+            self._fell = self._fell or any(res)  # after the excitation: not a fallback
         self._held = self._held or held
         return res
