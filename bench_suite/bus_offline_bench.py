@@ -53,10 +53,15 @@ def one_rate(rate: float, seed: int, folder: Path) -> dict[str, Any]:
     """The bus run at ``rate`` and its offline twin, compared."""
     run = _cli("run", "--rate", f"{rate:g}", "--seed", str(seed), "--out", str(folder),
                "--json", "-", "--allow-invalid", "--start-timeout", "180", timeout=1800)
-    if run.returncode != 0:
+    try:
+        summary = json.loads(run.stdout)
+    except ValueError:
+        summary = {}
+    complete = bool(summary.get("roads")) and all(
+        {"passive", "active"} <= set(m) for m in summary["roads"].values())
+    if not complete:  # a run that failed but has every result (from plant.json) is compared
         raise RuntimeError(f"bench run at {rate:g} Hz exited {run.returncode}: "
                            f"{run.stderr[-400:]}")
-    summary = json.loads(run.stdout)
     model = folder / "model.npz"
     roads: dict[str, Any] = {}
     n_rows = n_within = 0
@@ -76,6 +81,7 @@ def one_rate(rate: float, seed: int, folder: Path) -> dict[str, Any]:
             roads[road][mode] = {"integrity": modes[mode].get("integrity"), "rows": rows,
                                  "all_within_2pct": all(r["within_2pct"] for r in rows)}
     return {"run": str(folder), "seed": seed, "valid": summary.get("valid"),
+            "exit_code": run.returncode, "error": summary.get("error"),
             "campaign_integrity": (summary.get("campaign") or {}).get("integrity"),
             "deadline_misses": summary.get("deadline_misses"), "roads": roads,
             "rows": n_rows, "rows_within_2pct": n_within,
