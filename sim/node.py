@@ -14,10 +14,12 @@ Safety (each event logged on ``/events``):
 - an actuator whose controller is late falls back to zero force at once and raises its
   FaultFlags bit (0..3); E2E errors set bit 4. Late is judged by :class:`sim.integrity.AnswerWatch`:
   under the real-time clock, an answer is late when it has not come ``timeout_ticks - 0.5``
-  tick periods of wall time after its sample was sent (so a silent controller gives zero force
-  within 3 ticks); when the plant itself ran late (a stall, catch-up ticks back to back) its
-  samples are young in wall time, so it keeps the last valid forces and counts an overrun, no
-  fallback. Under lockstep the rule is in ticks: no fresh answer in the last ``timeout_ticks``;
+  tick periods of wall time after its sample was sent plus the current tick's own start
+  lateness (so a silent controller on an on-time plant gives zero force within 3 ticks); when
+  the plant itself ran late (a stall, catch-up ticks back to back) its samples are young in
+  wall time and its lateness is its own, so it keeps the last valid forces and counts an
+  overrun, no fallback. Under lockstep the rule is in ticks: no fresh answer in the last
+  ``timeout_ticks``;
 - forces are clipped to ``force_limit`` and rate limited to ``force_rate_limit`` (bit 5);
 - post velocity is clipped to ``post_vel_limit`` and the post travel to ``post_disp_limit``
   (bit 6); posts without a valid frame hold still.
