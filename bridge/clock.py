@@ -16,9 +16,12 @@ earlier, e.g. after one frame); ``ready()`` says whether the answer to the previ
 before the deadline, then spins (still polling with a zero timeout), because OS sleeps overshoot
 by 50 us to 1 ms. A tick *misses its deadline* when its work ends after the next tick's start.
 It records each tick's start lateness (the jitter; ``late_s`` is the current tick's). A tick
-that starts late still polls the bus once (zero timeout), so a node reads what arrived while it
-was stalled before it judges anyone's answer as missing. When the loop falls more than ``max_lag``
-ticks behind, the schedule is re-anchored at now (``slips`` counts it) instead of bursting.
+that starts late still polls the bus once, for ``LATE_POLL_S``, so a node reads what arrived
+while it was stalled before it judges anyone's answer as missing (not a zero timeout: with
+software filters, as on udp_multicast, python-can's ``recv(0)`` gives up at the first frame its
+filter drops, such as the node's own looped-back frames queued before the answers). When the
+loop falls more than ``max_lag`` ticks behind, the schedule is re-anchored at now (``slips``
+counts it) instead of bursting.
 
 :class:`LockstepClock` starts tick ``k+1`` as soon as ``ready()`` is true, or after
 ``timeout_s`` (counted in ``timeouts``): deterministic results over a real bus, as fast as the
@@ -47,6 +50,8 @@ Poll = Callable[[float], None]
 #: nodes' MCAP writer processes need. A tick starting 0.3 ms late is not a miss.
 FIFO_SPIN_S = 60e-6
 Ready = Callable[[], bool]
+#: A late tick's one poll, s: enough to read past a few filtered frames to the answers behind.
+LATE_POLL_S = 200e-6
 
 
 def _never_ready() -> bool:
@@ -134,7 +139,7 @@ class RealTimeClock:
             now = self._now()
         self.late_s = now - due
         if not polled:  # late: still read what came in meanwhile
-            poll(0.0)
+            poll(LATE_POLL_S)
         self.lateness.append(self.late_s)
         self._k = k
         self._due = due

@@ -40,8 +40,8 @@ Integrity record of a road test or a campaign (one dict, JSON ready): ``ticks``,
 arrived after the tick they should act on started), ``missing_answers`` (samples whose answer,
 apart from the last sample's, never came complete), ``fallbacks`` (actuator onsets),
 ``fallback_ticks`` (actuators: a post without an answer holds still, and the controller stops
-commanding posts after its excitation), ``forces_held_ticks``, ``max_start_jitter_us``, and ``valid``: no fallback
-and at most :data:`MAX_MISS_SHARE` of the ticks missed their deadline.
+commanding posts after its excitation), ``forces_held_ticks``, ``max_start_jitter_us``, and
+``valid``: no fallback and at most :data:`MAX_MISS_SHARE` of the ticks missed their deadline.
 
 Written by hand: bookkeeping of this node's own protocol, no library has it.
 """
