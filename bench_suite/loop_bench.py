@@ -3,15 +3,21 @@
 Per rate (500 Hz and 1 kHz), in one call, under SCHED_FIFO where allowed:
 
 - ``baseline``: two processes, one sends a frame per tick (:class:`bridge.clock.RealTimeClock`),
-  the other answers each with four prebuilt frames at once (no decode, no compute);
+  the other answers each with four prebuilt frames at once (no decode, no compute): bare
+  python-can ping-pong;
+- ``plain``: the same job as the bench's nodes as a plain script (:mod:`bench_suite.plain_loop`:
+  cantools and a table CRC-8, one Kalman update and LQR in numpy; no logging, no safety, no
+  real-time priority);
 - ``closed_loop``: ``bench sim`` + ``bench control --model`` (an offline-identified model), an
   active ISO-C road test for the whole run, both nodes logging to MCAP (the rig that started
   the test leaves the bus, so two receivers as in the baseline);
 - ``closed_loop_nolog``: the same without MCAP (what logging costs in deadline misses).
 
 Reported: controller compute-and-send and plant round trip p50/p99/max (us), deadline misses,
-and the goals' ratios to the baseline. Length per run: ``LOOP_BENCH_S`` seconds (default 60);
-rates: ``LOOP_BENCH_RATES`` (default 500,1000).
+and the ratios to both baselines with the goals (``ratios.goals_met``): controller p50 and p99
+no worse than the plain script's, within 2x of the ping-pong's send (stretch), round trip p99
+within 1.5x of the ping-pong's, misses <= 0.1 %. Length per run: ``LOOP_BENCH_S`` seconds
+(default 60); rates: ``LOOP_BENCH_RATES`` (default 500,1000).
 Must run under ``scripts/hostlocal`` (``make bench`` does).
 """
 
@@ -116,6 +122,20 @@ def _baseline(rate: float, seconds: float, port: int) -> dict[str, Any]:
             "sched_fifo": p["sched_fifo"]}
 
 
+def _plain(rate: float, seconds: float, port: int) -> dict[str, Any]:
+    cmd = [sys.executable, "-m", "bench_suite.plain_loop"]
+    ctrl = subprocess.Popen([*cmd, "controller", str(rate), str(seconds), str(port)], cwd=ROOT,
+                            stdout=subprocess.PIPE, text=True)
+    time.sleep(1.0)
+    plant = subprocess.run([*cmd, "plant", str(rate), str(seconds), str(port)], cwd=ROOT,
+                           capture_output=True, text=True, timeout=seconds + 60)
+    c_out, _ = ctrl.communicate(timeout=30)
+    p, c = json.loads(plant.stdout), json.loads(c_out)
+    return {"controller_send_us": c["send_us"], "round_trip_us": p["round_trip_us"],
+            "misses": p["clock"]["misses"], "ticks": p["clock"]["ticks"],
+            "crc_errors": c["crc_errors"]}
+
+
 # -- the bench's nodes ------------------------------------------------------------------------
 def _model(rate: float, folder: Path) -> Path:
     from controller.excitation import multisine_plan
@@ -137,14 +157,15 @@ def _closed_loop(rate: float, seconds: float, port: int, model: Path, folder: Pa
 
     tag = f"{rate:g}_{'log' if log else 'nolog'}"
     common = ["--rate", repr(rate), "--port", str(port), "--realtime"]
-    mcap = (lambda name: ["--mcap", str(folder / f"{name}_{tag}.mcap")]) if log else (
-        lambda name: [])
+    mcap = (lambda name: ["--mcap", str(folder / f"{name}_{tag}.mcap"), "--mcap-decoded"]
+            ) if log else (lambda name: [])
     cli = [sys.executable, "-m", "tools.cli"]
     p_stats, c_stats = folder / f"plant_{tag}.json", folder / f"ctrl_{tag}.json"
     plant = subprocess.Popen([*cli, "sim", *common, *mcap("plant"), "--stats", str(p_stats)],
                              cwd=ROOT, stderr=subprocess.DEVNULL)
     ctrl = subprocess.Popen([*cli, "control", *common, *mcap("controller"), "--model",
-                             str(model), "--no-progress", "--stats", str(c_stats)], cwd=ROOT,
+                             str(model), "--no-progress", "--plant-timeout", "10", "--stats",
+                             str(c_stats)], cwd=ROOT,
                             stderr=subprocess.DEVNULL)
     try:
         command_road_test(Codec(node="RIG"), port, min(seconds, 800.0))
@@ -166,46 +187,56 @@ def _closed_loop(rate: float, seconds: float, port: int, model: Path, folder: Pa
             "jitter_us": p["clock"]["jitter_us"], "mcap": log}
 
 
-def _ratios(base: dict[str, Any], loop: dict[str, Any], nolog: dict[str, Any],
-            rate: float) -> dict[str, Any]:
+def _ratios(base: dict[str, Any], plain: dict[str, Any], loop: dict[str, Any],
+            nolog: dict[str, Any], rate: float) -> dict[str, Any]:
     def r(a: float | None, b: float | None) -> float | None:
         return None if not a or not b else a / b
 
-    c, bs = loop["controller_us"], base["controller_send_us"]
+    c, bs, ps = loop["controller_us"], base["controller_send_us"], plain["controller_send_us"]
+    rt, brt, prt = loop["round_trip_us"], base["round_trip_us"], plain["round_trip_us"]
     miss = loop["misses"] / max(1, loop["ticks"])
-    return {
+    out = {
+        "controller_p50_vs_plain": r(c["p50"], ps["p50"]),
+        "controller_p99_vs_plain": r(c["p99"], ps["p99"]),
         "controller_p50_vs_baseline_send": r(c["p50"], bs["p50"]),
         "controller_p99_vs_baseline_send": r(c["p99"], bs["p99"]),
-        "round_trip_p99_vs_baseline": r(loop["round_trip_us"]["p99"],
-                                        base["round_trip_us"]["p99"]),
-        "round_trip_p99_below_tick": loop["round_trip_us"]["p99"] < 1e6 / rate,
+        "round_trip_p50_vs_plain": r(rt["p50"], prt["p50"]),
+        "round_trip_p99_vs_plain": r(rt["p99"], prt["p99"]),
+        "round_trip_p50_vs_baseline": r(rt["p50"], brt["p50"]),
+        "round_trip_p99_vs_baseline": r(rt["p99"], brt["p99"]),
+        "round_trip_p99_below_tick": rt["p99"] < 1e6 / rate,
         "miss_fraction": miss,
         "mcap_extra_misses": loop["misses"] - nolog["misses"],
-        "goals_met": {
-            "controller_within_2x": (r(c["p50"], bs["p50"]) or 9) <= 2 and (
-                r(c["p99"], bs["p99"]) or 9) <= 2,
-            "round_trip_within_1.5x": (r(loop["round_trip_us"]["p99"],
-                                         base["round_trip_us"]["p99"]) or 9) <= 1.5,
-            "misses_le_0.1pct": miss <= 1e-3,
-            "mcap_no_extra_misses": loop["misses"] <= nolog["misses"]},
     }
+    out["goals_met"] = {
+        "controller_le_plain": (out["controller_p50_vs_plain"] or 9) <= 1.0 and (
+            out["controller_p99_vs_plain"] or 9) <= 1.0,
+        "controller_within_2x_baseline": (out["controller_p50_vs_baseline_send"] or 9) <= 2 and (
+            out["controller_p99_vs_baseline_send"] or 9) <= 2,
+        "round_trip_within_1.5x": (out["round_trip_p99_vs_baseline"] or 9) <= 1.5,
+        "misses_le_0.1pct": miss <= 1e-3,
+        "mcap_no_extra_misses": loop["misses"] <= nolog["misses"]}
+    return out
 
 
 def run() -> dict[str, Any]:
     seconds = _duration()
-    out: dict[str, Any] = {"seconds_per_run": seconds, "rates": {}}
+    out: dict[str, Any] = {"seconds_per_run": seconds, "rates": {},
+                           "load_avg_start": os.getloadavg()}
     port = 46000 + os.getpid() % 500
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
         for rate in _rates():
             model = _model(rate, folder)
             base = _baseline(rate, seconds, port)
+            plain = _plain(rate, seconds, port + 3)
             loop = _closed_loop(rate, seconds, port + 1, model, folder, log=True)
             nolog = _closed_loop(rate, seconds, port + 2, model, folder, log=False)
-            out["rates"][f"{rate:g}"] = {"baseline": base, "closed_loop": loop,
+            out["rates"][f"{rate:g}"] = {"baseline": base, "plain": plain, "closed_loop": loop,
                                          "closed_loop_nolog": nolog,
-                                         "ratios": _ratios(base, loop, nolog, rate)}
+                                         "ratios": _ratios(base, plain, loop, nolog, rate)}
             print(json.dumps({rate: out["rates"][f"{rate:g}"]["ratios"]}), flush=True)
+    out["load_avg_end"] = os.getloadavg()
     return out
 
 
