@@ -280,6 +280,25 @@ class McapLogger(can.Listener):
             if records:
                 self._written()
 
+    def log_decoded_frame_records(
+            self, records: Sequence[tuple[int, bytes, str | None, Mapping[str, float] | None]]
+    ) -> None:
+        """As :meth:`log_frame_records`, each frame with its decoded signals, ``(t_ns, JSON,
+        message name or None, {signal: value} or None)``: written to
+        ``/can/decoded/<name>`` right after the frame, at the same time."""
+        with self._lock:
+            if self._closed:
+                return
+            add, ch = self._writer.add_message, self._frames_ch
+            for t_ns, data, name, signals in records:
+                add(channel_id=ch, log_time=t_ns, publish_time=t_ns, data=data)
+                if name is not None and signals:
+                    add(channel_id=self._decoded_channel(name, signals), log_time=t_ns,
+                        publish_time=t_ns, data=record_json(signals))
+            self.frames += len(records)
+            if records:
+                self._written()
+
     def _decoded_channel(self, name: str, signals: Mapping[str, float]) -> int:
         topic = DECODED_PREFIX + name
         if topic in self._channels:

@@ -50,6 +50,7 @@ from typing import IO, Any, NamedTuple, cast
 from bridge.clock import follow_main_priority
 from bridge.errors import BridgeError
 from bridge.heaptrim import HeapTrimmer
+from bridge.mcap_decode import FrameDecoder
 from bridge.mcap_records import frame_json
 
 _LEN = struct.Struct("<I")
@@ -90,7 +91,8 @@ class ProcessLog:
     path : str or Path
         Output MCAP file (created or overwritten here, in the caller).
     decoded : bool
-        Also write ``/can/decoded/<Message>`` topics (a cantools decode per frame, in the writer).
+        Also write ``/can/decoded/<Message>`` topics, decoded in the writer from the raw frames
+        and their verdicts (:mod:`bridge.mcap_decode`); the node's loop does nothing more.
     batch_s : float
         Longest time [s] an item waits in this process before it goes down the pipe.
     flush_s : float
@@ -283,25 +285,31 @@ def _apply(logger: Any, op: tuple[Any, ...]) -> None:
         raise ValueError(f"log item {kind!r}: expected one of f, e, r, a, m")
 
 
-def _apply_batch(logger: Any, ops: list[tuple[Any, ...]], *, fast: bool) -> list[Exception]:
-    """Apply one batch in order; the errors of the items not written. With ``fast`` (nothing to
-    decode) runs of frames are encoded here and logged together (half the writer's CPU a frame:
-    docs/bridge-logging.md)."""
+def _apply_batch(logger: Any, ops: list[tuple[Any, ...]], *, fast: bool,
+                 decoder: FrameDecoder | None = None) -> list[Exception]:
+    """Apply one batch in order; the errors of the items not written. With ``fast`` runs of
+    frames are encoded here and logged together (half the writer's CPU a frame:
+    docs/bridge-logging.md), each with its decoded signals when there is a ``decoder``."""
     errors: list[Exception] = []
-    run: list[tuple[int, bytes]] = []
+    run: list[Any] = []
+    flush = logger.log_frame_records if decoder is None else logger.log_decoded_frame_records
     for op in ops:
         try:
             if fast and op[0] == "f":
-                run.append(frame_json(*op[1:14]))
+                rec: tuple[Any, ...] = frame_json(*op[1:14])
+                if decoder is not None:
+                    got = decoder.decode(op[2], op[3], op[7], op[8], op[10], op[13])
+                    rec = (*rec, None, None) if got is None else (*rec, *got)
+                run.append(rec)
                 continue
             if run:
-                logger.log_frame_records(run)
+                flush(run)
                 run = []
             _apply(logger, op)
         except (ValueError, TypeError, KeyError, AttributeError) as exc:
             errors.append(exc)
     if run:
-        logger.log_frame_records(run)
+        flush(run)
     return errors
 
 
@@ -319,10 +327,11 @@ def writer_main(argv: list[str] | None = None) -> int:
         os.setpriority(os.PRIO_PROCESS, 0, -5)
     from bridge.mcap_log import McapLogger
 
-    db = None
+    db = decoder = None
     if args.decoded:
         from bridge.dbc import load_database
         db = load_database()
+        decoder = FrameDecoder(db)
     src = sys.stdin.buffer
     errors = 0
     trimmer = HeapTrimmer()  # RSS follows what is in use (bridge/heaptrim.py)
@@ -336,7 +345,7 @@ def writer_main(argv: list[str] | None = None) -> int:
                 print(f"mcap writer {args.name}: input cut inside a batch", file=sys.stderr)
                 return 1
             for exc in _apply_batch(log, cast(list[tuple[Any, ...]], pickle.loads(body)),
-                                    fast=db is None):
+                                    fast=True, decoder=decoder):
                 errors += 1
                 if errors == 1:
                     print(f"mcap writer {args.name}: record not written: {exc}",

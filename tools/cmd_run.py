@@ -181,8 +181,8 @@ def _common_args(args: argparse.Namespace) -> list[str]:
         out.append("--fd")
     if not args.no_realtime:
         out.append("--realtime")
-    if args.mcap_decoded:
-        out.append("--mcap-decoded")
+    if not args.mcap_decoded:
+        out.append("--no-mcap-decoded")
     return out
 
 

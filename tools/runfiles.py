@@ -68,18 +68,19 @@ def add_node_arguments(p: argparse.ArgumentParser) -> None:
                    help="realtime (fixed rate) or lockstep (advance on the answer)")
     p.add_argument("--realtime", action="store_true",
                    help="run the loop under SCHED_FIFO (needs root/CAP_SYS_NICE; else ignored)")
-    p.add_argument("--mcap-decoded", action="store_true",
+    p.add_argument("--mcap-decoded", action=argparse.BooleanOptionalAction, default=True,
                    help="MCAP: also log each frame's decoded signals (/can/decoded/<Message>, "
-                   "~10-20 us more a frame; off: frames raw with their E2E verdict)")
+                   "decoded by the writer process, not the loop; default on; "
+                   "--no-mcap-decoded: frames raw with their E2E verdict only)")
 
 
 def node_logger(args: argparse.Namespace) -> ProcessLog | None:
-    """The node's MCAP log for ``--mcap`` (decoded topics with ``--mcap-decoded``), or None.
+    """The node's MCAP log for ``--mcap`` (decoded topics unless ``--no-mcap-decoded``), or None.
 
     Written by a child process (:mod:`bridge.mcap_proc`), off the node's loop and GIL."""
     if not args.mcap:
         return None
-    return ProcessLog(args.mcap, decoded=getattr(args, "mcap_decoded", False))
+    return ProcessLog(args.mcap, decoded=getattr(args, "mcap_decoded", True))
 
 
 def check_rate(rate: float) -> float:

@@ -1,4 +1,5 @@
-"""``--mcap-decoded``: a node's MCAP gains the decoded-signal topics; without it, frames only."""
+"""Decoded signals are a node's MCAP default: ``/can/decoded/<Message>`` beside the raw frames,
+decoded by the writer process; ``--no-mcap-decoded`` leaves the frames only."""
 
 from __future__ import annotations
 
@@ -17,12 +18,17 @@ def _topics(path: Path) -> set[str]:
     return {c.topic for c in summary.channels.values()}
 
 
-@pytest.mark.parametrize("decoded", [False, True])
-def test_plant_mcap_decoded_topics_only_when_asked(tmp_path: Path, decoded: bool) -> None:
+@pytest.mark.parametrize(("flag", "decoded"), [(None, True), ("--mcap-decoded", True),
+                                               ("--no-mcap-decoded", False)])
+def test_plant_mcap_decoded_topics_by_default(tmp_path: Path, flag: str | None,
+                                              decoded: bool) -> None:
     out = tmp_path / "plant.mcap"
-    argv = ["sim", "-i", "virtual", "-c", f"mcap_decoded_{decoded}", "--duration", "0.3",
+    argv = ["sim", "-i", "virtual", "-c", f"mcap_decoded_{flag}", "--duration", "0.3",
             "--mcap", str(out)]
-    assert main([*argv, "--mcap-decoded"] if decoded else argv) == 0
+    assert main(argv if flag is None else [*argv, flag]) == 0
     topics = _topics(out)
     assert "/can/frames" in topics
-    assert ("/can/decoded/IMU_Z" in topics) is decoded
+    assert ("/can/decoded/PLANT_Status" in topics) is decoded  # sent even at 0 ticks
+    assert not decoded or {t for t in topics if t.startswith("/can/decoded/")} <= {
+        "/can/decoded/PLANT_Status", "/can/decoded/IMU_X", "/can/decoded/IMU_Y",
+        "/can/decoded/IMU_Z"}
