@@ -93,8 +93,18 @@ class Lqg:
     H: FloatArray | None = None
     x_prior: FloatArray = field(init=False)
     x_post: FloatArray = field(init=False)
+    _step: FloatArray = field(init=False, repr=False)
+    _z: FloatArray = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
+        # One tick as one product: [x_k|k; x_k+1|k; -K x_k+1|k] = W [x_k|k-1; y_k; F_k]
+        kf = self.kf
+        n, m = kf.n_states, kf.Bf.shape[1]
+        post = np.hstack([np.eye(n) - kf.M @ kf.C, kf.M, -kf.M @ kf.Df])
+        prior = kf.A @ post
+        prior[:, n + kf.C.shape[0]:] += kf.Bf
+        self._step = np.ascontiguousarray(np.vstack([post, prior, -self.K @ prior]))
+        self._z = np.zeros(n + kf.C.shape[0] + m)
         self.reset()
 
     def reset(self, x0: FloatArray | None = None) -> None:
@@ -103,10 +113,18 @@ class Lqg:
         self.x_post = self.x_prior.copy()
 
     def on_measurement(self, y: FloatArray, F: FloatArray) -> FloatArray:
-        """Update with ``y_k``, predict with ``F_k``; return ``F_k+1 = clip(-K x_k+1|k)``."""
-        self.x_post = self.kf.update(self.x_prior, y, F)
-        self.x_prior = self.kf.predict(self.x_post, F)
-        return self.command()
+        """Update with ``y_k``, predict with ``F_k``; return ``F_k+1 = clip(-K x_k+1|k)``.
+
+        The same as :meth:`SteadyStateKalman.update`, then ``predict``, then :meth:`command`,
+        in one matrix product (a tick's arithmetic in ~2 us instead of ~15)."""
+        n, z = self.x_prior.shape[0], self._z
+        z[:n] = self.x_prior
+        p = z.shape[0] - n - F.shape[0]
+        z[n:n + p] = y
+        z[n + p:] = F
+        out = self._step @ z
+        self.x_post, self.x_prior = out[:n], out[n:2 * n]
+        return self._limit(out[2 * n:])
 
     def on_missing(self, F: FloatArray) -> None:
         """No sample at tick k: time update only, ``x_k+1|k = A x_k|k-1 + Bf F_k``."""
@@ -115,9 +133,14 @@ class Lqg:
 
     def command(self) -> FloatArray:
         """The admissible force for the predicted state, N (4,)."""
-        F = -self.K @ self.x_prior
+        return self._limit(-self.K @ self.x_prior)
+
+    def _limit(self, F: FloatArray) -> FloatArray:
         lim = self.force_limit
-        if self.H is None or np.max(np.abs(F)) <= lim:
+        values = F.tolist()  # four values: plain floats beat numpy's reductions
+        if max(values) <= lim and min(values) >= -lim:
+            return F
+        if self.H is None:
             return np.clip(F, -lim, lim)
         return box_project(F, self.H, lim)
 

@@ -173,11 +173,12 @@ class ControllerSession:
         sample = np.asarray(imu, dtype=float).reshape(-1)
         if sample.shape != (6,):
             raise ValueError(f"IMU sample of shape {sample.shape}: expected (6,)")
-        if not np.all(np.isfinite(sample)):
+        values = sample.tolist()  # six values: plain floats beat numpy's reductions
+        if not all(map(math.isfinite, values)):
             return self.on_missing(k)
         if self._last_k is not None and k <= self._last_k:
             raise ValueError(f"tick k={k}: expected > the last tick {self._last_k}")
-        y = sample[list(IMU_OUTPUTS)]
+        y = np.array([values[i] for i in IMU_OUTPUTS])
         gap = 0 if self._last_k is None else k - self._last_k - 1
         if self.phase == "closed_loop":
             return self._closed_loop(k, y, gap)
