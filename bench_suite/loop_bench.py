@@ -7,7 +7,8 @@ Per rate (500 Hz and 1 kHz), in one call, under SCHED_FIFO where allowed:
   python-can ping-pong;
 - ``plain``: the same job as the bench's nodes as a plain script (:mod:`bench_suite.plain_loop`:
   cantools and a table CRC-8, one Kalman update and LQR in numpy; no logging, no safety, no
-  real-time priority);
+  real-time priority); ``plain_rt``: the same script under SCHED_FIFO (on a loaded host the
+  plain script's p99 is the host's, not the script's: ``ratios.vs_plain_rt``);
 - ``closed_loop``: ``bench sim`` + ``bench control --model`` (an offline-identified model), an
   active ISO-C road test for the whole run, both nodes logging to MCAP (the rig that started
   the test leaves the bus, so two receivers as in the baseline);
@@ -122,18 +123,19 @@ def _baseline(rate: float, seconds: float, port: int) -> dict[str, Any]:
             "sched_fifo": p["sched_fifo"]}
 
 
-def _plain(rate: float, seconds: float, port: int) -> dict[str, Any]:
+def _plain(rate: float, seconds: float, port: int, rt: bool = False) -> dict[str, Any]:
     cmd = [sys.executable, "-m", "bench_suite.plain_loop"]
-    ctrl = subprocess.Popen([*cmd, "controller", str(rate), str(seconds), str(port)], cwd=ROOT,
-                            stdout=subprocess.PIPE, text=True)
+    tail = ["rt"] if rt else []
+    ctrl = subprocess.Popen([*cmd, "controller", str(rate), str(seconds), str(port), *tail],
+                            cwd=ROOT, stdout=subprocess.PIPE, text=True)
     time.sleep(1.0)
-    plant = subprocess.run([*cmd, "plant", str(rate), str(seconds), str(port)], cwd=ROOT,
-                           capture_output=True, text=True, timeout=seconds + 60)
-    c_out, _ = ctrl.communicate(timeout=30)
+    plant = subprocess.run([*cmd, "plant", str(rate), str(seconds), str(port), *tail],
+                           cwd=ROOT, capture_output=True, text=True, timeout=seconds + 120)
+    c_out, _ = ctrl.communicate(timeout=60)
     p, c = json.loads(plant.stdout), json.loads(c_out)
     return {"controller_send_us": c["send_us"], "round_trip_us": p["round_trip_us"],
             "misses": p["clock"]["misses"], "ticks": p["clock"]["ticks"],
-            "crc_errors": c["crc_errors"]}
+            "crc_errors": c["crc_errors"], "sched_fifo": c["sched_fifo"]}
 
 
 # -- the bench's nodes ------------------------------------------------------------------------
@@ -161,13 +163,18 @@ def _closed_loop(rate: float, seconds: float, port: int, model: Path, folder: Pa
             ) if log else (lambda name: [])
     cli = [sys.executable, "-m", "tools.cli"]
     p_stats, c_stats = folder / f"plant_{tag}.json", folder / f"ctrl_{tag}.json"
-    plant = subprocess.Popen([*cli, "sim", *common, *mcap("plant"), "--stats", str(p_stats)],
-                             cwd=ROOT, stderr=subprocess.DEVNULL)
-    ctrl = subprocess.Popen([*cli, "control", *common, *mcap("controller"), "--model",
-                             str(model), "--no-progress", "--plant-timeout", "10", "--stats",
-                             str(c_stats)], cwd=ROOT,
-                            stderr=subprocess.DEVNULL)
+    p_err, c_err = folder / f"plant_{tag}.log", folder / f"ctrl_{tag}.log"
+    with p_err.open("w") as pe, c_err.open("w") as ce:
+        plant = subprocess.Popen([*cli, "sim", *common, *mcap("plant"), "--stats",
+                                  str(p_stats)], cwd=ROOT, stderr=pe)
+        ctrl = subprocess.Popen([*cli, "control", *common, *mcap("controller"), "--model",
+                                 str(model), "--no-progress", "--plant-timeout", "10",
+                                 "--stats", str(c_stats)], cwd=ROOT, stderr=ce)
     try:
+        end = time.monotonic() + 180.0  # a loaded host imports slowly: both nodes up first
+        while time.monotonic() < end and not all(" Hz (" in f.read_text()
+                                                 for f in (p_err, c_err)):
+            time.sleep(0.2)
         command_road_test(Codec(node="RIG"), port, min(seconds, 800.0))
         time.sleep(seconds)
     finally:
@@ -179,12 +186,17 @@ def _closed_loop(rate: float, seconds: float, port: int, model: Path, folder: Pa
             except subprocess.TimeoutExpired:
                 proc.kill()  # never leave a SCHED_FIFO node behind
                 proc.wait()
+    for stats, err in ((p_stats, p_err), (c_stats, c_err)):
+        if not stats.exists():
+            raise RuntimeError(f"{stats.name} not written: {err.read_text()[-400:]!r}")
     p, c = json.loads(p_stats.read_text()), json.loads(c_stats.read_text())
     return {"controller_us": c["latency_us_by_phase"].get("closed_loop_active",
                                                           c["latency_us"]),
             "round_trip_us": p["round_trip_us"], "misses": p["clock"]["misses"],
             "ticks": p["clock"]["ticks"], "misses_by_mode": p.get("misses_by_mode"),
-            "jitter_us": p["clock"]["jitter_us"], "mcap": log}
+            "jitter_us": p["clock"]["jitter_us"], "mcap": log,
+            "mcap_max_backlog_items": {n: (s.get("mcap") or {}).get("max_backlog_items")
+                                       for n, s in (("plant", p), ("controller", c))}}
 
 
 def _ratios(base: dict[str, Any], plain: dict[str, Any], loop: dict[str, Any],
@@ -219,6 +231,17 @@ def _ratios(base: dict[str, Any], plain: dict[str, Any], loop: dict[str, Any],
     return out
 
 
+def _vs_plain(plain: dict[str, Any], loop: dict[str, Any]) -> dict[str, float | None]:
+    """The bench's controller and round trip over a plain script's (p50, p99)."""
+    out: dict[str, float | None] = {}
+    for what, mine, theirs in (("controller", loop["controller_us"], plain["controller_send_us"]),
+                               ("round_trip", loop["round_trip_us"], plain["round_trip_us"])):
+        for q in ("p50", "p99"):
+            a, b = mine.get(q), theirs.get(q)
+            out[f"{what}_{q}"] = None if not a or not b else a / b
+    return out
+
+
 def run() -> dict[str, Any]:
     seconds = _duration()
     out: dict[str, Any] = {"seconds_per_run": seconds, "rates": {},
@@ -230,11 +253,14 @@ def run() -> dict[str, Any]:
             model = _model(rate, folder)
             base = _baseline(rate, seconds, port)
             plain = _plain(rate, seconds, port + 3)
+            plain_rt = _plain(rate, seconds, port + 4, rt=True)
             loop = _closed_loop(rate, seconds, port + 1, model, folder, log=True)
             nolog = _closed_loop(rate, seconds, port + 2, model, folder, log=False)
-            out["rates"][f"{rate:g}"] = {"baseline": base, "plain": plain, "closed_loop": loop,
-                                         "closed_loop_nolog": nolog,
-                                         "ratios": _ratios(base, plain, loop, nolog, rate)}
+            ratios = _ratios(base, plain, loop, nolog, rate)
+            ratios["vs_plain_rt"] = _vs_plain(plain_rt, loop)
+            out["rates"][f"{rate:g}"] = {"baseline": base, "plain": plain, "plain_rt": plain_rt,
+                                         "closed_loop": loop, "closed_loop_nolog": nolog,
+                                         "ratios": ratios}
             print(json.dumps({rate: out["rates"][f"{rate:g}"]["ratios"]}), flush=True)
     out["load_avg_end"] = os.getloadavg()
     return out

@@ -13,7 +13,8 @@ Two processes on the udp bus, no logging, no safety, no real-time priority:
 
 The model is seeded random (14 states, 3 outputs, 4 forces, stable): the arithmetic is that of
 the bench's filter, the values do not matter. Run as
-``python -m bench_suite.plain_loop plant|controller RATE SECONDS PORT`` (``loop_bench`` does).
+``python -m bench_suite.plain_loop plant|controller RATE SECONDS PORT [rt]`` (``loop_bench``
+does, also with ``rt``: the same script under SCHED_FIFO, ``plain_rt``).
 """
 
 from __future__ import annotations
@@ -57,7 +58,7 @@ def crc8(data_id: int, payload: bytes | bytearray) -> int:
 
 
 def _db() -> tuple[Any, dict[str, Any], dict[str, int]]:
-    db = cantools.database.load_file(str(ROOT / "dbc" / "suspension.dbc"))
+    db: Any = cantools.database.load_file(str(ROOT / "dbc" / "suspension.dbc"))
     msgs = {m.name: m for m in db.messages if m.name in IMU + ACT}
     ids = {n: int(m.dbc.attributes["E2EDataID"].value) for n, m in msgs.items()}
     return db, msgs, ids
@@ -98,7 +99,10 @@ def plant(bus: can.BusABC, rate: float, seconds: float) -> dict[str, Any]:
             m = bus.recv(0.0)
 
     clock.start()
+    end = time.monotonic() + seconds  # wall time: a starved script still ends on time
     for k in range(int(seconds * rate)):
+        if time.monotonic() > end:
+            break
         clock.wait(poll)
         seq, t = k & 0xFF, k / rate
         answers[seq] = 0
@@ -158,14 +162,19 @@ def controller(bus: can.BusABC, seconds: float) -> dict[str, Any]:
 
 
 def main(argv: list[str]) -> int:
+    """``ROLE RATE SECONDS PORT [rt]``: ``rt`` runs the role under SCHED_FIFO where allowed
+    (``loop_bench``'s ``plain_rt``, to tell the script's cost from a loaded host's)."""
     from bridge.bus import open_bus
+    from bridge.replay import realtime
 
     role, rate, seconds, port = argv[0], float(argv[1]), float(argv[2]), int(argv[3])
     bus = open_bus("udp_multicast", port=port)
     try:
-        out = plant(bus, rate, seconds) if role == "plant" else controller(bus, seconds)
+        with realtime(argv[4:] == ["rt"]) as rt:
+            out = plant(bus, rate, seconds) if role == "plant" else controller(bus, seconds)
     finally:
         bus.shutdown()
+    out["sched_fifo"] = rt
     print(json.dumps(out))
     return 0
 
