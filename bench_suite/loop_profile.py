@@ -9,7 +9,8 @@ commanded by a rig process that then leaves the bus (the set-up of ``loop_bench`
 Per tick (plant: from one ``clock.done`` to the next; controller: from the end of one answered
 sample's frame to the next) every stage's exclusive time is summed; the table gives p50 and p99
 of those sums in microseconds. ``wait`` (blocked in ``select`` or spinning for the deadline) is
-idle, not cost. Each timer costs ~0.3 us, counted in the stage it wraps.
+idle, not cost. Each timed call costs ~0.3-1 us more (``ticks.timer_cost_us``, measured at the
+end; ``ticks.timed_calls_p50`` calls a tick), most of it counted in the enclosing stage.
 
 Written by hand: py-spy and cProfile give shares of the CPU, not a per-tick distribution.
 """
@@ -39,6 +40,7 @@ class Spans:
 
     def __init__(self) -> None:
         self.acc: dict[str, float] = defaultdict(float)
+        self.calls = 0  # timed calls in the current tick
         self.stack = [0.0]
         self.ticks: list[dict[str, float]] = []
         self.main = threading.get_ident()
@@ -54,6 +56,7 @@ class Spans:
             if threading.get_ident() != main:
                 return fn(*a, **k)
             stack.append(0.0)
+            self.calls += 1
             t0 = pc()
             try:
                 out = fn(*a, **k)
@@ -70,8 +73,9 @@ class Spans:
 
     def flush(self) -> None:
         """End of a tick: keep its sums, start the next."""
-        self.ticks.append(dict(self.acc))
+        self.ticks.append({**self.acc, "calls": self.calls})
         self.acc.clear()
+        self.calls = 0
 
     def table(self, skip: int = WARMUP_TICKS) -> dict[str, dict[str, float]]:
         """``{stage: {"p50": us, "p99": us}}`` per tick, plus ``busy`` (all but ``wait``)."""
@@ -88,10 +92,37 @@ class Spans:
         if not rows:
             return out
         for s in stages:
-            out[s] = pct([r.get(s, 0.0) for r in rows])
-        out["busy"] = pct([sum(v for k, v in r.items() if k != "wait") for r in rows])
-        out["ticks"] = {"n": len(rows)}
+            if s != "calls":
+                out[s] = pct([r.get(s, 0.0) for r in rows])
+        out["busy"] = pct([sum(v for k, v in r.items() if k not in ("wait", "calls"))
+                           for r in rows])
+        calls = sorted(r["calls"] for r in rows)
+        out["ticks"] = {"n": len(rows), "timed_calls_p50": calls[len(calls) // 2],
+                        "timer_cost_us": round(timer_cost() * 1e6, 2)}
         return out
+
+
+def timer_cost(n: int = 20_000) -> float:
+    """Seconds a timed call costs more than the bare call (a no-op, best of 3)."""
+
+    class _Probe:
+        @staticmethod
+        def noop() -> None:
+            return None
+
+    bare = _Probe.noop
+    sp = Spans()
+    sp.wrap(_Probe, "noop", "probe")
+    best = float("inf")
+    for _ in range(3):
+        t0 = time.thread_time()
+        for _ in range(n):
+            bare()
+        t1 = time.thread_time()
+        for _ in range(n):
+            _Probe.noop()
+        best = min(best, (time.thread_time() - t1) - (t1 - t0))
+    return max(0.0, best / n)
 
 
 def _wrap_common(sp: Spans) -> None:
