@@ -12,17 +12,63 @@ from __future__ import annotations
 import re
 import struct
 import zlib
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any
 
 import can
+from can.io.asc import ASCReader
 from can.io.blf import BLFReader
+from can.io.trc import TRCReader
 
 from bridge.mcap_io import CountingReader
 
 _LOG_CONTAINER, _ZLIB = 10, 2  # BLF object type and compression method
 BLF_CUT = "BLF object runs past the end of the file (truncated)"
+
+
+@dataclass
+class LogReadReport:
+    """Outcome of reading one log.
+
+    Damaged lines (text formats) and damaged frame records (MCAP) are skipped and counted in
+    ``skipped``; damage a reader cannot step over (a cut file, a corrupted MCAP chunk or BLF
+    container) ends the read (``truncated``). ``stopped_at`` is where the first damage is, a
+    byte offset (``unit == "byte"``: mcap, blf, mf4) or a 1-based line number (``unit ==
+    "line"``: text formats), and ``error`` says what it is; both ``None`` when ``complete``.
+    """
+
+    path: str
+    format: str
+    frames: int = 0
+    complete: bool = True
+    error: str | None = None
+    stopped_at: int | None = None
+    unit: str = "byte"
+    skipped: int = 0
+    truncated: bool = False
+
+    def damage(self, where: int, why: str, *, stop: bool = False) -> None:
+        """Note damage at ``where``; ``stop``: the read ends there."""
+        if self.complete:
+            self.complete, self.stopped_at, self.error = False, where, why
+        if stop:
+            self.truncated = True
+        else:
+            self.skipped += 1
+
+    def __str__(self) -> str:
+        if self.complete:
+            return f"{self.path}: {self.frames} frames, complete"
+        if self.skipped and not self.truncated:
+            s = "s" if self.skipped > 1 else ""
+            return (f"{self.path}: {self.frames} frames read, {self.skipped} damaged "
+                    f"{'record' if self.unit == 'byte' else 'line'}{s} skipped, the first at "
+                    f"{self.unit} {self.stopped_at}: {self.error}")
+        more = f" ({self.skipped} damaged skipped before)" if self.skipped else ""
+        return (f"{self.path}: {self.frames} frames read, stopped at {self.unit} "
+                f"{self.stopped_at}: {self.error}{more}")
 
 
 class GuardedBLFReader(BLFReader):
@@ -47,6 +93,32 @@ class GuardedBLFReader(BLFReader):
         return super()._parse_data(data)
 
 
+class ResumableASCReader(ASCReader):
+    """python-can's ASC reader that can go on after a line it raised on.
+
+    Iterating it again after an exception continues with the next line, keeping what the
+    header said (base, start time): the header is read once.
+    """
+
+    resumed = False
+
+    def _extract_header(self) -> None:
+        if not self.resumed:
+            super()._extract_header()
+
+
+class ResumableTRCReader(TRCReader):
+    """python-can's TRC reader that can go on after a line it raised on (see
+    :class:`ResumableASCReader`)."""
+
+    resumed = False
+
+    def _extract_header(self) -> str:
+        if self.resumed:
+            return None  # type: ignore[return-value]  # python-can checks for None
+        return super()._extract_header()
+
+
 #: A line that python-can's ASC reader treats as a frame (its own ``ASC_MESSAGE_REGEX``).
 _ASC_FRAME = re.compile(r"\s*\d+\.\d+\s+(\d+\s+(\w+\s+(Tx|Rx)|ErrorFrame)|CANFD)",
                         re.ASCII | re.IGNORECASE)
@@ -62,24 +134,36 @@ class LineDamageError(ValueError):
 
     def __init__(self, line: int, why: str) -> None:
         self.line = line
+        self.why = why
         super().__init__(f"line {line}: {why}")
 
 
-class LineCounter:
-    """Text file wrapper that counts the lines a python-can reader has taken.
+def raise_damage(line: int, why: str) -> None:
+    """The strict ``on_damage`` of :class:`LineCounter`: stop at the first damaged line."""
+    raise LineDamageError(line, why)
 
-    With ``hold_partial`` a last line without its newline (a cut file) is kept from the reader
-    and noted in ``partial``. For ``.asc`` and ``.trc``, whose python-can readers skip lines they
-    cannot parse, it also raises :class:`LineDamageError` on a line (but comments) holding
-    bytes no text log has (control characters, bytes that are not UTF-8), and on a line the
-    reader took for a frame that gave none (``expect`` is set on such a line and cleared by
-    each frame yielded).
+
+class LineCounter:
+    """Text file wrapper that counts the lines a python-can reader has taken and keeps damaged
+    lines from it.
+
+    A damaged line goes to ``on_damage(line, why)`` (which may raise, to stop the read) and is
+    not handed to the reader. Damaged: a line (but comments) holding bytes no text log has
+    (control characters, bytes that are not UTF-8); one ``translate`` rejects (returns None;
+    ``""`` skips a harmless line); for ``.asc`` and ``.trc``, whose python-can readers skip
+    lines they cannot parse, a line the reader took for a frame that gave none (``expect`` is
+    set on such a line and cleared by each frame yielded). With ``hold_partial`` a last line
+    without its newline (a cut file) is kept from the reader and noted in ``partial``.
     """
 
-    def __init__(self, f: IO[str], hold_partial: bool, fmt: str = "") -> None:
+    def __init__(self, f: IO[str] | Iterator[str], hold_partial: bool, fmt: str = "",
+                 on_damage: Callable[[int, str], None] = raise_damage,
+                 translate: Callable[[str], str | None] | None = None) -> None:
         self._f = f
         self._hold = hold_partial
         self._fmt = fmt
+        self._on_damage = on_damage
+        self._translate = translate
         self.line = 0
         self.partial = False
         self.last = ""
@@ -88,26 +172,46 @@ class LineCounter:
     def __iter__(self) -> LineCounter:
         return self
 
+    def damage(self, line: int, why: str) -> None:
+        """Report damage at ``line`` (1-based)."""
+        self._on_damage(line, why)
+
     def __next__(self) -> str:
-        if self.expect is not None:
-            raise LineDamageError(self.expect, "not a valid frame line (damaged)")
-        text = next(self._f)
-        self.line += 1
-        if self._hold and not text.endswith("\n") and text.strip().lower() != "end triggerblock":
-            self.partial = True
-            raise StopIteration
-        if text.strip():
-            self.last = text.strip()
-        if _JUNK.search(text) and not _FREE_TEXT.match(text):
-            raise LineDamageError(self.line, "bytes that are not text (damaged)")
-        if self._fmt in (".asc", ".trc"):
+        while True:
+            if self.expect is not None:
+                line, self.expect = self.expect, None
+                self.damage(line, "not a valid frame line (damaged)")
+            text = next(self._f)
+            self.line += 1
+            if self._hold and not text.endswith("\n") and (
+                    text.strip().lower() != "end triggerblock"):
+                self.partial = True
+                raise StopIteration
+            if text.strip():
+                self.last = text.strip()
+            if _JUNK.search(text) and not _FREE_TEXT.match(text):
+                self.damage(self.line, "bytes that are not text (damaged)")
+                continue
+            if self._translate is not None:
+                out = self._translate(text)
+                if out is None:
+                    self.damage(self.line, "not a frame line of any candump format (damaged)")
+                    continue
+                if not out:
+                    continue
+                return out + "\n"
             if self._fmt == ".asc" and _ASC_FRAME.match(text):
                 self.expect = self.line
             # PEAK ends a .trc without a newline; a cut one ends in a line that gives no frame
             if self._fmt == ".trc" and not text.endswith("\n") and text.strip() and (
                     not text.lstrip().startswith(";")):
                 self.expect = self.line
-        return text
+            return text
+
+    def close(self) -> None:
+        close = getattr(self._f, "close", None)
+        if close is not None:
+            close()
 
     def __getattr__(self, name: str) -> Any:
         return getattr(self._f, name)

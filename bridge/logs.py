@@ -26,37 +26,40 @@ See ``docs/bridge-logging.md``.
 
 from __future__ import annotations
 
-import struct
+import gzip
+import importlib.util
 from collections.abc import Iterable, Iterator
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import can
-from can.io.asc import ASCReader, ASCWriter
+from can.io.asc import ASCWriter
 from can.io.blf import BLFWriter
 from can.io.canutils import CanutilsLogReader, CanutilsLogWriter
-from can.io.csv import CSVReader, CSVWriter
-from can.io.trc import TRCReader, TRCWriter
+from can.io.trc import TRCWriter
 
+from bridge.log_csv import BenchCSVWriter
 from bridge.log_damage import (
     BLF_CUT,
     BlfCounting,
     GuardedBLFReader,
-    LineCounter,
-    LineDamageError,
+    LogReadReport,
+    ResumableASCReader,
+    ResumableTRCReader,
     blf_damage,
-    short_frame,
 )
-from bridge.mcap_io import McapCanWriter, McapScan, iter_mcap_frames, scan_mcap
+from bridge.log_text import text_frames
+from bridge.mcap_io import McapCanWriter, McapScan, iter_mcap_records, scan_mcap
 
+#: The formats read and written, by extension; ``NAME.<text format>.gz`` too (see ``GZIP``).
 READERS: dict[str, Any] = {
     ".mcap": None,  # bridge.mcap_io
-    ".log": CanutilsLogReader,
-    ".asc": ASCReader,
+    ".log": CanutilsLogReader,  # and every candump screen format (bridge.candump_text)
+    ".asc": ResumableASCReader,
     ".blf": GuardedBLFReader,
-    ".trc": TRCReader,
-    ".csv": CSVReader,
+    ".trc": ResumableTRCReader,
+    ".csv": None,  # bridge.log_csv
+    ".mf4": None,  # python-can's MF4Reader, with the optional asammdf
 }
 WRITERS: dict[str, Any] = {
     ".mcap": McapCanWriter,
@@ -64,8 +67,13 @@ WRITERS: dict[str, Any] = {
     ".asc": ASCWriter,
     ".blf": BLFWriter,
     ".trc": TRCWriter,
-    ".csv": CSVWriter,
+    ".csv": BenchCSVWriter,
+    ".mf4": None,  # python-can's MF4Writer, with the optional asammdf
 }
+#: Text formats read and written gzipped as ``NAME.asc.gz`` etc., as python-can's
+#: ``LogReader``/``Logger`` do (python-can refuses to gzip BLF; MCAP and MF4 compress inside).
+GZIP = (".asc", ".log", ".csv", ".trc")
+TEXT = frozenset(GZIP)
 #: Formats whose writers leave a 0-byte file for 0 frames (an empty file is a valid empty log).
 EMPTY_OK = frozenset({".log", ".trc"})
 #: Which frame kinds each writer keeps (see the module table).
@@ -75,46 +83,49 @@ KEEPS: dict[str, frozenset[str]] = {
     ".asc": frozenset({"fd", "remote", "error"}),
     ".log": frozenset({"fd", "remote", "error"}),
     ".trc": frozenset(),
-    ".csv": frozenset({"remote", "error"}),
+    ".csv": frozenset({"fd", "remote", "error"}),
+    ".mf4": frozenset({"fd", "remote", "error"}),
 }
+STDIN = "-"
+
+
+def _have_asammdf() -> bool:
+    return importlib.util.find_spec("asammdf") is not None
 
 
 def log_format(path: str | Path, *, write: bool = False) -> str:
-    """The format key (lower-case extension) of ``path``; ``ValueError`` if unsupported."""
-    ext = Path(path).suffix.lower()
+    """The format key of ``path``: its lower-case extension, ``".asc.gz"`` for a gzipped text
+    log; ``"-"`` (standard input, read only) is candump text, ``".log"``.
+
+    Raises
+    ------
+    ValueError
+        An extension that is not supported, or ``.mf4`` without the asammdf package.
+    """
+    if str(path) == STDIN and not write:
+        return ".log"
+    p = Path(path)
+    ext = p.suffix.lower()
+    inner = Path(p.stem).suffix.lower() if ext == ".gz" else ""
     table = WRITERS if write else READERS
+    if ext == ".gz" and inner in GZIP:
+        return inner + ext
     if ext not in table:
         what = "write" if write else "read"
+        shown = ext if ext != ".gz" else (inner + ext if inner else ext)
         raise ValueError(
-            f"{path}: cannot {what} log format {ext or '(no extension)'!r}; "
-            f"supported: {', '.join(sorted(table))}"
+            f"{path}: cannot {what} log format {shown or '(no extension)'!r}; "
+            f"supported: {', '.join(sorted(table))}, and {', '.join(GZIP)} gzipped (.gz)"
         )
+    if ext == ".mf4" and not _have_asammdf():
+        raise ValueError(f"{path}: .mf4 logs need the optional asammdf package: "
+                         "pip install 'suspension-bench[mf4]'")
     return ext
 
 
-@dataclass
-class LogReadReport:
-    """Outcome of reading one log.
-
-    ``stopped_at`` is a byte offset (``unit == "byte"``: mcap, blf) or a 1-based line number
-    (``unit == "line"``: text formats) of the first damage; ``None`` when ``complete``.
-    """
-
-    path: str
-    format: str
-    frames: int = 0
-    complete: bool = True
-    error: str | None = None
-    stopped_at: int | None = None
-    unit: str = "byte"
-
-    def __str__(self) -> str:
-        if self.complete:
-            return f"{self.path}: {self.frames} frames, complete"
-        return (
-            f"{self.path}: {self.frames} frames read, stopped at {self.unit} {self.stopped_at}: "
-            f"{self.error}"
-        )
+def base_format(fmt: str) -> str:
+    """``".asc"`` for ``".asc.gz"``: the format inside the compression."""
+    return fmt[:-3] if fmt.endswith(".gz") else fmt
 
 
 def iter_frames(
@@ -125,104 +136,102 @@ def iter_frames(
     Parameters
     ----------
     path
-        A ``.mcap``, ``.log`` (candump), ``.asc``, ``.blf``, ``.trc`` or ``.csv`` file.
+        A ``.mcap``, ``.log`` (candump, any of its output formats), ``.asc``, ``.blf``,
+        ``.trc``, ``.csv`` or ``.mf4`` file, a gzipped text log (``.asc.gz`` ...), or ``"-"``
+        for candump text on standard input.
     tolerant
-        Stop quietly at the first damage instead of raising ``ValueError``.
+        Skip damaged lines and records (counted in ``report``) and stop quietly at damage no
+        reader can step over, instead of raising ``ValueError`` at the first damage.
     report
-        Filled with the frame count and where reading stopped.
+        Filled with the frame count and the damage found.
 
     Raises
     ------
     FileNotFoundError, ValueError
         Missing file, unknown extension, or (strict mode) a damaged/truncated file.
     """
-    p = Path(path)
-    fmt = log_format(p)
-    if p.is_dir():
+    fmt = log_format(path)
+    p = None if str(path) == STDIN else Path(path)
+    if p is not None and p.is_dir():
         raise IsADirectoryError(f"{p}: is a directory: expected a {fmt} log file")
-    if not p.is_file():
+    if p is not None and not p.is_file():
         raise FileNotFoundError(f"{p}: no such log file")
-    rep = report if report is not None else LogReadReport(str(p), fmt)
-    rep.path, rep.format, rep.frames = str(p), fmt, 0
-    rep.unit = "byte" if fmt in (".mcap", ".blf") else "line"
-    if p.stat().st_size == 0:
+    rep = report if report is not None else LogReadReport(str(path), fmt)
+    rep.path, rep.format, rep.frames = str(path), fmt, 0
+    rep.unit = "line" if base_format(fmt) in TEXT else "byte"
+    if p is not None and p.stat().st_size == 0:
         if fmt in EMPTY_OK:
             return
-        rep.complete, rep.stopped_at = False, 0
-        rep.error = f"empty file (0 bytes): expected a {fmt} log with its header"
+        rep.damage(0, f"empty file (0 bytes): expected a {fmt} log with its header", stop=True)
         if not tolerant:
             raise ValueError(str(rep))
         return
-    counter: LineCounter | None = None
-    blf: BlfCounting | None = None
-    try:
-        if fmt == ".mcap":
-            scan = McapScan()
-            with p.open("rb") as f:
-                try:
-                    for msg in iter_mcap_frames(f, scan):
-                        rep.frames += 1
-                        yield msg
-                except ValueError:
-                    rep.stopped_at = scan.offset  # start of the chunk holding the bad record
-                    raise
-            if not scan.complete:
-                rep.complete, rep.error, rep.stopped_at = False, scan.error, scan.offset
-        elif fmt == ".blf":
-            damage = blf_damage(p)
-            rep.stopped_at = None if damage is None else damage[0]
-            # a file cut short (a killed logger): the zlib stream of its last container is
-            # whole up to the cut, so python-can's partial decompression of it is exact
-            cut = damage is not None and damage[1] == BLF_CUT
-            blf = BlfCounting(p.open("rb"))
-            with GuardedBLFReader(blf) as reader:  # type: ignore[arg-type]
-                for msg in reader:
-                    if damage is not None and blf.obj_start >= damage[0] and not cut:
-                        break  # frames from the damaged object on would be invented
-                    rep.frames += 1
-                    yield msg
-            if damage is not None:
-                rep.complete, rep.error = False, damage[1]
-        else:
-            with p.open("r", encoding="utf-8", errors="replace") as f:
-                counter = LineCounter(f, hold_partial=fmt in (".log", ".csv", ".asc"), fmt=fmt)
-                with READERS[fmt](counter) as reader:
-                    for msg in reader:
-                        counter.expect = None
-                        if fmt in (".asc", ".trc") and short_frame(msg):  # python-can pads nothing
-                            raise LineDamageError(counter.line, f"frame of dlc {msg.dlc} with "
-                                                   f"{len(msg.data)} data bytes (damaged)")
-                        rep.frames += 1
-                        yield msg
-            if counter.partial:
-                rep.complete, rep.stopped_at = False, counter.line
-                rep.error = "last line has no newline (file cut short); its frame is not read"
-            elif fmt == ".asc" and counter.last.lower() != "end triggerblock":
-                rep.complete, rep.stopped_at = False, counter.line
-                rep.error = "no 'End TriggerBlock' line (file cut short)"
-    except (ValueError, IndexError, KeyError, struct.error, EOFError, OSError) as exc:
-        if isinstance(exc, FileNotFoundError):
-            raise
-        rep.complete = False
-        rep.error = f"{type(exc).__name__}: {exc}"
-        if isinstance(exc, LineDamageError):
-            rep.error, rep.stopped_at = str(exc).split(": ", 1)[1], exc.line
-        elif counter is not None:
-            rep.stopped_at = counter.line
-            rep.error = f"not a valid {fmt} frame line ({type(exc).__name__}: {exc})"
-        elif blf is not None:
-            rep.stopped_at = blf.obj_start if rep.stopped_at is None else rep.stopped_at
-        elif rep.stopped_at is None:
-            rep.stopped_at = 0
-    except Exception as exc:  # python-can's BLFParseError and friends
-        rep.complete = False
-        rep.error = f"{type(exc).__name__}: {exc}"
-        if counter is not None:
-            rep.stopped_at = counter.line
-        elif blf is not None:
-            rep.stopped_at = rep.stopped_at if rep.stopped_at is not None else blf.obj_start
+    if base_format(fmt) in TEXT:
+        yield from text_frames(p, fmt, rep, tolerant)
+    elif fmt == ".mcap":
+        assert p is not None
+        yield from _mcap_frames(p, rep, tolerant)
+    elif fmt == ".mf4":
+        assert p is not None
+        yield from _mf4_frames(p, rep)
+    else:
+        assert p is not None
+        yield from _blf_frames(p, rep)
     if not rep.complete and not tolerant:
         raise ValueError(str(rep))
+
+
+def _mcap_frames(p: Path, rep: LogReadReport, tolerant: bool) -> Iterator[can.Message]:
+    scan = McapScan()
+    with p.open("rb") as f:
+        for msg, bad in iter_mcap_records(f, scan):
+            if bad is not None:
+                rep.damage(scan.offset, bad)  # offset: the start of the chunk holding it
+                if not tolerant:
+                    return
+                continue
+            rep.frames += 1
+            yield msg
+    if not scan.complete:
+        rep.damage(scan.offset, scan.error or "damaged", stop=True)
+
+
+def _mf4_frames(p: Path, rep: LogReadReport) -> Iterator[can.Message]:
+    from can.io.mf4 import MF4Reader
+
+    try:
+        reader = MF4Reader(str(p))
+    except Exception as exc:  # asammdf raises many types on a file it cannot open
+        rep.damage(0, f"not a readable MF4 file ({type(exc).__name__}: {exc})", stop=True)
+        return
+    try:
+        for msg in reader:
+            rep.frames += 1
+            yield msg
+    except Exception as exc:
+        rep.damage(0, f"MF4 data damaged ({type(exc).__name__}: {exc})", stop=True)
+    finally:
+        reader.stop()
+
+
+def _blf_frames(p: Path, rep: LogReadReport) -> Iterator[can.Message]:
+    damage = blf_damage(p)
+    # a file cut short (a killed logger): the zlib stream of its last container is whole up
+    # to the cut, so python-can's partial decompression of it is exact
+    cut = damage is not None and damage[1] == BLF_CUT
+    blf = BlfCounting(p.open("rb"))
+    try:
+        with GuardedBLFReader(blf) as reader:  # type: ignore[arg-type]
+            for msg in reader:
+                if damage is not None and blf.obj_start >= damage[0] and not cut:
+                    break  # frames from the damaged object on would be invented
+                rep.frames += 1
+                yield msg
+    except Exception as exc:  # python-can's BLFParseError, struct.error, zlib ...
+        if damage is None:
+            damage = (blf.obj_start, f"{type(exc).__name__}: {exc}")
+    if damage is not None:
+        rep.damage(damage[0], damage[1], stop=True)
 
 
 def read_frames(
@@ -249,20 +258,46 @@ def read_mcap_tolerant(
         for ch, msg in scan_mcap(f, scan):
             rep.frames += 1
             yield ch.topic, msg.log_time, msg.data
-    rep.complete = scan.complete
     if not scan.complete:
-        rep.error, rep.stopped_at = scan.error, scan.offset
+        rep.damage(scan.offset, scan.error or "damaged", stop=True)
 
 
-def write_frames(path: str | Path, frames: Iterable[can.Message]) -> int:
+def open_writer(path: str | Path, *, name: str | Path | None = None) -> Any:
+    """A python-can writer (a context manager with ``on_message_received``) for ``path``.
+
+    Parameters
+    ----------
+    path
+        The file to write; its extension picks the format (``.asc.gz`` etc. gzipped).
+    name
+        The file name a header should carry when ``path`` is a temporary name for it (the
+        TRC header names its file).
+    """
+    fmt = log_format(path, write=True)
+    base = base_format(fmt)
+    if base == ".mf4":
+        from can.io.mf4 import MF4Writer
+
+        return MF4Writer(str(path))
+    cls = WRITERS[base]
+    # NAME.asc.gz: a gzip text stream, as python-can's Logger writes it (the writer closes it)
+    target = gzip.open(path, "wt", encoding="utf-8") if fmt.endswith(".gz") else str(path)  # noqa: SIM115
+    writer = cls(target)
+    if base == ".trc":
+        shown = Path(name if name is not None else path)
+        writer.filepath = str(shown.absolute())
+    return writer
+
+
+def write_frames(path: str | Path, frames: Iterable[can.Message], *,
+                 name: str | Path | None = None) -> int:
     """Write ``frames`` to ``path`` in the format of its extension; returns the count written.
 
     The writer drops what its format cannot hold (see the module table); the file is closed
-    on every exit path.
+    on every exit path. ``name``: see :func:`open_writer`.
     """
-    fmt = log_format(path, write=True)
     n = 0
-    with WRITERS[fmt](str(path)) as writer:
+    with open_writer(path, name=name) as writer:
         for msg in frames:
             writer.on_message_received(msg)
             n += 1
@@ -271,7 +306,7 @@ def write_frames(path: str | Path, frames: Iterable[can.Message]) -> int:
 
 def unsupported(fmt: str, msg: can.Message) -> str | None:
     """Why format ``fmt`` cannot hold ``msg`` (``"fd"``, ``"remote"``, ``"error"``), or None."""
-    keeps = KEEPS[fmt]
+    keeps = KEEPS[base_format(fmt)]
     for kind, flag in (
         ("fd", msg.is_fd),
         ("remote", msg.is_remote_frame),

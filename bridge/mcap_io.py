@@ -27,7 +27,7 @@ from mcap.records import Attachment, Channel, Chunk, DataEnd, Footer, Message, M
 from mcap.stream_reader import StreamReader, breakup_chunk
 
 from bridge.mcap_log import McapLogger
-from bridge.mcap_records import FRAMES_TOPIC, record_to_frame
+from bridge.mcap_records import FRAMES_TOPIC, check_frame_record, record_to_frame
 
 
 class CountingReader:
@@ -124,6 +124,10 @@ _RECORD_OPTIONAL = {"brs", "esi", "channel"}
 def parse_frame_record(data: bytes) -> can.Message:
     """A ``/can/frames`` message payload as a well-formed :class:`can.Message`.
 
+    The ranges are those of :func:`bridge.mcap_records.check_frame_record`: whatever the
+    writer takes from python-can reads back (an error frame's id with SocketCAN's flag bits,
+    BLF's dlc byte).
+
     Raises
     ------
     ValueError
@@ -145,17 +149,7 @@ def parse_frame_record(data: bytes) -> can.Message:
         if not isinstance(value, types) or (isinstance(value, bool) and bool not in types):
             raise ValueError(f"frame record field {key!r} = {value!r:.40}: expected "
                              + " or ".join(t.__name__ for t in types))
-    if not 0 <= rec["id"] <= 0x1FFFFFFF:
-        raise ValueError(f"frame record id {rec['id']}: expected 0..0x1FFFFFFF")
-    if not 0 <= rec["dlc"] <= 64:
-        raise ValueError(f"frame record dlc {rec['dlc']}: expected 0..64")
-    if rec["direction"] not in ("rx", "tx"):
-        raise ValueError(f"frame record direction {rec['direction']!r:.20}: expected rx or tx")
-    if len(rec["data"]) > 128:
-        raise ValueError(f"frame record data of {len(rec['data']) // 2} bytes: expected <= 64")
-    if abs(rec["t_ns"]) >= 2**63:
-        raise ValueError(f"frame record t_ns {rec['t_ns']}: expected a 64-bit time [ns]")
-    bytes.fromhex(rec["data"])  # ValueError on bad hex
+    check_frame_record(rec)
     return record_to_frame(rec)
 
 
@@ -167,6 +161,18 @@ def iter_mcap_frames(stream: IO[bytes], scan: McapScan) -> Iterator[can.Message]
     for ch, msg in scan_mcap(stream, scan):
         if ch.topic == FRAMES_TOPIC:
             yield parse_frame_record(msg.data)
+
+
+def iter_mcap_records(stream: IO[bytes],
+                      scan: McapScan) -> Iterator[tuple[can.Message | None, str | None]]:
+    """``(frame, None)`` for each good ``/can/frames`` record, ``(None, why)`` for a damaged
+    one, in file order (the read goes on after a damaged record)."""
+    for ch, msg in scan_mcap(stream, scan):
+        if ch.topic == FRAMES_TOPIC:
+            try:
+                yield parse_frame_record(msg.data), None
+            except ValueError as exc:
+                yield None, str(exc)
 
 
 class McapCanWriter(MessageWriter):

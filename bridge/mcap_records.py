@@ -170,6 +170,40 @@ def record_to_frame(rec: Mapping[str, Any]) -> can.Message:
     )
 
 
+#: Largest ``id`` of a frame record: 32 bits, for python-can error frames that keep
+#: SocketCAN's flag bits in the id (``0x20000080``); data frames use 29 bits at most.
+MAX_RECORD_ID = 0xFFFFFFFF
+#: Largest ``dlc`` of a frame record: one byte, as BLF and SocketCAN store it (python-can's
+#: BLF reader gives error frames a dlc of up to 255); data bytes are at most 64.
+MAX_RECORD_DLC = 0xFF
+MAX_RECORD_DATA = 64
+
+
+def check_frame_record(rec: Mapping[str, Any]) -> None:
+    """Check the ranges of a ``/can/frames`` record whose fields have the right JSON types.
+
+    Accepts everything :func:`frame_to_record` makes from a frame python-can can hold in any
+    of its log formats, so a record the writer took always reads back.
+
+    Raises
+    ------
+    ValueError
+        A field out of range, naming it and the range expected.
+    """
+    if not 0 <= rec["id"] <= MAX_RECORD_ID:
+        raise ValueError(f"frame record id {rec['id']}: expected 0..0x{MAX_RECORD_ID:X}")
+    if not 0 <= rec["dlc"] <= MAX_RECORD_DLC:
+        raise ValueError(f"frame record dlc {rec['dlc']}: expected 0..{MAX_RECORD_DLC}")
+    if rec["direction"] not in ("rx", "tx"):
+        raise ValueError(f"frame record direction {rec['direction']!r:.20}: expected rx or tx")
+    if len(rec["data"]) > 2 * MAX_RECORD_DATA:
+        raise ValueError(f"frame record data of {len(rec['data']) // 2} bytes: expected <= "
+                         f"{MAX_RECORD_DATA}")
+    if abs(rec["t_ns"]) >= 2**63:
+        raise ValueError(f"frame record t_ns {rec['t_ns']}: expected a 64-bit time [ns]")
+    bytes.fromhex(rec["data"])  # ValueError on bad hex
+
+
 def _describe_signal(sig: Any) -> str:
     parts = []
     if sig.unit:

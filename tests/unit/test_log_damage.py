@@ -65,6 +65,25 @@ def _payloads(frames: list[can.Message]) -> list[bytes]:
     return [bytes(m.data) for m in frames]
 
 
+def _subsequence(got: list[bytes], want: list[bytes]) -> bool:
+    """``got`` is ``want`` with some items left out, in order (nothing invented or altered)."""
+    it = iter(want)
+    return all(any(g == w for w in it) for g in got)
+
+
+def _check_skipped(path: Path, at_line: int) -> LogReadReport:
+    """Tolerant read of a text log with damaged line(s): they are skipped and counted, the
+    frames around them read; strict read: ValueError at the first damaged line."""
+    frames, rep = read_frames(path, tolerant=True)
+    assert not rep.complete and rep.error and rep.stopped_at == at_line
+    assert rep.skipped >= 1 or rep.truncated
+    assert rep.frames == len(frames) and len(frames) >= N - 3
+    assert _subsequence(_payloads(frames), _payloads(_frames()))
+    with pytest.raises(ValueError, match=f"stopped at line {at_line}"):
+        list(iter_frames(path))
+    return rep
+
+
 def _check_prefix(path: Path) -> LogReadReport:
     """Tolerant read: incomplete, the frames an exact prefix, the report consistent; strict
     read: ValueError carrying the same report."""
@@ -91,7 +110,7 @@ def test_cut_file_reads_up_to_the_cut(ext: str, good: dict[str, bytes], tmp_path
 
 
 @pytest.mark.parametrize("ext", FORMATS)
-def test_corrupted_bytes_stop_the_read_at_the_damage(ext: str, good: dict[str, bytes],
+def test_corrupted_bytes_are_skipped_or_stop_the_read(ext: str, good: dict[str, bytes],
                                                      tmp_path: Path) -> None:
     data = bytearray(good[ext])
     at = len(data) // 2
@@ -101,10 +120,10 @@ def test_corrupted_bytes_stop_the_read_at_the_damage(ext: str, good: dict[str, b
     data[at: at + 12] = b"\x00\xff junk \x01\x02\xfe"
     p = tmp_path / f"bad{ext}"
     p.write_bytes(bytes(data))
-    rep = _check_prefix(p)
-    if rep.unit == "line":  # the damaged line itself
-        assert rep.stopped_at == bytes(data[:at]).count(b"\n") + 1
+    if ext in TEXT:  # the damaged line is skipped, counted, and the read goes on
+        _check_skipped(p, bytes(data[:at]).count(b"\n") + 1)
     else:
+        rep = _check_prefix(p)
         assert rep.stopped_at <= at  # type: ignore[operator]
 
 
@@ -130,21 +149,22 @@ def test_directory_and_missing_file(tmp_path: Path) -> None:
         list(iter_frames(tmp_path / "y.blf"))
 
 
-def test_real_asc_with_a_damaged_line_stops_there(tmp_path: Path) -> None:
-    """python-can's ASC reader skips a line it cannot parse; we stop and name it."""
+def test_real_asc_with_a_damaged_line_is_skipped_and_named(tmp_path: Path) -> None:
+    """python-can's ASC reader skips a line it cannot parse silently; we count and name it."""
     src = REAL / "logfile.asc"
     lines = src.read_bytes().split(b"\n")
     whole = list(iter_frames(src))
     target = next(i for i, ln in enumerate(lines) if b"18EBFF00x" in ln)  # a data frame
-    before = sum(1 for m in whole if m.timestamp < float(lines[target].split()[0]) - 1e-9)
+    relative = list(can.LogReader(str(src)))  # python-can's default: times from 0, as printed
+    before = sum(1 for m in relative if m.timestamp < float(lines[target].split()[0]) - 1e-9)
     for junk in (b"\xff\xfe", b"\x00"):
         damaged = lines.copy()
         damaged[target] = damaged[target][:20] + junk + damaged[target][22:]
         p = tmp_path / "damaged.asc"
         p.write_bytes(b"\n".join(damaged))
         frames, rep = read_frames(p, tolerant=True)
-        assert rep.stopped_at == target + 1 and not rep.complete
-        assert len(frames) == before and _payloads(frames) == _payloads(whole[:before])
+        assert rep.stopped_at == target + 1 and not rep.complete and rep.skipped == 1
+        assert _payloads(frames) == _payloads(whole[:before] + whole[before + 1:])
     # a frame line cut short (python-can reads it as a frame with 2 of its 8 data bytes), and
     # one that still looks like a frame line but gives none
     for cut, why in ((b"   3.098426 1  18EBFF00x       Rx d 8 01 A0", "2 data bytes"),
@@ -153,7 +173,10 @@ def test_real_asc_with_a_damaged_line_stops_there(tmp_path: Path) -> None:
         damaged[target] = cut
         p.write_bytes(b"\n".join(damaged))
         frames, rep = read_frames(p, tolerant=True)
-        assert rep.stopped_at == target + 1 and why in str(rep) and len(frames) == before
+        assert rep.stopped_at == target + 1 and why in str(rep) and rep.skipped == 1
+        assert _payloads(frames) == _payloads(whole[:before] + whole[before + 1:])
+        with pytest.raises(ValueError, match=f"stopped at line {target + 1}"):
+            list(iter_frames(p))
 
 
 def test_real_trc_cut_in_its_last_line_and_real_blf_cut(tmp_path: Path) -> None:
@@ -179,9 +202,9 @@ def test_real_trc_cut_in_its_last_line_and_real_blf_cut(tmp_path: Path) -> None:
        junk=st.binary(min_size=1, max_size=8).filter(lambda b: any(c < 9 or c > 126 for c in b)))
 def test_random_non_text_damage_is_never_read_as_frames(ext: str, where: float, junk: bytes,
                                                         tmp_path: Path) -> None:
-    """Bytes no text log holds (and any damage inside an MCAP chunk, CRC-checked, or a BLF
-    container) end the read at the damage: every frame read is one that was written, none is
-    invented or altered."""
+    """Bytes no text log holds are skipped with their line (any damage inside an MCAP chunk,
+    CRC-checked, or a BLF container ends the read there): every frame read is one that was
+    written, in order, none is invented or altered."""
     data = bytearray(_good(ext))
     at = int(len(data) * where)
     if ext == ".mcap":
@@ -191,7 +214,10 @@ def test_random_non_text_damage_is_never_read_as_frames(ext: str, where: float, 
     p.write_bytes(bytes(data))
     frames, rep = read_frames(p, tolerant=True)
     assert rep.frames == len(frames)
-    assert _payloads(frames) == _payloads(_frames()[: len(frames)])
+    if ext in TEXT:
+        assert _subsequence(_payloads(frames), _payloads(_frames()))
+    else:
+        assert _payloads(frames) == _payloads(_frames()[: len(frames)])
     if ext in TEXT and b"\n" not in junk:
         assert not rep.complete  # a damaged line is never skipped silently
 

@@ -27,6 +27,7 @@ COUNTS = {"logfile.asc": 20, "logfile_errorframes.asc": 12, "test_CanFdMessage64
           "issue_1905.blf": 22, "test_CanFdMessage64.blf": 2, "test_CanMessage.blf": 2,
           "test_CanMessage2.blf": 2, "test_CanMessage_V2_1.trc": 11}
 FORMATS = [".mcap", ".blf", ".asc", ".log", ".csv", ".trc"]
+READ_ONLY_FROM_PLUGINS = [".mf4"]  # python-can with the optional asammdf
 
 TINY_DBC = """VERSION ""
 NS_ :
@@ -58,8 +59,6 @@ def _expected(m: can.Message, fmt: str) -> dict[str, object]:
         e["channel"] = None if m.channel is None or m.is_error_frame else f"can{m.channel}"
         if m.is_remote_frame:
             e["dlc"] = 0
-    if fmt == ".csv":
-        e.update(fd=False, brs=False, esi=False, channel=None, rx=True)
     if fmt == ".trc":
         e.update(channel=(m.channel or 0) + 1 if isinstance(m.channel, int) else 1)
     return e
@@ -75,7 +74,8 @@ def _got(m: can.Message) -> dict[str, object]:
 @pytest.mark.parametrize("src", REAL, ids=lambda p: p.name)
 def test_reads_real_logs_as_python_can_does(src: Path) -> None:
     ours = list(iter_frames(src))
-    theirs = list(can.LogReader(str(src)))
+    # ASC: absolute times from the header's date (python-can's default is relative to 0)
+    theirs = list(can.LogReader(str(src), relative_timestamp=False))
     assert len(ours) == len(theirs) == COUNTS[src.name]
     for a, b in zip(ours, theirs, strict=True):
         assert _got(a) == _got(b) and a.timestamp == b.timestamp
@@ -130,7 +130,7 @@ def test_unknown_extension_names_the_supported_ones(tmp_path: Path) -> None:
         list(iter_frames(p))
     with pytest.raises(FileNotFoundError):
         list(iter_frames(tmp_path / "missing.asc"))
-    assert set(READERS) == set(FORMATS)
+    assert set(READERS) == set(FORMATS + READ_ONLY_FROM_PLUGINS)
 
 
 def _many(n: int = 400) -> list[can.Message]:
@@ -163,7 +163,7 @@ def test_truncated_logs_read_what_is_readable(fmt: str, tmp_path: Path) -> None:
 
 
 @pytest.mark.parametrize("fmt", [".blf", ".log"])
-def test_corrupted_logs_stop_at_the_damage(fmt: str, tmp_path: Path) -> None:
+def test_corrupted_logs_skip_or_stop_at_the_damage(fmt: str, tmp_path: Path) -> None:
     full = tmp_path / f"full{fmt}"
     write_frames(full, _many())
     bad = bytearray(full.read_bytes())
@@ -174,8 +174,13 @@ def test_corrupted_logs_stop_at_the_damage(fmt: str, tmp_path: Path) -> None:
     rep = LogReadReport(str(p), fmt)
     got = list(iter_frames(p, tolerant=True, report=rep))
     assert not rep.complete and rep.stopped_at is not None
-    assert len(got) < 400
-    assert [bytes(m.data) for m in got] == [bytes(m.data) for m in _many()[: len(got)]]
+    want = [bytes(m.data) for m in _many()]
+    if fmt == ".log":  # the damaged lines are skipped, the read goes on
+        assert rep.skipped >= 1 and 400 - 3 <= len(got) < 400
+        kept = iter(want)
+        assert all(any(g == w for w in kept) for g in (bytes(m.data) for m in got))
+    else:
+        assert len(got) < 400 and [bytes(m.data) for m in got] == want[: len(got)]
 
 
 def test_convert_cli(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
