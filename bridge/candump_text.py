@@ -27,7 +27,7 @@ SCREEN_LINE = re.compile(
     r"\s*(?:\((?P<ts>[0-9.: -]+)\)\s+)?(?P<chan>\S+)\s+"
     r"(?:(?P<dir>RX|TX)\s+(?P<brs>[B-])\s+(?P<esi>[E-])\s+)?"
     r"(?P<id>[0-9A-Fa-f]{3}|[0-9A-Fa-f]{8})\s+\[(?P<len>\d{1,2})\]"
-    r"(?P<rest>(?:\s+[0-9A-Fa-f]{2})*|\s+remote request)(?P<tail>\s+.*)?")
+    r"(?P<rest>\s+remote request|(?:\s+[0-9A-Fa-f]{2})*)(?P<tail>\s+.*)?")
 _TAIL = re.compile(r"\s+(ERRORFRAME.*|'.*'|)\s*")
 _RELATIVE = re.compile(r"\d+\.\d+")
 _DATED = re.compile(r"\d{4}-\d{2}-\d{2} \d{2}:\d{2}:\d{2}\.\d{6}")

@@ -58,17 +58,23 @@ class LogReadReport:
         else:
             self.skipped += 1
 
+    def detail(self) -> str:
+        """Where the damage is and what it is: ``"stopped at line 9: why"`` or ``"skipped 2
+        damaged lines, the first at line 9: why"`` (``""`` when ``complete``)."""
+        if self.complete:
+            return ""
+        what = "record" if self.unit == "byte" else "line"
+        s = "s" if self.skipped > 1 else ""
+        if self.skipped and not self.truncated:
+            return (f"skipped {self.skipped} damaged {what}{s}, the first at {self.unit} "
+                    f"{self.stopped_at}: {self.error}")
+        more = f" (after skipping {self.skipped} damaged {what}{s})" if self.skipped else ""
+        return f"stopped at {self.unit} {self.stopped_at}: {self.error}{more}"
+
     def __str__(self) -> str:
         if self.complete:
             return f"{self.path}: {self.frames} frames, complete"
-        if self.skipped and not self.truncated:
-            s = "s" if self.skipped > 1 else ""
-            return (f"{self.path}: {self.frames} frames read, {self.skipped} damaged "
-                    f"{'record' if self.unit == 'byte' else 'line'}{s} skipped, the first at "
-                    f"{self.unit} {self.stopped_at}: {self.error}")
-        more = f" ({self.skipped} damaged skipped before)" if self.skipped else ""
-        return (f"{self.path}: {self.frames} frames read, stopped at {self.unit} "
-                f"{self.stopped_at}: {self.error}{more}")
+        return f"{self.path}: {self.frames} frames read, {self.detail()}"
 
 
 class GuardedBLFReader(BLFReader):
@@ -234,7 +240,7 @@ def short_frame(msg: can.Message) -> bool:
     """A data frame with fewer data bytes than its dlc says (a cut or damaged text line)."""
     if msg.is_remote_frame or msg.is_error_frame:
         return False
-    want = can.util.dlc2len(msg.dlc) if msg.is_fd else min(msg.dlc, 8)
+    want = msg.dlc if msg.is_fd else min(msg.dlc, 8)  # python-can: an FD dlc is the length
     return len(msg.data) < want
 
 

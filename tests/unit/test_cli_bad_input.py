@@ -309,12 +309,17 @@ def test_damaged_log_convert_keeps_the_good_frames_and_says_where(
     cap = capsys.readouterr()
     lines = cap.err.strip().splitlines()
     assert rc == 2 and len(lines) == 1 and "Traceback" not in cap.err
-    assert "damaged" in lines[0] and "stopped at" in lines[0]
+    assert "damaged" in lines[0] and ("stopped at" in lines[0] or "skipped" in lines[0])
     n = int(lines[0].split("read ")[1].split(" frames")[0])
     assert 0 < n < 400
     assert f"{n} good frames are in" in lines[0]
     back = [bytes(m.data) for m in iter_frames(out)]
-    assert back == [bytes(m.data) for m in _frames()[:n]]
+    want = [bytes(m.data) for m in _frames()]
+    if "stopped at" in lines[0]:  # a cut file: the frames before the cut
+        assert back == want[:n]
+    else:  # damaged lines skipped: the others, in order
+        rest = iter(want)
+        assert len(back) == n and all(any(b == w for w in rest) for b in back)
 
 
 @pytest.mark.parametrize("ext", [".mcap", ".blf", ".asc", ".log"])

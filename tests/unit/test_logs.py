@@ -3,11 +3,13 @@ and the ``bench convert`` / ``bench decode`` commands."""
 
 from __future__ import annotations
 
+import gzip
 import json
 from pathlib import Path
 
 import can
 import pytest
+from can.io.asc import ASCReader
 
 from bridge.logs import (
     READERS,
@@ -21,11 +23,13 @@ from tools.cli import main
 
 ROOT = Path(__file__).resolve().parents[2]
 FIXTURES = ROOT / "tests" / "fixtures" / "real-logs"
-REAL = sorted(p for p in FIXTURES.iterdir() if p.suffix in (".asc", ".blf", ".trc"))
+REAL = sorted(p for p in FIXTURES.iterdir() if p.suffix in (".asc", ".blf", ".trc", ".gz"))
 # frame counts from the fixtures' README (python-can 4.6.1)
 COUNTS = {"logfile.asc": 20, "logfile_errorframes.asc": 12, "test_CanFdMessage64.asc": 2,
           "issue_1905.blf": 22, "test_CanFdMessage64.blf": 2, "test_CanMessage.blf": 2,
-          "test_CanMessage2.blf": 2, "test_CanMessage_V2_1.trc": 11}
+          "test_CanMessage2.blf": 2, "test_CanMessage_V2_1.trc": 11,
+          "test_CanErrorFrameExt.blf": 2, "test_CanMessage.asc.gz": 2,
+          "cantools_pcan_v2_1.trc": 7}
 FORMATS = [".mcap", ".blf", ".asc", ".log", ".csv", ".trc"]
 READ_ONLY_FROM_PLUGINS = [".mf4"]  # python-can with the optional asammdf
 
@@ -55,6 +59,7 @@ def _expected(m: can.Message, fmt: str) -> dict[str, object]:
     }
     if fmt in (".asc", ".blf", ".log") and m.is_error_frame:
         e["fd"], e["rx"] = False, True
+        del e["dlc"]  # BLF's error frames carry a dlc byte python-can's writers do not keep
     if fmt == ".log":
         e["channel"] = None if m.channel is None or m.is_error_frame else f"can{m.channel}"
         if m.is_remote_frame:
@@ -64,18 +69,25 @@ def _expected(m: can.Message, fmt: str) -> dict[str, object]:
     return e
 
 
-def _got(m: can.Message) -> dict[str, object]:
-    return {"id": m.arbitration_id, "ext": m.is_extended_id, "remote": m.is_remote_frame,
+def _got(m: can.Message, fmt: str = "") -> dict[str, object]:
+    got = {"id": m.arbitration_id, "ext": m.is_extended_id, "remote": m.is_remote_frame,
             "error": m.is_error_frame, "fd": m.is_fd, "brs": m.bitrate_switch,
             "esi": m.error_state_indicator, "dlc": m.dlc, "data": bytes(m.data),
             "channel": m.channel, "rx": m.is_rx}
+    if fmt in (".asc", ".blf", ".log") and m.is_error_frame:
+        del got["dlc"]
+    return got
 
 
 @pytest.mark.parametrize("src", REAL, ids=lambda p: p.name)
 def test_reads_real_logs_as_python_can_does(src: Path) -> None:
     ours = list(iter_frames(src))
     # ASC: absolute times from the header's date (python-can's default is relative to 0)
-    theirs = list(can.LogReader(str(src), relative_timestamp=False))
+    if src.suffix == ".gz":  # python-can's LogReader passes no options to a gzipped reader
+        with ASCReader(gzip.open(src, "rt"), relative_timestamp=False) as reader:
+            theirs = list(reader)
+    else:
+        theirs = list(can.LogReader(str(src), relative_timestamp=False))
     assert len(ours) == len(theirs) == COUNTS[src.name]
     for a, b in zip(ours, theirs, strict=True):
         assert _got(a) == _got(b) and a.timestamp == b.timestamp
@@ -105,7 +117,7 @@ def test_round_trip_every_format(src: Path, fmt: str, tmp_path: Path) -> None:
     if not pairs:
         return
     for a, b in pairs:
-        assert _got(b) == _expected(a, fmt), (a, b)
+        assert _got(b, fmt) == _expected(a, fmt), (a, b)
     rel = fmt in (".asc", ".blf", ".trc")  # these store times from the file start
     t0a, t0b = (kept[0].timestamp, back[0].timestamp) if rel else (0.0, 0.0)
     for a, b in zip(kept, back, strict=True):
@@ -216,8 +228,9 @@ def test_decode_cli(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     write_frames(log, frames)
     assert main(["decode", str(log), "--dbc", str(dbc), "--json"]) == 0
     rows = [json.loads(x) for x in capsys.readouterr().out.splitlines()]
-    assert [r["message"] for r in rows] == ["WheelAccel"] * 3
-    assert [r["signals"]["AccelFL"] for r in rows] == pytest.approx([0.0, 0.1, 0.2])
+    assert [r["message"] for r in rows] == ["WheelAccel"] * 3 + [None]
+    assert [r["signals"]["AccelFL"] for r in rows[:3]] == pytest.approx([0.0, 0.1, 0.2])
+    assert rows[3]["error"] == "Unknown frame id 1365 (0x555)"
     out_csv = tmp_path / "d.csv"
     assert main(["decode", str(log), "--dbc", str(dbc), "--csv", str(out_csv)]) == 0
     assert len(out_csv.read_text().splitlines()) == 1 + 3 * 2
