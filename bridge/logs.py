@@ -305,8 +305,14 @@ def write_frames(path: str | Path, frames: Iterable[can.Message], *,
 
 
 def unsupported(fmt: str, msg: can.Message) -> str | None:
-    """Why format ``fmt`` cannot hold ``msg`` (``"fd"``, ``"remote"``, ``"error"``), or None."""
-    keeps = KEEPS[base_format(fmt)]
+    """Why format ``fmt`` cannot hold ``msg`` (``"fd"``, ``"remote"``, ``"error"``, or
+    ``"channel"``: MF4 numbers bus channels 0..255), or None."""
+    base = base_format(fmt)
+    if base == ".mf4":
+        ch = can.util.channel2int(msg.channel)
+        if ch is not None and not 0 <= ch <= 255:
+            return "channel"
+    keeps = KEEPS[base]
     for kind, flag in (
         ("fd", msg.is_fd),
         ("remote", msg.is_remote_frame),

@@ -4,6 +4,7 @@ and the ``bench convert`` / ``bench decode`` commands."""
 from __future__ import annotations
 
 import gzip
+import importlib.util
 import json
 from pathlib import Path
 
@@ -93,16 +94,22 @@ def test_reads_real_logs_as_python_can_does(src: Path) -> None:
         assert _got(a) == _got(b) and a.timestamp == b.timestamp
 
 
-@pytest.mark.parametrize("fmt", FORMATS)
+HAVE_MF4 = importlib.util.find_spec("asammdf") is not None
+ROUND_TRIP = FORMATS + [".asc.gz", ".log.gz", ".csv.gz", ".trc.gz"] + (
+    [".mf4"] if HAVE_MF4 else [])
+
+
+@pytest.mark.parametrize("fmt", ROUND_TRIP)
 @pytest.mark.parametrize("src", REAL, ids=lambda p: p.name)
 def test_round_trip_every_format(src: Path, fmt: str, tmp_path: Path) -> None:
-    # what bench convert writes: the frames the format can hold (trc: classic data, csv: no FD)
+    # through bench convert: the frames the format can hold (trc: classic data frames)
     frames = [m for m in iter_frames(src) if unsupported(fmt, m) is None]
     out = tmp_path / f"out{fmt}"
-    write_frames(out, frames)
+    assert main(["convert", str(src), str(out), "--drop-unsupported"]) == 0
     back, rep = read_frames(out)
     assert rep.complete, rep
-    if fmt == ".mcap":  # keeps everything, exactly
+    fmt = fmt.removesuffix(".gz")
+    if fmt in (".mcap", ".csv"):  # keep everything, exactly
         assert len(back) == len(frames)
         for a, b in zip(frames, back, strict=True):
             assert _got(a) == _got(b) and a.timestamp == b.timestamp
@@ -118,7 +125,7 @@ def test_round_trip_every_format(src: Path, fmt: str, tmp_path: Path) -> None:
         return
     for a, b in pairs:
         assert _got(b, fmt) == _expected(a, fmt), (a, b)
-    rel = fmt in (".asc", ".blf", ".trc")  # these store times from the file start
+    rel = fmt in (".asc", ".blf", ".trc", ".mf4")  # these store times from the file start
     t0a, t0b = (kept[0].timestamp, back[0].timestamp) if rel else (0.0, 0.0)
     for a, b in zip(kept, back, strict=True):
         tol = 1.1e-6 if fmt != ".trc" else 1.1e-4
