@@ -57,10 +57,10 @@ def key_of(frame_id: int, extended: bool) -> int:
 
 def _physical(sig: Any, raw: Any) -> float | int:
     if sig.is_float or isinstance(raw, float):
-        return raw * sig.scale + sig.offset  # type: ignore[no-any-return]
+        return raw * sig.scale + sig.offset
     scale, offset = sig.scale, sig.offset
     if isinstance(scale, int) and isinstance(offset, int):
-        return raw * scale + offset  # type: ignore[no-any-return]
+        return raw * scale + offset
     return float(Decimal(raw) * Decimal(repr(scale)) + Decimal(repr(offset)))
 
 

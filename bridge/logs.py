@@ -1,27 +1,33 @@
 """One frame iterator over every CAN log format the bench meets, strict or tolerant.
 
-The parsers are python-can's (``.log`` candump, ``.asc``, ``.blf``, ``.trc``, ``.csv``) and
-:mod:`bridge.mcap_io` (``.mcap``); the format is chosen by the file extension. Hand-written here
-is only the tolerant layer: where a file is damaged (:mod:`bridge.log_damage`: damaged text
-lines, cut or corrupted BLF objects) and the :class:`LogReadReport`.
+The parsers are python-can's (``.log`` candump, ``.asc``, ``.blf``, ``.trc``, ``.mf4``), the
+bench's CSV (:mod:`bridge.log_csv`) and :mod:`bridge.mcap_io` (``.mcap``); the format is chosen
+by the file extension, text formats also gzipped (``NAME.asc.gz``), ``"-"`` is candump text on
+standard input. A ``.log`` holds any layout candump prints (:mod:`bridge.candump_text`).
+Hand-written here is only the tolerant layer: damaged lines and records are skipped and
+counted, damage no reader steps over ends the read (:mod:`bridge.log_text`,
+:mod:`bridge.log_damage`), and the :class:`LogReadReport`.
 
-What each format keeps (python-can 4.6.1 writers, checked by ``tests/unit/test_logs.py``):
+What each format keeps (python-can 4.6.1 writers, checked by ``tests/unit/test_logs.py`` and
+``tests/unit/test_log_roundtrip.py``):
 
 ========  =====================================================================================
 format    keeps (loses)
 ========  =====================================================================================
 .mcap     everything, timestamps bit-exact
+.csv      everything, timestamps exact (python-can's seven columns, then direction, FD flags,
+          channel)
 .blf      id, flags, FD/brs/esi, dlc, data, int channel, direction, ns (FD flag and direction
           of error frames)
-.asc      as .blf at 1 us, times relative to the first frame
-.log      candump: FD/brs/esi, remote, error, 1 us (channel becomes ``"canN"``, none for error
-          frames; remote dlc; FD flag/direction of error frames)
+.asc      as .blf at 1 us, absolute times from the header's date
+.log      candump: FD/brs/esi, remote, error, direction, 1 us (channel becomes ``"canN"``, none
+          for error frames; remote dlc; FD flag/direction of error frames)
+.mf4      as .blf (channels 0..255 only)
 .trc      classic data frames and direction (FD, remote, error frames dropped; channel + 1)
-.csv      id, extended, remote, error, dlc, data, timestamp (FD flags, channel, direction)
 ========  =====================================================================================
 
-Malformed frames (classic dlc > 8, FD remote, 11-bit id > 0x7FF) survive only .mcap and .blf.
-See ``docs/bridge-logging.md``.
+Malformed frames (classic dlc > 8, FD remote, 11-bit id > 0x7FF) survive only .mcap, .csv
+and .blf. See ``docs/bridge-logging.md``.
 """
 
 from __future__ import annotations
@@ -185,8 +191,8 @@ def _mcap_frames(p: Path, rep: LogReadReport, tolerant: bool) -> Iterator[can.Me
     scan = McapScan()
     with p.open("rb") as f:
         for msg, bad in iter_mcap_records(f, scan):
-            if bad is not None:
-                rep.damage(scan.offset, bad)  # offset: the start of the chunk holding it
+            if msg is None:
+                rep.damage(scan.offset, bad or "damaged")  # the start of the chunk holding it
                 if not tolerant:
                     return
                 continue
