@@ -9,6 +9,7 @@ guard against python-can's zero-size-object loop. The parsing itself stays pytho
 
 from __future__ import annotations
 
+import gzip
 import re
 import struct
 import zlib
@@ -246,7 +247,8 @@ def short_frame(msg: can.Message) -> bool:
 
 
 def blf_damage(path: Path) -> tuple[int, str] | None:
-    """``(offset, why)`` of the first damaged top-level BLF object, or None.
+    """``(offset, why)`` of the first damaged top-level BLF object of ``path`` (``.blf`` or
+    ``.blf.gz``), or None.
 
     Damaged: it runs past the end of the file, has no ``LOBJ`` header, or is a zlib container
     that does not decompress whole to its stated size. python-can decompresses a container
@@ -254,8 +256,18 @@ def blf_damage(path: Path) -> tuple[int, str] | None:
     otherwise yield invented frames. The extra decompression costs ~1.5% of a read (85 ms
     against 6.2 s for a 300,000-frame, 2.5 MB file on the loaded 2-CPU host).
     """
-    size = path.stat().st_size
-    with path.open("rb") as f:
+    gz = path.suffix.lower() == ".gz"
+    with gzip.open(path, "rb") if gz else path.open("rb") as f:
+        if gz:  # the size of the BLF inside: read through once (gzip cannot seek from the end)
+            size = 0
+            try:
+                while chunk := f.read(1 << 20):
+                    size += len(chunk)
+            except (EOFError, OSError, zlib.error):
+                pass  # a cut or damaged stream: the BLF is what decompresses, checked below
+            f.seek(0)
+        else:
+            size = path.stat().st_size
         head = f.read(8)
         if len(head) < 8 or head[:4] != b"LOGG":
             return 0, "no BLF file header (LOGG)"

@@ -12,6 +12,7 @@ from __future__ import annotations
 import gzip
 import struct
 import sys
+import zlib
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import IO, Any
@@ -73,8 +74,9 @@ def text_frames(p: Path | None, fmt: str, rep: LogReadReport,
             raise LineDamageError(counter.line, "no 'End TriggerBlock' line (file cut short)")
     except LineDamageError as exc:  # strict: the first damaged line; or a cut file
         rep.damage(exc.line, exc.why, stop=True)
-    except OSError as exc:  # a gzip stream cut short or corrupted
-        rep.damage(counter.line, f"{type(exc).__name__}: {exc}", stop=True)
+    except (OSError, zlib.error) as exc:  # a gzip stream cut short or corrupted
+        rep.damage(counter.line, f"compressed stream damaged ({type(exc).__name__}: {exc})",
+                   stop=True)
     except EOFError as exc:
         rep.damage(counter.line, f"compressed stream cut short ({exc})", stop=True)
     finally:

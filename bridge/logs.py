@@ -114,14 +114,15 @@ def log_format(path: str | Path, *, write: bool = False) -> str:
     ext = p.suffix.lower()
     inner = Path(p.stem).suffix.lower() if ext == ".gz" else ""
     table = WRITERS if write else READERS
-    if ext == ".gz" and inner in GZIP:
-        return inner + ext
+    if ext == ".gz" and (inner in GZIP or (inner == ".blf" and not write)):
+        return inner + ext  # python-can reads a gzipped BLF but refuses to write one
     if ext not in table:
         what = "write" if write else "read"
         shown = ext if ext != ".gz" else (inner + ext if inner else ext)
         raise ValueError(
             f"{path}: cannot {what} log format {shown or '(no extension)'!r}; "
             f"supported: {', '.join(sorted(table))}, and {', '.join(GZIP)} gzipped (.gz)"
+            + ("" if write else "; .blf.gz to read")
         )
     if ext == ".mf4" and not _have_asammdf():
         raise ValueError(f"{path}: .mf4 logs need the optional asammdf package: "
@@ -225,7 +226,8 @@ def _blf_frames(p: Path, rep: LogReadReport) -> Iterator[can.Message]:
     # a file cut short (a killed logger): the zlib stream of its last container is whole up
     # to the cut, so python-can's partial decompression of it is exact
     cut = damage is not None and damage[1] == BLF_CUT
-    blf = BlfCounting(p.open("rb"))
+    raw = gzip.open(p, "rb") if p.suffix.lower() == ".gz" else p.open("rb")  # noqa: SIM115
+    blf = BlfCounting(raw)  # closed by the reader
     try:
         with GuardedBLFReader(blf) as reader:  # type: ignore[arg-type]
             for msg in reader:

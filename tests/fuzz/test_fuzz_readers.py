@@ -49,10 +49,16 @@ def _seeds() -> dict[str, list[bytes]]:
     frames = []
     for p in sorted(REAL.glob("*.asc")) + sorted(REAL.glob("*.blf")):
         frames += read_frames(p)[0]
-    for ext in (".log", ".csv", ".mcap"):
+    for ext in (".log", ".csv", ".mcap", ".asc.gz"):
         target = _WORK / f"seed{ext}"
         write_frames(target, frames)
         out.setdefault(ext, []).append(target.read_bytes())
+    # candump's screen layout (-ta -x), which a .log may hold too
+    out[".log"].append("".join(
+        f" ({m.timestamp:.6f})  can0  {'RX' if m.is_rx else 'TX'} - -  "
+        f"{m.arbitration_id:03X}   [{len(m.data)}] " + "".join(f" {b:02X}" for b in m.data) + "\n"
+        for m in frames if not (m.is_fd or m.is_error_frame or m.is_remote_frame)
+        and not m.is_extended_id and m.arbitration_id <= 0x7FF).encode())
     return out
 
 
@@ -119,7 +125,8 @@ def _drain(it: Iterator[Any], hang_s: int = HANG_S) -> int:
         signal.signal(signal.SIGALRM, old)
 
 
-WRAPPED = sorted(e for e in (".asc", ".blf", ".log", ".trc", ".csv", ".mcap") if e in SEEDS)
+WRAPPED = sorted(e for e in (".asc", ".blf", ".log", ".trc", ".csv", ".mcap", ".asc.gz")
+                 if e in SEEDS)
 
 
 @pytest.mark.parametrize("ext", WRAPPED)

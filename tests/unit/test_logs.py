@@ -242,3 +242,20 @@ def test_decode_cli(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["decode", str(log), "--dbc", str(dbc), "--csv", str(out_csv)]) == 0
     assert len(out_csv.read_text().splitlines()) == 1 + 3 * 2
     assert main(["decode", str(log), "--dbc", str(tmp_path / "none.dbc")]) == 2
+
+
+def test_gzipped_blf_reads_as_python_can(tmp_path: Path) -> None:
+    """python-can reads NAME.blf.gz (it refuses to write one): so do we, and say where a cut
+    one ends."""
+    src = FIXTURES / "issue_1905.blf"
+    gz = tmp_path / "x.blf.gz"
+    with gzip.open(gz, "wb") as f:
+        f.write(src.read_bytes())
+    ours, theirs = list(iter_frames(gz)), list(can.LogReader(str(gz)))
+    assert len(ours) == 22 and [_got(m) for m in ours] == [_got(m) for m in theirs]
+    cut = tmp_path / "cut.blf.gz"
+    cut.write_bytes(gz.read_bytes()[:-40])
+    frames, rep = read_frames(cut, tolerant=True)
+    assert not rep.complete and rep.truncated and rep.unit == "byte"
+    with pytest.raises(ValueError, match="write log format '.blf.gz'"):
+        write_frames(tmp_path / "y.blf.gz", ours)
