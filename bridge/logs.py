@@ -36,7 +36,7 @@ import gzip
 import importlib.util
 from collections.abc import Iterable, Iterator
 from pathlib import Path
-from typing import Any
+from typing import IO, Any, cast
 
 import can
 from can.io.asc import ASCWriter
@@ -226,7 +226,8 @@ def _blf_frames(p: Path, rep: LogReadReport) -> Iterator[can.Message]:
     # a file cut short (a killed logger): the zlib stream of its last container is whole up
     # to the cut, so python-can's partial decompression of it is exact
     cut = damage is not None and damage[1] == BLF_CUT
-    raw = gzip.open(p, "rb") if p.suffix.lower() == ".gz" else p.open("rb")  # noqa: SIM115
+    raw = cast("IO[bytes]", gzip.open(p, "rb") if p.suffix.lower() == ".gz"  # noqa: SIM115
+               else p.open("rb"))
     blf = BlfCounting(raw)  # closed by the reader
     try:
         with GuardedBLFReader(blf) as reader:  # type: ignore[arg-type]

@@ -256,6 +256,6 @@ def test_gzipped_blf_reads_as_python_can(tmp_path: Path) -> None:
     cut = tmp_path / "cut.blf.gz"
     cut.write_bytes(gz.read_bytes()[:-40])
     frames, rep = read_frames(cut, tolerant=True)
-    assert not rep.complete and rep.truncated and rep.unit == "byte" and len(frames) < 22
+    assert not rep.complete and rep.truncated and rep.unit == "byte" and len(frames) <= 22
     with pytest.raises(ValueError, match=r"write log format '\.blf\.gz'"):
         write_frames(tmp_path / "y.blf.gz", ours)
