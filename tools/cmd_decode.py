@@ -94,6 +94,11 @@ class _Needed:
                     if not decoder.knows(frame_id):
                         self._bench[frame_id] = (name, codec)
 
+    @property
+    def active(self) -> bool:
+        """Whether there is anything to check (a DBC other than the bench's)."""
+        return bool(self._bench)
+
     def note(self, msg: can.Message) -> None:
         if self._bench and not msg.is_error_frame:
             hit = self._bench.get(msg.arbitration_id)
@@ -116,8 +121,9 @@ def decoded_rows(log: str, dbc: str, report: LogReadReport, *, choices: bool = T
                  strict: bool = False) -> Iterator[Row]:
     """One :class:`Row` for every frame of ``log``, decoded through ``dbc``.
 
-    The DBC, the log and (in the first :data:`LOOKAHEAD` frames) that the DBC has the bench's
-    messages the log holds are checked before the first row.
+    The DBC, the log and (in the first :data:`LOOKAHEAD` frames of a file) that the DBC has
+    the bench's messages the log holds are checked before the first row; past them, and on
+    stdin, the first bench message found missing ends the rows with the error.
 
     Raises
     ------
@@ -130,22 +136,24 @@ def decoded_rows(log: str, dbc: str, report: LogReadReport, *, choices: bool = T
         input_file(log, "log")
     frames = iter_frames(log, tolerant=not strict, report=report)
     needed = _Needed(decoder, dbc)
-    head = list(itertools.islice(frames, LOOKAHEAD))
-    for msg in head:
-        needed.note(msg)
-    if needed.lacking():
-        raise BenchError(needed.error(log, dbc))
-    return _rows(itertools.chain(head, frames), decoder, needed, log, dbc)
-
-
-def _rows(frames: Iterator[can.Message], decoder: LogDecoder, needed: _Needed, log: str,
-          dbc: str) -> Iterator[Row]:
-    for k, msg in enumerate(frames):
-        if k >= LOOKAHEAD:
+    head: list[can.Message] = []
+    if needed.active and log != STDIN:  # a live stream (stdin) is checked as it flows
+        head = list(itertools.islice(frames, LOOKAHEAD))
+        for msg in head:
             needed.note(msg)
+        if needed.lacking():
+            raise BenchError(needed.error(log, dbc))
+    return _rows(itertools.chain(head, frames), len(head), decoder, needed, log, dbc)
+
+
+def _rows(frames: Iterator[can.Message], checked: int, decoder: LogDecoder, needed: _Needed,
+          log: str, dbc: str) -> Iterator[Row]:
+    for k, msg in enumerate(frames):
+        if needed.active and k >= checked:
+            needed.note(msg)
+            if needed.lacking():  # met past the look-ahead: stop at once, in one line
+                raise BenchError(needed.error(log, dbc))
         yield decoder.decode(msg)
-    if needed.lacking():  # met after the look-ahead: reported once the rows are out
-        raise BenchError(needed.error(log, dbc))
 
 
 def _value(v: float | int | str) -> str:

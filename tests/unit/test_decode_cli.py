@@ -120,3 +120,9 @@ def test_a_dbc_lacking_the_bench_messages_of_the_log_is_refused(
     assert cap.out == ""
     err = cap.err.strip().splitlines()
     assert len(err) == 1 and "has no message IMU_X (5 frames)" in err[0]
+    # on stdin (a live candump) the rows flow until the missing message is met
+    run = subprocess.run([sys.executable, "-m", "tools.cli", "decode", "-", "--dbc", str(dbc)],
+                         input=log.read_text(), capture_output=True, text=True, cwd=ROOT)
+    err = run.stderr.strip().splitlines()
+    assert run.returncode == 2 and len(err) == 1 and "has no message IMU_X (2 frames)" in err[0]
+    assert len(run.stdout.splitlines()) == 1  # the first IMU_X frame, as unknown to the DBC
