@@ -32,7 +32,8 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 IMU = ("IMU_X", "IMU_Y", "IMU_Z")
-ACT = ("ACT_FL", "ACT_FR", "ACT_RL", "ACT_RR")
+# This baseline imports nothing of ours (it is the newcomer's script): frame names as written.
+ACTUATORS = tuple(f"ACT_{c}" for c in ("FL", "FR", "RL", "RR"))
 N_STATES = 14
 
 
@@ -59,7 +60,7 @@ def crc8(data_id: int, payload: bytes | bytearray) -> int:
 
 def _db() -> tuple[Any, dict[str, Any], dict[str, int]]:
     db: Any = cantools.database.load_file(str(ROOT / "dbc" / "suspension.dbc"))
-    msgs = {m.name: m for m in db.messages if m.name in IMU + ACT}
+    msgs = {m.name: m for m in db.messages if m.name in IMU + ACTUATORS}
     ids = {n: int(m.dbc.attributes["E2EDataID"].value) for n, m in msgs.items()}
     return db, msgs, ids
 
@@ -82,7 +83,7 @@ def plant(bus: can.BusABC, rate: float, seconds: float) -> dict[str, Any]:
     from bridge.clock import RealTimeClock
 
     _, msgs, ids = _db()
-    act_ids = {msgs[n].frame_id for n in ACT}
+    act_ids = {msgs[n].frame_id for n in ACTUATORS}
     clock, rtt = RealTimeClock(rate), array("d")
     sent_at: dict[int, float] = {}
     answers: dict[int, int] = {}
@@ -92,7 +93,7 @@ def plant(bus: can.BusABC, rate: float, seconds: float) -> dict[str, Any]:
         m = bus.recv(timeout)
         while m is not None:
             if m.arbitration_id in act_ids:
-                seq = msgs[ACT[m.arbitration_id - 16]].decode(m.data)["ReplySeq"]
+                seq = msgs[ACTUATORS[m.arbitration_id - 16]].decode(m.data)["ReplySeq"]
                 answers[seq] = answers.get(seq, 0) + 1
                 if answers[seq] == 4 and seq in sent_at:
                     rtt.append(m.timestamp - sent_at.pop(seq))
@@ -151,7 +152,7 @@ def controller(bus: can.BusABC, seconds: float) -> dict[str, Any]:
         x = x + M @ (y - C @ x - D @ F)  # Kalman update, then predict with the applied force
         x = A @ x + B @ F
         F = np.clip(-K @ x, -5000.0, 5000.0)
-        for i, n in enumerate(ACT):
+        for i, n in enumerate(ACTUATORS):
             bus.send(_encode(msgs[n], ids[n], counter,
                              {"ReplySeq": seq, "Force": float(F[i]), "Mode": 1}))
         counter = (counter + 1) & 0x0F
