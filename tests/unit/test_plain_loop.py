@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from bench_suite.plain_loop import ACT, IMU, _db, _encode, crc8
+from bench_suite.plain_loop import ACTUATORS, IMU, _db, _encode, crc8
 from bridge.codec import Codec, Verdict
 from bridge.e2e import data_id_state, e2e_crc
 
@@ -23,7 +23,7 @@ def test_plain_frames_pass_the_codecs_e2e_check() -> None:
             d = ctrl.decode(_encode(msgs[name], ids[name], counter & 0x0F, sig))
             assert d.verdict is Verdict.OK
             assert d.signals["Seq"] == seq
-        for name in ACT:
+        for name in ACTUATORS:
             force = float(rng.uniform(-5000, 5000))
             d = plant.decode(_encode(msgs[name], ids[name], counter & 0x0F,
                                      {"ReplySeq": seq, "Force": force, "Mode": 1}))
