@@ -153,6 +153,9 @@ class ProcessLog:
             if now - followed > 0.5:  # the node may have entered SCHED_FIFO since
                 followed = now
                 follow_main_priority()
+                rc = self._proc.poll()
+                if rc is not None and self.error is None:  # died with nothing to write
+                    self._fail(McapWriterError(f"writer exited (code {rc})"))
             n = len(q)
             if n and self.error is not None:  # no writer any more: count what cannot be logged
                 for _ in range(n):
@@ -175,6 +178,27 @@ class ProcessLog:
                 return
             self._write_out(fd)
 
+    def _fail(self, exc: BaseException) -> None:
+        """The writer is gone: drop what waits for it (counted) so nothing blocks on it."""
+        self.error = exc
+        self.dropped += self._out_items
+        self._out.clear()
+        self._out_items = 0
+        self.out_bytes = 0
+
+    @property
+    def failed(self) -> str | None:
+        """Why the writer stopped taking records (died, disk full, pipe broken), else None.
+
+        Set by the pump thread within ``batch_s`` of a failed write, or within 0.5 s of the
+        writer's death while nothing is written: a node polls it and goes safe."""
+        if self.error is None:
+            return None
+        rc = self._proc.poll()
+        how = ("" if rc is None else f", writer killed by signal {-rc}" if rc < 0
+               else f", writer exit code {rc}")
+        return f"MCAP writer for {self.path} failed ({self.error}{how})"
+
     def _write_out(self, fd: int) -> None:
         """Write what the pipe takes now (everything, once ``fd`` is blocking)."""
         out = self._out
@@ -184,9 +208,8 @@ class ProcessLog:
                 w = os.write(fd, view)
             except BlockingIOError:
                 return
-            except OSError as exc:  # the writer died: keep the node running, report at close
-                self.error = exc
-                out.clear()
+            except OSError as exc:  # the writer died: nothing waits for it any more
+                self._fail(exc)
                 return
             self.out_bytes -= w
             if w < len(view):
@@ -221,10 +244,10 @@ class ProcessLog:
 
         The pipe's back-pressure reaches the loop here. Small bounds keep each wait far below
         the peer's lockstep answer timeout (1,500 records at ~20-40 us is 30-60 ms)."""
-        if self.backlog <= high or not self._thread.is_alive():
+        if self.backlog <= high or not self._thread.is_alive() or self.error is not None:
             return 0.0
         t0 = time.monotonic()
-        while self.backlog > low and self._thread.is_alive():
+        while self.backlog > low and self._thread.is_alive() and self.error is None:
             time.sleep(0.002)
         return time.monotonic() - t0
 
@@ -317,12 +340,28 @@ def writer_main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the node decides when the log ends
     with contextlib.suppress(OSError):  # root / CAP_SYS_NICE only: ahead of ordinary jobs
         os.setpriority(os.PRIO_PROCESS, 0, -5)
-    from bridge.mcap_log import McapLogger
-
     db = None
     if args.decoded:
         from bridge.dbc import load_database
         db = load_database()
+
+    def give_up(exc: BaseException) -> None:  # disk full, file gone: one line, no traceback
+        print(f"mcap writer {args.name}: cannot write the file: {exc}", file=sys.stderr,
+              flush=True)
+        os._exit(1)  # the node sees its pipe break; finishing the file would fail the same way
+
+    threading.excepthook = lambda hook: give_up(hook.exc_value or RuntimeError("thread died"))
+    try:
+        return _write_batches(args, db)
+    except OSError as exc:
+        give_up(exc)
+        return 1
+
+
+def _write_batches(args: argparse.Namespace, db: Any) -> int:
+    """The writer's loop: batches from stdin into the MCAP file ``args.fd``."""
+    from bridge.mcap_log import McapLogger
+
     src = sys.stdin.buffer
     errors = 0
     trimmer = HeapTrimmer()  # RSS follows what is in use (bridge/heaptrim.py)

@@ -37,14 +37,15 @@ from tools.nodeguard import (
     guard_stats,
     secoc_key,
 )
+from tools.nodelog import EXIT_LOG_FAILED, LogWatch, close_log, say, write_stats
 from tools.runfiles import (
+    SpaceReserve,
     StopFlag,
     add_node_arguments,
     bus_description,
     check_rate,
     node_logger,
     open_node_bus,
-    write_json,
 )
 
 EXIT_PLANT_GONE = 3
@@ -151,6 +152,7 @@ def run(args: argparse.Namespace) -> int:
     check_faults(args.faults)  # bad options fail before any signal handler or bus
     key = secoc_key(args)
     stop = StopFlag().install()
+    reserve = SpaceReserve(args.stats)  # room for the stats on a disk the log fills
     codec = Codec(node="CONTROLLER", fd=args.fd)  # --fd: the CAN FD frame profile
     view = ProgressView(not args.no_progress)
     recorder = FaultRecorder()
@@ -158,9 +160,11 @@ def run(args: argparse.Namespace) -> int:
     signer = None if key is None else ActSigner(key, codec)
     log: ProcessLog | None = None
     node: ControllerNode | None = None
+    watch: LogWatch | None = None
     rc = 0
     try:
         log = node_logger(args)
+        watch = LogWatch(stop, log)  # a dead MCAP writer stops the controller too
         node = ControllerNode(bus, codec, cfg, log, view)
         node.sign = signer
         recorder.log = log
@@ -178,7 +182,7 @@ def run(args: argparse.Namespace) -> int:
                 log.log_event("config", sched_fifo=rt, bus=bus_description(bus))
             try:
                 with GcPacer() as node.gc:
-                    node.run(stop)
+                    node.run(watch)
             except PlantGoneError as exc:
                 print(f"bench control: {exc}; zero force sent, stopping", file=sys.stderr,
                       flush=True)
@@ -190,6 +194,9 @@ def run(args: argparse.Namespace) -> int:
                 if log is not None:
                     log.log_event("bus_error", message=str(exc))
                 rc = EXIT_BUS_GONE
+            if watch.failure is not None:
+                say("control", f"{watch.failure}; zero force sent, controller stopped")
+                rc = EXIT_LOG_FAILED
     finally:
         view.close()
         stats = node.stats() if node is not None else {}
@@ -198,10 +205,10 @@ def run(args: argparse.Namespace) -> int:
         stats["signal"] = stop.signal
         if node is not None and node.gc is not None:
             stats["gc"] = node.gc.summary()
-        if log is not None:
-            log.close()
-            stats["mcap"] = log.summary()
+        closed = close_log(log, stats)
         bus.shutdown()
-        if args.stats:
-            write_json(args.stats, stats)
+        if not write_stats("control", args.stats, stats, reserve) or (closed and rc == 0):
+            rc = rc or EXIT_LOG_FAILED
+        if closed and (watch is None or watch.failure is None):
+            say("control", closed)
     return rc

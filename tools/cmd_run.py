@@ -29,6 +29,7 @@ from tools.checks import node_options
 from tools.errors import BenchError
 from tools.nodeguard import check_faults, secoc_key
 from tools.runfiles import (
+    SpaceReserve,
     StopFlag,
     add_node_arguments,
     build_summary,
@@ -284,6 +285,7 @@ def run(args: argparse.Namespace) -> int:
                              f"{','.join(r[0] for r in PAPER_ROADS)}")
         roads.append(match[0])
     folder = run_folder(args.out)
+    reserve = SpaceReserve(folder / "summary.json", 512 << 10)  # the logs may fill the disk
     quiet = args.json == "-"
 
     def log(text: str) -> None:
@@ -310,14 +312,37 @@ def run(args: argparse.Namespace) -> int:
     finally:
         codes = stop_nodes(procs)
         bus.shutdown()
+    if error is None:
+        error = missing_results(folder, codes)
+        rc = 1 if error else rc
     if error:
         log(f"bench run: {error}")
     summary = build_summary(args, folder, rig.results, codes, bus_info,
                             time.monotonic() - t_start, error)
-    write_json(folder / "summary.json", summary)
-    write_markdown(folder / "summary.md", summary)
-    if args.json:
-        write_json(args.json, summary)
+    reserve.release()
+    try:
+        write_json(folder / "summary.json", summary)
+        write_markdown(folder / "summary.md", summary)
+        if args.json:
+            write_json(args.json, summary)
+    except OSError as exc:
+        log(f"bench run: cannot write the summary in {folder}: {exc.strerror or exc}")
+        rc = rc or 1
     if not quiet:
         print_summary(summary)
     return rc
+
+
+def missing_results(folder: Path, codes: dict[str, int]) -> str | None:
+    """Why a run whose tests all finished still has no complete record, or None.
+
+    A node that exited non-zero (its MCAP writer died, its stats could not be written) or a
+    plant whose stats file lacks the road results leaves the run without its evidence.
+    """
+    bad = {n: c for n, c in codes.items() if c != 0}
+    if bad:
+        return "node exit codes " + ", ".join(f"{n} {c}" for n, c in bad.items()) + (
+            " after the tests: the record is incomplete (see the node logs)")
+    if not (folder / "plant.json").is_file():
+        return f"the plant wrote no {folder / 'plant.json'}: no road results on record"
+    return None

@@ -31,14 +31,15 @@ from tools.nodeguard import (
     guard_stats,
     secoc_key,
 )
+from tools.nodelog import EXIT_LOG_FAILED, LogWatch, close_log, say, write_stats
 from tools.runfiles import (
+    SpaceReserve,
     StopFlag,
     add_node_arguments,
     bus_description,
     check_rate,
     node_logger,
     open_node_bus,
-    write_json,
 )
 
 
@@ -78,6 +79,7 @@ def run(args: argparse.Namespace) -> int:
     check_faults(args.faults)  # bad options fail before any signal handler or bus
     key = secoc_key(args)
     stop = StopFlag().install()
+    reserve = SpaceReserve(args.stats)  # room for the stats on a disk the log fills
     codec = Codec(node="PLANT", fd=args.fd)  # --fd: the CAN FD frame profile
     recorder = FaultRecorder()
     bus = open_node_bus(args, codec, recorder)
@@ -90,8 +92,10 @@ def run(args: argparse.Namespace) -> int:
         node.secoc = ActVerifier(key, codec)
     t_end = None if args.duration is None else time.monotonic() + args.duration
 
-    def should_stop() -> bool:
+    def stop_asked() -> bool:
         return stop() or (t_end is not None and time.monotonic() >= t_end)
+
+    should_stop = LogWatch(stop_asked, log)  # a dead MCAP writer stops the plant too
 
     rc = 0
     try:
@@ -116,6 +120,9 @@ def run(args: argparse.Namespace) -> int:
                 if log is not None:
                     log.log_event("bus_error", tick=node.k, message=str(exc))
                 rc = EXIT_BUS_GONE
+            if should_stop.failure is not None:
+                say("sim", f"{should_stop.failure}; forces zero, plant stopped")
+                rc = EXIT_LOG_FAILED
     finally:
         stats = node.stats()
         stats.update(guard_stats(bus, codec, node.secoc))
@@ -123,12 +130,12 @@ def run(args: argparse.Namespace) -> int:
         stats["signal"] = stop.signal
         if node is not None and node.gc is not None:
             stats["gc"] = node.gc.summary()
-        if log is not None:
-            log.close()
-            stats["mcap"] = log.summary()
+        closed = close_log(log, stats)
         bus.shutdown()
-        if args.stats:
-            write_json(args.stats, stats)
+        if not write_stats("sim", args.stats, stats, reserve) or (closed and rc == 0):
+            rc = rc or EXIT_LOG_FAILED
+        if closed and should_stop.failure is None:
+            say("sim", closed)
     print(f"bench sim: stopped after {clock.ticks} ticks, {clock.misses} deadline misses",
           file=sys.stderr, flush=True)
     return rc

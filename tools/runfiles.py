@@ -11,9 +11,11 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import signal
 import sys
 import time
+import zipfile
 from collections.abc import Callable, Iterable
 from pathlib import Path
 from types import FrameType
@@ -174,13 +176,66 @@ def _clean(obj: Any) -> Any:
 
 
 def write_json(path: str | Path, data: dict[str, Any]) -> None:
-    """Write ``data`` as indented JSON (NaN/inf as null); ``-`` for stdout."""
+    """Write ``data`` as indented JSON (NaN/inf as null); ``-`` for stdout.
+
+    Atomic: written beside ``path`` and renamed over it, so a full disk leaves the old file or
+    none, never a truncated one (the ``OSError`` is raised after the partial file is removed).
+    """
     text = json.dumps(_clean(data), indent=2, default=float)
     if str(path) == "-":
         sys.stdout.write(text + "\n")
         sys.stdout.flush()
         return
-    Path(path).write_text(text + "\n", encoding="utf-8")
+    write_atomic(Path(path), (text + "\n").encode("utf-8"))
+
+
+class SpaceReserve:
+    """Disk space held for a file written at the end (a full disk still gets its summary).
+
+    ``nbytes`` allocated at once (``posix_fallocate``) in a hidden file beside ``path``;
+    :meth:`release` frees it just before the file is written. Where the file system cannot
+    allocate (or ``path`` is ``-``/None) nothing is held.
+    """
+
+    def __init__(self, path: str | Path | None, nbytes: int = 256 << 10) -> None:
+        self.file: Path | None = None
+        if path is None or str(path) == "-":
+            return
+        target = Path(path)
+        spare = target.with_name(f".{target.name[:200]}.reserve")
+        try:
+            fd = os.open(spare, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+        except OSError:
+            return
+        try:
+            os.posix_fallocate(fd, 0, nbytes)
+            self.file = spare
+        except OSError:
+            spare.unlink(missing_ok=True)
+        finally:
+            os.close(fd)
+
+    def release(self) -> None:
+        if self.file is not None:
+            self.file.unlink(missing_ok=True)
+            self.file = None
+
+
+def write_atomic(path: Path, data: bytes) -> None:
+    """``data`` into ``path`` through a temporary file in the same folder and a rename."""
+    import tempfile
+
+    fd, tmp = tempfile.mkstemp(prefix=".", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
 
 
 # -- the run summary ------------------------------------------------------------------------------
@@ -237,7 +292,10 @@ def build_summary(args: argparse.Namespace, folder: Path, rig_results: dict[int,
     ident: dict[str, Any] = {"fit_percent": None}
     model = folder / "model.npz"
     if model.is_file():
-        ident["fit_percent"] = validation_fit(model, args.vehicle, args.rate, args.seed)
+        try:
+            ident["fit_percent"] = validation_fit(model, args.vehicle, args.rate, args.seed)
+        except (ValueError, KeyError, OSError, EOFError, zipfile.BadZipFile) as exc:
+            ident["fit_error"] = f"{model}: {exc}"  # a model file cut short (disk full)
         ident["model"] = str(model)
     by_phase = ctrl.get("latency_us_by_phase", {})
     clock = plant.get("clock", {})
@@ -331,4 +389,4 @@ def write_markdown(path: Path, summary: dict[str, Any]) -> None:
                 "| measure | paper passive | ours passive | paper active | ours active |",
                 "|---|---:|---:|---:|---:|"]
         out += ["| " + " | ".join(row) + " |" for row in table2_rows(summary, road)]
-    path.write_text("\n".join(out) + "\n", encoding="utf-8")
+    write_atomic(path, ("\n".join(out) + "\n").encode("utf-8"))

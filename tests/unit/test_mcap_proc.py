@@ -94,6 +94,27 @@ def test_a_killed_writer_is_reported_at_close(tmp_path: Path) -> None:
         log.close()
 
 
+def test_a_dead_writer_never_blocks_the_throttle(tmp_path: Path) -> None:
+    """A lockstep loop throttled on a dead writer's backlog waited for ever: the backlog of a
+    failed writer is dropped (counted) and :attr:`failed` says why."""
+    log = ProcessLog(tmp_path / "dead.mcap", batch_s=0.001)
+    os.kill(log._proc.pid, signal.SIGKILL)
+    log._proc.wait()
+    msg = can.Message(timestamp=1.0, arbitration_id=0x10, data=b"\x01" * 8)
+    deadline = time.monotonic() + 30.0  # a hang guard, not a timing assertion
+    while log.failed is None and time.monotonic() < deadline:
+        for _ in range(500):
+            log.log_tx(msg)
+        log.throttle(high=100, low=10)
+    assert log.failed is not None and "killed by signal 9" in log.failed
+    for _ in range(5000):
+        log.log_tx(msg)
+    log.throttle(high=100, low=10)  # returns: nothing waits for a dead writer
+    with pytest.raises(McapWriterError):
+        log.close()
+    assert log.backlog == 0 and log.dropped > 0
+
+
 def test_node_killed_by_sigkill_leaves_a_finished_file(tmp_path: Path) -> None:
     """The writer outlives its node: everything that reached the pipe is in a finished MCAP."""
     path = tmp_path / "killed.mcap"
