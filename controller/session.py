@@ -40,6 +40,7 @@ from controller.excitation import ExcitationPlan, multisine_plan
 from controller.frf import FrfEstimate, StreamingFrf
 from controller.identify import IdentifiedModel, identify
 from controller.kalman import SteadyStateKalman
+from controller.model_file import load_model_file
 from fullcar import FullCarParams
 
 FloatArray = NDArray[np.float64]
@@ -344,28 +345,13 @@ class ControllerSession:
     def from_model(cls, path: str | Path, config: SessionConfig | None = None) -> ControllerSession:
         """A session that starts directly in closed loop from :meth:`save_model`'s file."""
         src = Path(path)
-        if not src.is_file():
-            raise FileNotFoundError(f"controller model {str(src)!r} not found")
-        try:
-            z = np.load(src, allow_pickle=False)
-        except (ValueError, OSError, EOFError) as exc:
-            raise ValueError(f"controller model {str(src)!r}: not a model file saved by bench "
-                             f"control/identify (.npz): {str(exc)[:80]}") from None
-        if not hasattr(z, "files"):
-            raise ValueError(f"controller model {str(src)!r}: a bare array: expected the .npz "
-                             "saved by bench control/identify")
-        with z:
-            try:
-                kf = SteadyStateKalman(**{n: np.array(z[f"kf_{n}"]) for n in
-                                          ("A", "Bf", "C", "Df", "M", "L", "P")})
-                rate = float(z["rate_hz"])
-                K, limit = np.array(z["K"]), float(z["force_limit"])
-                cal = NoiseCalibration(np.array(z["bias"]), np.array(z["noise_variance"]),
-                                       int(z["calibration_samples"]))
-                method = str(z["method"])
-                H = np.array(z["lqr_H"]) if "lqr_H" in z.files else None
-            except KeyError as exc:
-                raise ValueError(f"controller model {str(src)!r}: missing {exc}") from None
+        z = load_model_file(src)  # read whole and checked: shapes, finite, a stable loop
+        kf = SteadyStateKalman(**{n: z[f"kf_{n}"] for n in ("A", "Bf", "C", "Df", "M", "L", "P")})
+        rate = float(z["rate_hz"])
+        K, limit = z["K"], float(z["force_limit"])
+        cal = NoiseCalibration(z["bias"], z["noise_variance"], int(z["calibration_samples"]))
+        method = str(z["method"])
+        H = z.get("lqr_H")
         base = config or SessionConfig(rate_hz=rate, method=method)
         if abs(base.rate_hz - rate) > 1e-9:
             raise ValueError(f"controller model {str(src)!r} at {rate} Hz: expected "
