@@ -12,7 +12,8 @@ The file format is flat TOML, SI units, the names of :class:`fullcar.FullCarPara
     bias_ax = 0.05        # optional constant bias per channel: bias_ax bias_ay bias_az (m/s^2),
                           # bias_p bias_q bias_r (rad/s)
 
-Every field is checked; any problem is a ``ValueError`` naming the key, the value and the file.
+Every field is checked, against a plausible range too (:data:`PLAUSIBLE`); any problem is a
+``ValueError`` naming the key, the value, the range and the file.
 Parsing is the standard library's ``tomllib``; only the checks are written here.
 """
 
@@ -36,6 +37,21 @@ POSITIVE_KEYS = ("ms", "mf", "mr", "kf", "kr", "kt", "cf", "cr", "track", "Iy", 
 IMU_POSITION_KEYS = ("ex", "ey", "ez")
 BIAS_KEYS = ("bias_ax", "bias_ay", "bias_az", "bias_p", "bias_q", "bias_r")
 NOISE_PROFILES = ("realistic", "paper", "none")
+#: Plausible range of each parameter, (low, high, unit): from a small city car to a heavy van,
+#: with room either side; a value outside is a typo or a unit slip (g for kg, mm for m), and
+#: values like 1e-30 or 1e300 give meaningless or non-finite results.
+PLAUSIBLE: dict[str, tuple[float, float, str]] = {
+    "ms": (100.0, 10000.0, "kg"), "mf": (5.0, 500.0, "kg"), "mr": (5.0, 500.0, "kg"),
+    "kf": (1e3, 1e6, "N/m"), "kr": (1e3, 1e6, "N/m"), "kt": (1e4, 5e6, "N/m"),
+    "cf": (50.0, 5e4, "N s/m"), "cr": (50.0, 5e4, "N s/m"),
+    "a": (-2.0, 5.0, "m"), "b": (-2.0, 5.0, "m"), "track": (0.5, 3.0, "m"),
+    "Iy": (10.0, 5e4, "kg m^2"), "Ix": (5.0, 2e4, "kg m^2"), "zmax": (0.005, 0.5, "m"),
+    "ex": (-5.0, 5.0, "m"), "ey": (-2.0, 2.0, "m"), "ez": (-2.0, 2.0, "m"),
+}  # fmt: skip
+#: Plausible wheelbase ``a + b``, m.
+WHEELBASE = (0.5, 6.0)
+#: Largest plausible constant IMU bias: accelerometer (m/s^2), gyroscope (rad/s).
+BIAS_LIMITS = (5.0, 1.0)
 #: Default constant IMU bias per channel [ax, ay, az] m/s^2 and [p, q, r] rad/s: a few mg and
 #: ~0.1 deg/s, what is left of an ASM330LHH-class part's offsets after a factory trim.
 DEFAULT_BIAS = (0.03, -0.02, 0.04, 1.5e-3, -1.0e-3, 0.8e-3)
@@ -106,6 +122,13 @@ def _number(key: str, value: Any, where: str) -> float:
     return float(value)
 
 
+def _plausible(key: str, value: float, where: str, label: str | None = None) -> None:
+    lo, hi, unit = PLAUSIBLE[key]
+    if not lo <= value <= hi:
+        raise ValueError(f"vehicle file {where}: key {label or key!r}={value!r}: expected "
+                         f"{lo:g} .. {hi:g} {unit} (a plausible road vehicle)")
+
+
 def vehicle_from_dict(data: dict[str, Any], where: str = "<dict>") -> VehicleParams:
     """Check a parsed vehicle file and build the :class:`VehicleParams`.
 
@@ -133,10 +156,12 @@ def vehicle_from_dict(data: dict[str, Any], where: str = "<dict>") -> VehiclePar
     for key in POSITIVE_KEYS:
         if values[key] <= 0:
             raise ValueError(f"vehicle file {where}: key {key!r}={data[key]!r}: expected > 0")
-    if values["a"] + values["b"] <= 0:
+    for key in REQUIRED_KEYS:
+        _plausible(key, values[key], where)
+    if not WHEELBASE[0] <= values["a"] + values["b"] <= WHEELBASE[1]:
         raise ValueError(
             f"vehicle file {where}: keys 'a'={data['a']!r}, 'b'={data['b']!r}: expected "
-            "a + b > 0 (the wheelbase)"
+            f"a + b > 0 (the wheelbase), {WHEELBASE[0]:g} .. {WHEELBASE[1]:g} m"
         )
     imu = data.get("imu", {})
     if not isinstance(imu, dict):
@@ -150,6 +175,7 @@ def vehicle_from_dict(data: dict[str, Any], where: str = "<dict>") -> VehiclePar
             )
     for key in IMU_POSITION_KEYS:
         values[key] = _number(f"imu.{key}", imu.get(key, 0.0), where)
+        _plausible(key, values[key], where, f"imu.{key}")
     noise = imu.get("noise", "realistic")
     if noise not in NOISE_PROFILES:
         raise ValueError(
@@ -160,6 +186,11 @@ def vehicle_from_dict(data: dict[str, Any], where: str = "<dict>") -> VehiclePar
         _number(f"imu.{key}", imu.get(key, default), where)
         for key, default in zip(BIAS_KEYS, DEFAULT_BIAS, strict=True)
     )
+    for i, (key, v) in enumerate(zip(BIAS_KEYS, bias, strict=True)):
+        lim, unit = (BIAS_LIMITS[0], "m/s^2") if i < 3 else (BIAS_LIMITS[1], "rad/s")
+        if abs(v) > lim:
+            raise ValueError(f"vehicle file {where}: key 'imu.{key}'={v!r}: expected "
+                             f"-{lim:g} .. {lim:g} {unit}")
     params = FullCarParams(**values)  # checked again by fullcar
     return VehicleParams(name, params, noise, bias, where)  # type: ignore[arg-type]
 
