@@ -8,6 +8,7 @@ unwritable file, and nothing existing is touched by a command that fails.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 from pathlib import Path
@@ -39,9 +40,56 @@ def number(value: float | None, what: str, *, lo: float | None = None,
     return v
 
 
+#: Room kept in an output file's name for the temporary file written beside it (``.part``...).
+TEMP_NAME_ROOM = 16
+
+
+def path_names(path: str | Path, what: str, *, spare: int = 0) -> Path:
+    """``path`` if the file system can hold its names: each component at most ``NAME_MAX``
+    (255 on Linux file systems) less ``spare`` characters, the whole at most ``PATH_MAX``.
+
+    Raises
+    ------
+    BenchError
+        ``"<what> '<path>': a name of N characters is too long: expected at most 255 ..."``.
+    """
+    p = Path(path)
+    name_max, path_max = 255, 4096
+    with contextlib.suppress(OSError, ValueError):
+        name_max = os.pathconf(_existing_ancestor(p), "PC_NAME_MAX")
+        path_max = os.pathconf(_existing_ancestor(p), "PC_PATH_MAX")
+    shown = str(p) if len(str(p)) <= 80 else str(p)[:60] + "..." + str(p)[-16:]
+    parts = p.parts
+    for i, part in enumerate(parts):
+        limit = name_max - (spare if i == len(parts) - 1 else 0)
+        if len(os.fsencode(part)) > limit:
+            room = f" ({name_max} less {spare} for a temporary name)" if limit < name_max else ""
+            raise BenchError(f"{what} {shown!r}: a name of {len(os.fsencode(part))} characters is "
+                             f"too long: expected at most {limit}{room}, the file system's "
+                             f"limit is {name_max}")
+    if len(os.fsencode(str(p))) >= path_max:
+        raise BenchError(f"{what} {shown!r}: a path of {len(os.fsencode(str(p)))} characters is "
+                         f"too long: expected fewer than {path_max}")
+    return p
+
+
+def _existing_ancestor(p: Path) -> Path:
+    """The nearest folder of ``p`` (or ``p``) that exists, without statting long names."""
+    q = p.absolute()
+    while True:
+        try:
+            if q.exists():
+                return q
+        except OSError:
+            pass
+        if q.parent == q:
+            return q
+        q = q.parent
+
+
 def input_file(path: str | Path, what: str) -> Path:
     """An existing regular file (``what`` names it: ``"log"``, ``"--model"``...)."""
-    p = Path(path)
+    p = path_names(path, what)
     if p.is_dir():
         raise IsADirectoryError(f"{what} {str(p)!r}: is a directory: expected a file")
     if not p.is_file():
@@ -59,7 +107,7 @@ def output_file(path: str | Path | None, what: str) -> Path | None:
     """
     if path is None or str(path) == "-":
         return None
-    p = Path(path)
+    p = path_names(path, what, spare=TEMP_NAME_ROOM)
     if p.is_dir():
         raise BenchError(f"{what} {str(p)!r}: is a directory: expected a file name")
     parent = p.parent if str(p.parent) else Path(".")
@@ -74,7 +122,7 @@ def output_dir(path: str | Path | None, what: str) -> Path | None:
     """A folder that exists or can be made (``None`` passes)."""
     if path is None:
         return None
-    p = Path(path)
+    p = path_names(path, what)
     if p.exists() and not p.is_dir():
         raise BenchError(f"{what} {str(p)!r}: is a file: expected a folder")
     ancestor = p
@@ -107,7 +155,12 @@ def node_options(args: object) -> None:
 
         resolve_vehicle(get("vehicle"))
     if model is not None:
-        input_file(model, "--model")
+        from controller.model_file import load_model_file
+
+        try:  # read whole and checked: shapes, finite values, a stable loop
+            load_model_file(input_file(model, "--model"))
+        except ValueError as exc:
+            raise BenchError(f"--model: {exc}") from None
     for name in ("mcap", "stats", "save_model", "json"):
         output_file(get(name), "--" + name.replace("_", "-"))
     if get("command") == "run":
