@@ -63,10 +63,10 @@ def path_names(path: str | Path, what: str, *, spare: int = 0) -> Path:
     for i, part in enumerate(parts):
         limit = name_max - (spare if i == len(parts) - 1 else 0)
         if len(os.fsencode(part)) > limit:
-            room = f" ({name_max} less {spare} for a temporary name)" if limit < name_max else ""
+            room = (f" (the file system's {name_max} less {spare} for a temporary name)"
+                    if limit < name_max else " (the file system's limit)")
             raise BenchError(f"{what} {shown!r}: a name of {len(os.fsencode(part))} characters is "
-                             f"too long: expected at most {limit}{room}, the file system's "
-                             f"limit is {name_max}")
+                             f"too long: expected at most {limit}{room}")
     if len(os.fsencode(str(p))) >= path_max:
         raise BenchError(f"{what} {shown!r}: a path of {len(os.fsencode(str(p)))} characters is "
                          f"too long: expected fewer than {path_max}")
