@@ -25,6 +25,7 @@ from typing import Any
 
 from bridge.codec import Codec
 from sim.node import ROAD_NAMES
+from tools.benchlock import lock_bus, lock_folder, probe_bus, probe_ids
 from tools.checks import node_options
 from tools.errors import BenchError
 from tools.nodeguard import check_faults, secoc_key
@@ -271,6 +272,18 @@ def run_tests(rig: Rig, args: argparse.Namespace, roads: list[tuple[str, float, 
     return ids
 
 
+def check_alone(args: argparse.Namespace) -> None:
+    """Refuse to start beside another bench on the same bus (:mod:`tools.benchlock`)."""
+    codec = Codec(node="RIG", fd=args.fd)
+    probe = open_node_bus(args, codec, receive_ids=probe_ids().values())
+    try:
+        info = bus_description(probe)
+        lock_bus(info, Path(args.out) if args.out else None)
+        probe_bus(probe, info)
+    finally:
+        probe.shutdown()
+
+
 def run(args: argparse.Namespace) -> int:
     check_rate(args.rate)
     node_options(args)  # every option checked before the bus opens
@@ -284,7 +297,9 @@ def run(args: argparse.Namespace) -> int:
             raise BenchError(f"--roads {name!r}: expected some of "
                              f"{','.join(r[0] for r in PAPER_ROADS)}")
         roads.append(match[0])
+    check_alone(args)  # a second bench on this bus, or in this folder, is refused here
     folder = run_folder(args.out)
+    lock_folder(folder)
     reserve = SpaceReserve(folder / "summary.json", 512 << 10)  # the logs may fill the disk
     quiet = args.json == "-"
 
