@@ -13,7 +13,7 @@ files. Before it starts its nodes, ``bench run``:
 3. locks its run folder (:func:`lock_folder`: ``flock`` on the folder itself).
 
 Each refusal is a :class:`tools.errors.BenchError` (one line, exit code 2). The locks are held
-until the process ends (the kernel drops them, even after SIGKILL).
+until :func:`release_locks` or the process ends (the kernel drops them, even after SIGKILL).
 """
 
 from __future__ import annotations
@@ -102,3 +102,10 @@ def lock_folder(folder: Path) -> None:
         raise BenchError(f"--out {str(folder)!r}: another bench run is writing there: expected "
                          "a folder of its own")
     _held.append(fd)
+
+
+def release_locks() -> None:
+    """Drop every lock this process holds (the end of a run)."""
+    while _held:
+        with contextlib.suppress(OSError):
+            os.close(_held.pop())

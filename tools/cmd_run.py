@@ -25,7 +25,7 @@ from typing import Any
 
 from bridge.codec import Codec
 from sim.node import ROAD_NAMES
-from tools.benchlock import lock_bus, lock_folder, probe_bus, probe_ids
+from tools.benchlock import lock_bus, lock_folder, probe_bus, probe_ids, release_locks
 from tools.checks import node_options
 from tools.errors import BenchError
 from tools.nodeguard import check_faults, secoc_key
@@ -285,6 +285,14 @@ def check_alone(args: argparse.Namespace) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    try:
+        return run_alone(args)
+    finally:
+        release_locks()
+
+
+def run_alone(args: argparse.Namespace) -> int:
+    """The run, once :func:`check_alone` passed (the bus and folder locks held till the end)."""
     check_rate(args.rate)
     node_options(args)  # every option checked before the bus opens
     check_faults(args.plant_faults)
