@@ -32,6 +32,8 @@ import numpy as np
 import scipy.signal
 from numpy.typing import NDArray
 
+from controller.campaign_memory import check_campaign_memory
+
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
 
@@ -253,6 +255,8 @@ def multisine_plan(
     n = round(_check_positive("period_s", period_s) * rate_hz)
     if n_periods < 2:
         raise ValueError(f"n_periods={n_periods!r}: expected >= 2 (the variance needs a spread)")
+    check_campaign_memory(rate_hz, n_periods, period_s=period_s, lead_in_s=lead_in_s,
+                          calibration_s=calibration_s, n_blocks=1 if simultaneous else N_INPUTS)
     lo, hi = float(band_hz[0]), float(band_hz[1])
     if not (0 < lo < hi < rate_hz / 2):
         raise ValueError(f"band_hz={band_hz!r}: expected 0 < low < high < {rate_hz / 2} Hz")

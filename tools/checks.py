@@ -148,6 +148,15 @@ def node_options(args: object) -> None:
     periods, shift, model = get("campaign_periods"), get("cg_shift"), get("model")
     if periods is not None and periods < 2:
         raise BenchError(f"--campaign-periods {periods}: expected >= 2")
+    if periods is not None:  # the campaign's tables must fit in memory
+        from controller.campaign_memory import check_campaign_memory
+
+        rate = get("rate")
+        try:
+            check_campaign_memory(float(rate if rate is not None else 500.0), periods,
+                                  "--campaign-periods")
+        except ValueError as exc:
+            raise BenchError(str(exc)) from None
     if shift is not None and not (math.isfinite(shift) and -1.0 < shift < 1.0):
         raise BenchError(f"--cg-shift {shift!r}: expected a fraction in (-1, 1)")
     if "vehicle" in opts:
