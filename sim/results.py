@@ -2,9 +2,10 @@
 
 A finished road test's metrics take tens of ms (many ticks), so a helper thread computes them
 from the plant's trace; the loop sends them as ``PLANT_Result`` frames when they are ready
-(:meth:`RoadResults.poll`, once a tick) and repeats them ``RESULT_REPEATS`` times 0.5 s apart:
-a receiver that lost one frame of an event (sent once) gets it whole on a repeat; receivers
-merge by TestId.
+(:meth:`RoadResults.poll`, once a tick) and repeats them ``RESULT_REPEATS`` times 0.5 s apart
+(10 s, 7 frames each time: nothing for the bus): a receiver that lost frames of an event gets
+them on a repeat, even when many are lost; receivers merge by TestId. The rig waits for a
+result at most :data:`RESULT_WAIT_S` after the plant went idle.
 """
 
 from __future__ import annotations
@@ -23,8 +24,10 @@ from sim.frames import result_frames
 from sim.metrics import trace_metrics
 from sim.plant import Plant, PlantTrace
 
-RESULT_REPEATS = 2
+RESULT_REPEATS = 20
 REPEAT_S = 0.5
+#: How long a receiver waits for a whole result once the plant has finished the test, s.
+RESULT_WAIT_S = RESULT_REPEATS * REPEAT_S + 2.0
 
 
 class RoadResults:

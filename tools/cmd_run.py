@@ -29,6 +29,7 @@ from tools.benchlock import lock_bus, lock_folder, probe_bus, probe_ids, release
 from tools.checks import node_options
 from tools.errors import BenchError
 from tools.nodeguard import check_faults, secoc_key
+from tools.rigwait import ResultWait
 from tools.runfiles import (
     SpaceReserve,
     StopFlag,
@@ -263,9 +264,7 @@ def run_tests(rig: Rig, args: argparse.Namespace, roads: list[tuple[str, float, 
             rig.command(1, ROAD_NAMES.index(name), speed, duration, args.seed,
                         1 if mode == "active" else 0)
 
-            def done(before: set[int] = before) -> bool:
-                return any(len(rig.results[t]) >= 14 for t in set(rig.results) - before)
-
+            done = ResultWait(rig, before, f"the {name} {mode} test")  # bounded once it ran
             rig.wait_for(done, 60.0 + 20.0 * duration, f"the {name} {mode} result")
             ids.setdefault(name, {})[mode] = max(set(rig.results) - before)
     rig.command(2)
@@ -335,6 +334,7 @@ def run_alone(args: argparse.Namespace) -> int:
     finally:
         codes = stop_nodes(procs)
         bus.shutdown()
+        SpaceReserve.clean(folder)  # a node killed after the stop timeout leaves its reserve
     if error is None:
         error = missing_results(folder, codes)
         rc = 1 if error else rc

@@ -220,6 +220,12 @@ class SpaceReserve:
             self.file.unlink(missing_ok=True)
             self.file = None
 
+    @staticmethod
+    def clean(folder: Path) -> None:
+        """Remove what killed processes held in ``folder``."""
+        for spare in folder.glob(".*.reserve"):
+            spare.unlink(missing_ok=True)
+
 
 def write_atomic(path: Path, data: bytes) -> None:
     """``data`` into ``path`` through a temporary file in the same folder and a rename."""

@@ -37,7 +37,7 @@ def _refused(argv: list[str]) -> str:
     return lines[0]
 
 
-def _wait_for(path: Path, text: str, proc: subprocess.Popen[str], timeout: float = 150) -> None:
+def _wait_for(path: Path, text: str, proc: subprocess.Popen[str], timeout: float = 300) -> None:
     end = time.monotonic() + timeout  # a hang guard (imports on a loaded host)
     while time.monotonic() < end and proc.poll() is None:
         if path.is_file() and text in path.read_text(errors="replace"):
@@ -65,7 +65,7 @@ def test_a_bus_with_a_plant_on_it_is_refused(tmp_path: Path) -> None:
 def test_a_second_run_on_the_bus_or_in_the_folder_is_refused(tmp_path: Path) -> None:
     out = tmp_path / "run"
     first = _bench("run", "--port", str(BASE_PORT + 1), "--out", str(out),
-                   "--campaign-periods", "2", "--start-timeout", "150")
+                   "--campaign-periods", "2", "--start-timeout", "300")
     try:
         _wait_for(out / "plant.log", "", first)  # its nodes are starting: past every check
         same_bus = _refused(["run", "--port", str(BASE_PORT + 1), "--out",

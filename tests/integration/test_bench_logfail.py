@@ -1,4 +1,5 @@
-"""No silent loss: a full disk or a killed MCAP writer stops the node safely and fails the run.
+"""No silent loss, no hang: a full disk or a killed MCAP writer stops the node safely and fails
+the run; lost result frames are repeated until the rig has them.
 
 The node says so in one line and exits with ``EXIT_LOG_FAILED``; ``bench run`` exits non-zero
 with the reason in a complete ``summary.json`` (space for it is held from the start), never a
@@ -84,8 +85,8 @@ def test_disk_full_under_lockstep_fails_the_run_with_a_summary(small_disk: Path,
     proc = subprocess.run(
         [sys.executable, "-m", "tools.cli", "run", "--clock", "lockstep", "--campaign-periods",
          "2", "--roads", "bumpy", "--port", str(BASE_PORT), "--out", str(out), "--start-timeout",
-         "150"],
-        cwd=ROOT, capture_output=True, text=True, timeout=300)  # a hang guard only
+         "300"],
+        cwd=ROOT, capture_output=True, text=True, timeout=700)  # a hang guard only
     assert proc.returncode == 1, proc.stderr[-2000:]
     assert "Traceback" not in proc.stderr
     summary = json.loads((out / "summary.json").read_text())  # whole, not 0 bytes
@@ -101,10 +102,10 @@ def test_killed_writer_stops_the_plant_and_fails_the_run(tmp_path: Path, model: 
     out = tmp_path / "run"
     proc = subprocess.Popen(
         [sys.executable, "-m", "tools.cli", "run", "--model", str(model), "--roads", "bumpy",
-         "--port", str(BASE_PORT + 1), "--out", str(out), "--json", "-", "--start-timeout", "150"],
+         "--port", str(BASE_PORT + 1), "--out", str(out), "--json", "-", "--start-timeout", "300"],
         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     writer = None
-    deadline = time.monotonic() + 200.0  # a hang guard (slow imports on a loaded host)
+    deadline = time.monotonic() + 350.0  # a hang guard (slow imports on a loaded host)
     while writer is None and time.monotonic() < deadline and proc.poll() is None:
         log = out / "controller.log"
         if log.is_file() and "phase closed_loop" in log.read_text(errors="replace"):
@@ -124,3 +125,23 @@ def test_killed_writer_stops_the_plant_and_fails_the_run(tmp_path: Path, model: 
     plant_log = (out / "plant.log").read_text()
     assert "forces zero, plant stopped" in plant_log and "Traceback" not in plant_log
     assert json.loads((out / "plant.json").read_text())["mcap"]["error"]
+
+
+@pytest.mark.bus
+def test_lost_result_frames_reach_the_rig_on_a_repeat(tmp_path: Path, model: Path) -> None:
+    """60 % of the plant's PLANT_Result frames dropped (seeded): with the result sent 3 times a
+    test, some value of the two tests missed all three about 97 % of the time and the rig
+    waited 146 s to fail; the repeats now get every value through."""
+    out = tmp_path / "run"
+    proc = subprocess.run(
+        [sys.executable, "-m", "tools.cli", "run", "--model", str(model), "--roads", "bumpy",
+         "--port", str(BASE_PORT + 2), "--out", str(out), "--json", "-", "--start-timeout",
+         "300", "--plant-faults", "drop=0.6,ids=0x200,direction=tx,seed=3"],
+        cwd=ROOT, capture_output=True, text=True, timeout=700)  # a hang guard only
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    summary = json.loads(proc.stdout)
+    assert summary["error"] is None
+    assert summary["results_seen_by_rig"] == 2
+    assert set(summary["roads"]["bumpy"]) == {"passive", "active"}
+    faults = json.loads((out / "plant.json").read_text())["faults"]
+    assert faults["drop"] > 0.4 * faults["frames"] > 0  # the frames really were lost
