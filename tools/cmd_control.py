@@ -4,7 +4,8 @@ Waits for the plant, runs the campaign when the rig commands it (``bench run`` d
 and designs in a worker thread, saves the model, then answers every IMU sample in closed loop
 until Ctrl-C / SIGTERM. ``--model FILE`` starts in closed loop from a saved model.
 Exit codes: 0 on a signal, 3 when the plant is gone (no IMU frames), 4 when the bus fails while
-running, 2 on a bad option. ``--faults`` / ``--secoc``: :mod:`tools.nodeguard`.
+running, 5 when the MCAP writer dies or the stats cannot be written (:mod:`tools.nodelog`), 2 on
+a bad option. ``--faults`` / ``--secoc``: :mod:`tools.nodeguard`.
 """
 
 from __future__ import annotations

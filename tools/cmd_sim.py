@@ -2,7 +2,8 @@
 
 Road tests and campaigns are commanded over the bus (``BENCH_Command`` from the rig, e.g.
 ``bench run``). On exit: forces to zero, a last status, the MCAP closed, ``--stats`` written.
-``--faults`` / ``--secoc``: :mod:`tools.nodeguard`. Exit code 4 when the bus fails while running.
+``--faults`` / ``--secoc``: :mod:`tools.nodeguard`. Exit code 4 when the bus fails while running,
+5 when the MCAP writer dies or the stats cannot be written (:mod:`tools.nodelog`).
 """
 
 from __future__ import annotations

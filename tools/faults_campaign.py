@@ -11,7 +11,8 @@ Faults on IMU frames are injected on the controller's receive side (``direction=
 0x18-0x1A), so every frame the injector lets through reached the node and must be in its log.
 Clock: lockstep (the plant ticks on the answer, at most 30 ms wait), so the figures do not
 depend on the host's load and repeat run to run; a sample the controller cannot answer costs
-the wait. The kill and bus-gone cases run in real time, where reacting in wall time is the point.
+the wait. The kill, bus-gone and writer-killed cases run in real time, where reacting in wall
+time is the point (a node whose MCAP writer dies must stop safely: :mod:`tools.nodelog`).
 """
 
 from __future__ import annotations
@@ -55,6 +56,7 @@ class Case:
     rogue: bool = False
     kill: str | None = None  # "controller" | "plant": SIGKILL mid road test
     gone: str | None = None  # "controller" | "plant": its bus fails mid road test (fail=)
+    writer: str | None = None  # "controller" | "plant": its MCAP writer SIGKILLed mid test
     detect: tuple[str, ...] = ()  # controller IMU verdict counters that see the fault
     exact: bool = False  # detections must equal the injected count
     min_share: float = 0.0  # else at least this share of the injected frames is detected
@@ -94,6 +96,8 @@ def cases(seed: int = 0) -> list[Case]:
         Case("plant-killed", "SIGKILL", kill="plant", clock="realtime"),
         Case("bus-gone-controller", "fail", gone="controller", clock="realtime"),
         Case("bus-gone-plant", "fail", gone="plant", clock="realtime"),
+        Case("controller-writer-killed", "SIGKILL", writer="controller", clock="realtime"),
+        Case("plant-writer-killed", "SIGKILL", writer="plant", clock="realtime"),
     ]
 
 
@@ -199,7 +203,7 @@ def _argv(ctx: Context, case: Case, name: str, folder: Path, port: int) -> list[
         return [*argv, "--seed", str(ctx.seed), "--lockstep-timeout", str(LOCKSTEP_TIMEOUT_S)]
     # lockstep: either node may pause for seconds on MCAP back-pressure (ProcessLog.throttle)
     # on a loaded host, so only the plant-killed case relies on this timeout
-    timeout = "2" if case.kill == "plant" else "30"
+    timeout = "2" if "plant" in (case.kill, case.writer) else "30"
     return [*argv, "--model", str(ctx.model), "--no-progress", "--plant-timeout", timeout]
 
 
@@ -223,7 +227,7 @@ def run_case(ctx: Context, case: Case, port: int) -> CaseRun:
         for name in order:
             procs[name] = _node("sim" if name == "plant" else "control",
                                 _argv(ctx, case, name, folder, port), folder / f"{name}.log")
-            if (case.gone or case.kill) and name == order[0]:
+            if (case.gone or case.kill or case.writer) and name == order[0]:
                 seen = (lambda: rig.plant_mode is not None) if name == "plant" else (
                     lambda: rig.phase is not None)
                 _wait(rig, procs, seen, f"the {name} to appear")
@@ -290,11 +294,11 @@ def _road_test(ctx: Context, case: Case, rig: Rig, procs: dict[str, subprocess.P
                 1 if mode == "active" else 0)
     t_start = time.monotonic()
     killed = False
-    victim = case.kill or case.gone
+    victim = case.kill or case.gone or case.writer
     limit = 60.0 + 10.0 * ctx.duration
     end = t_start + limit
     rig.plant_mode = None
-    seen_road, idle_since = False, None
+    seen_road, idle_since, t_road = False, None, t_start
     while time.monotonic() < end:
         rig.pump(0.02)
         new = [t for t in set(rig.results) - before if len(rig.results[t]) >= 14]
@@ -304,6 +308,8 @@ def _road_test(ctx: Context, case: Case, rig: Rig, procs: dict[str, subprocess.P
         # the rig may miss the 7 result frames in a lockstep flood (a loaded host): a plant
         # status back to idle after the road-test mode also ends the test (metrics: plant.json)
         if rig.plant_mode == PLANT_ROAD:
+            if not seen_road:
+                t_road = time.monotonic()
             seen_road = True
         elif seen_road and rig.plant_mode == PLANT_IDLE:
             if idle_since is None:
@@ -314,8 +320,14 @@ def _road_test(ctx: Context, case: Case, rig: Rig, procs: dict[str, subprocess.P
         if case.kill and not killed and time.monotonic() - t_start >= ctx.duration / 2:
             procs[case.kill].send_signal(signal.SIGKILL)
             killed = True
+        # the writer dies half-way through the road test as the plant reports it
+        if case.writer and seen_road and not killed and time.monotonic() - t_road >= \
+                ctx.duration / 2:
+            killed = kill_writer(procs[case.writer])
+            if killed:
+                run.timeline["writer_killed"] = round(time.monotonic() - t_start, 2)
         if victim == "plant" and procs["plant"].poll() is not None:
-            if case.kill:  # the controller must give up by itself (--plant-timeout 1)
+            if case.kill or case.writer:  # the controller gives up by itself (--plant-timeout)
                 _exit_within(procs["controller"], 8.0)
             else:
                 time.sleep(0.5)  # let the controller react, then stop it
@@ -323,6 +335,21 @@ def _road_test(ctx: Context, case: Case, rig: Rig, procs: dict[str, subprocess.P
         if victim == "controller" and procs["controller"].poll() is not None:
             victim = None  # the plant finishes the road test passive: wait for its result
     raise BenchError(f"case {case.name}: no {mode} road-test result within {limit:g} s")
+
+
+def kill_writer(proc: subprocess.Popen[bytes]) -> bool:
+    """SIGKILL the MCAP writer process (``python -m bridge.mcap_proc``) of node ``proc``."""
+    try:
+        children = Path(f"/proc/{proc.pid}/task/{proc.pid}/children").read_text().split()
+    except OSError:
+        return False
+    for child in children:
+        with contextlib.suppress(OSError):
+            cmd = Path(f"/proc/{child}/cmdline").read_bytes()
+            if b"bridge.mcap_proc" in cmd:
+                os.kill(int(child), signal.SIGKILL)
+                return True
+    return False
 
 
 def _exit_within(proc: subprocess.Popen[bytes], timeout: float) -> None:

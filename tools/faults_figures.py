@@ -23,6 +23,7 @@ from bridge.codec import Codec
 from bridge.fault_spec import RATE_KINDS, FaultSpec
 from bridge.mcap_io import McapScan, scan_mcap
 from tools.faults_campaign import ACT, CaseRun
+from tools.nodelog import EXIT_LOG_FAILED
 
 IMU = ("IMU_X", "IMU_Y", "IMU_Z")
 IMU_IDS = (0x18, 0x19, 0x1A)
@@ -169,7 +170,7 @@ def figures(run: CaseRun, base: dict[str, Any] | None) -> dict[str, Any]:
     """The row of ``faults.json`` for ``run``; ``base`` is the baseline's row (or None)."""
     case, folder = run.case, run.folder
     ps, cs = _json(folder / "plant.json"), _json(folder / "controller.json")
-    victim = case.kill or case.gone
+    victim = case.kill or case.gone or case.writer
     pv = read_log(folder / "plant.mcap", frames=victim == "controller")
     cv = read_log(folder / "controller.mcap", frames=victim == "plant")
     injected = _injected(ps, cs)
@@ -212,7 +213,7 @@ def figures(run: CaseRun, base: dict[str, Any] | None) -> dict[str, Any]:
             "passive_rms_zddot": None if passive is None else float(passive["rms_zddot_m"]),
             "passive_peak_zddot": None if passive is None else float(passive["peak_zddot_m"])}
     _case_checks(run, row, checks, ps, cs, pv, cv)
-    if case.kill is None and case.gone is None:
+    if case.kill is None and case.gone is None and case.writer is None:
         checks["result"] = active is not None
         checks["stable"] = bool(stable)
         checks["exit_codes_0"] = run.codes == {"plant": 0, "controller": 0}
@@ -253,7 +254,8 @@ def _case_checks(run: CaseRun, row: dict[str, Any], checks: dict[str, bool],
         else:
             row["e2e_detections"] = flagged
             checks["rogue_flagged"] = flagged > 0 and run.rogue_sent > 0
-    if (case.kill or case.gone) == "controller":
+    victim = case.kill or case.gone or case.writer
+    if victim == "controller":
         h = held_ticks(pv.truth)
         row.update(h)
         acts = {e.get("actuator") for e in _kinds(pv, "actuator_timeout")}
@@ -261,16 +263,23 @@ def _case_checks(run: CaseRun, row: dict[str, Any], checks: dict[str, bool],
         checks["plant_passive_to_the_end"] = (h["passive_after"] or 0) > 50
         checks["plant_log_says_so"] = acts == {"FL", "FR", "RL", "RR"}
         checks["plant_exit_0"] = run.codes.get("plant") == 0
-    elif (case.kill or case.gone) == "plant":
+    elif victim == "plant":
         c = commands_after_plant(cv)
         row.update(c)
         checks["controller_stopped_force"] = c["nonzero_after"] is not None and c[
             "nonzero_after"] <= 4 and (
             case.clock == "lockstep" or (c["zero_after"] or 0) > 0)
-        if case.kill:
+        if case.kill or case.writer:
             log = _text(run.folder / "controller.log")
             checks["controller_exit_3"] = run.codes.get("controller") == 3
             checks["clear_message"] = "no IMU frame" in log
+    if case.writer:
+        log = _text(run.folder / f"{case.writer}.log")
+        lines = [ln for ln in log.splitlines() if "MCAP writer" in ln and "failed" in ln]
+        row["message"] = lines[-1] if lines else None
+        checks["exit_5"] = run.codes.get(case.writer) == EXIT_LOG_FAILED
+        checks["clear_message"] = len(lines) == 1 and "Traceback" not in log
+        checks["stats_written"] = bool((ps if case.writer == "plant" else cs).get("mcap"))
     if case.gone:
         log = _text(run.folder / f"{case.gone}.log")
         view = pv if case.gone == "plant" else cv

@@ -138,10 +138,12 @@ def test_lost_result_frames_reach_the_rig_on_a_repeat(tmp_path: Path, model: Pat
          "--port", str(BASE_PORT + 2), "--out", str(out), "--json", "-", "--start-timeout",
          "300", "--plant-faults", "drop=0.6,ids=0x200,direction=tx,seed=3"],
         cwd=ROOT, capture_output=True, text=True, timeout=700)  # a hang guard only
-    assert proc.returncode == 0, proc.stderr[-2000:]
+    plant = json.loads((out / "plant.json").read_text())
+    why = (proc.stderr[-1500:], plant["faults"], plant["frames"]["sent"].get("PLANT_Result"))
+    assert proc.returncode == 0, why
     summary = json.loads(proc.stdout)
     assert summary["error"] is None
     assert summary["results_seen_by_rig"] == 2
     assert set(summary["roads"]["bumpy"]) == {"passive", "active"}
-    faults = json.loads((out / "plant.json").read_text())["faults"]
+    faults = plant["faults"]
     assert faults["drop"] > 0.4 * faults["frames"] > 0  # the frames really were lost
