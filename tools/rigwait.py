@@ -11,7 +11,7 @@ from __future__ import annotations
 import time
 from typing import Any
 
-from sim.node_config import MODES
+from bridge.protocol import PlantMode
 from sim.results import RESULT_WAIT_S
 from tools.errors import BenchError
 
@@ -43,9 +43,9 @@ class ResultWait:
         rig = self.rig
         if any(len(rig.results[t]) >= RESULT_SIGNALS for t in set(rig.results) - self.before):
             return True
-        if rig.plant_mode == MODES["road_test"]:
+        if rig.plant_mode == PlantMode.road_test:
             self.running, self.idle_since = True, None
-        elif self.running and rig.plant_mode == MODES["idle"]:
+        elif self.running and rig.plant_mode == PlantMode.idle:
             now = time.monotonic()
             if self.idle_since is None:
                 self.idle_since = now
