@@ -153,7 +153,6 @@ def run(args: argparse.Namespace) -> int:
     check_faults(args.faults)  # bad options fail before any signal handler or bus
     key = secoc_key(args)
     stop = StopFlag().install()
-    reserve = SpaceReserve(args.stats)  # room for the stats on a disk the log fills
     codec = Codec(node="CONTROLLER", fd=args.fd)  # --fd: the CAN FD frame profile
     view = ProgressView(not args.no_progress)
     recorder = FaultRecorder()
@@ -162,6 +161,7 @@ def run(args: argparse.Namespace) -> int:
     log: ProcessLog | None = None
     node: ControllerNode | None = None
     watch: LogWatch | None = None
+    reserve = SpaceReserve(args.stats)  # room for the stats on a disk the log fills
     rc = 0
     try:
         log = node_logger(args)

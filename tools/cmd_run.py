@@ -305,7 +305,6 @@ def run_alone(args: argparse.Namespace) -> int:
     check_alone(args)  # a second bench on this bus, or in this folder, is refused here
     folder = run_folder(args.out)
     lock_folder(folder)
-    reserve = SpaceReserve(folder / "summary.json", 512 << 10)  # the logs may fill the disk
     quiet = args.json == "-"
 
     def log(text: str) -> None:
@@ -316,6 +315,7 @@ def run_alone(args: argparse.Namespace) -> int:
     bus = open_node_bus(args, codec, receive_ids=WATCH_FD if args.fd else WATCH)
     bus_info = bus_description(bus)
     t_start = time.monotonic()
+    reserve = SpaceReserve(folder / "summary.json", 512 << 10)  # the logs may fill the disk
     procs, logs = start_nodes(args, folder)
     rig = Rig(bus, codec, procs, logs, stop, log)
     error: str | None = None

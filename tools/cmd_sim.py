@@ -80,7 +80,6 @@ def run(args: argparse.Namespace) -> int:
     check_faults(args.faults)  # bad options fail before any signal handler or bus
     key = secoc_key(args)
     stop = StopFlag().install()
-    reserve = SpaceReserve(args.stats)  # room for the stats on a disk the log fills
     codec = Codec(node="PLANT", fd=args.fd)  # --fd: the CAN FD frame profile
     recorder = FaultRecorder()
     bus = open_node_bus(args, codec, recorder)
@@ -98,6 +97,7 @@ def run(args: argparse.Namespace) -> int:
 
     should_stop = LogWatch(stop_asked, log)  # a dead MCAP writer stops the plant too
 
+    reserve = SpaceReserve(args.stats)  # room for the stats on a disk the log fills
     rc = 0
     try:
         if log is not None:
