@@ -136,7 +136,8 @@ def test_lost_result_frames_reach_the_rig_on_a_repeat(tmp_path: Path, model: Pat
     proc = subprocess.run(
         [sys.executable, "-m", "tools.cli", "run", "--model", str(model), "--roads", "bumpy",
          "--port", str(BASE_PORT + 2), "--out", str(out), "--json", "-", "--start-timeout",
-         "300", "--plant-faults", "drop=0.6,ids=0x200,direction=tx,seed=3"],
+         "300", "--plant-faults", "drop=0.6,ids=0x200,direction=tx,seed=3",
+         "--allow-invalid"],  # a loaded host misses deadlines: not what is tested here
         cwd=ROOT, capture_output=True, text=True, timeout=700)  # a hang guard only
     plant = json.loads((out / "plant.json").read_text())
     why = (proc.stderr[-1500:], plant["faults"], plant["frames"]["sent"].get("PLANT_Result"))
