@@ -50,6 +50,7 @@ from typing import IO, Any, NamedTuple, cast
 from bridge.clock import follow_main_priority
 from bridge.errors import BridgeError
 from bridge.heaptrim import HeapTrimmer
+from bridge.mcap_decode import FrameDecoder
 from bridge.mcap_records import frame_json
 
 _LEN = struct.Struct("<I")
@@ -90,7 +91,8 @@ class ProcessLog:
     path : str or Path
         Output MCAP file (created or overwritten here, in the caller).
     decoded : bool
-        Also write ``/can/decoded/<Message>`` topics (a cantools decode per frame, in the writer).
+        Also write ``/can/decoded/<Message>`` topics, decoded in the writer from the raw frames
+        and their verdicts (:mod:`bridge.mcap_decode`); the node's loop does nothing more.
     batch_s : float
         Longest time [s] an item waits in this process before it goes down the pipe.
     flush_s : float
@@ -153,6 +155,9 @@ class ProcessLog:
             if now - followed > 0.5:  # the node may have entered SCHED_FIFO since
                 followed = now
                 follow_main_priority()
+                rc = self._proc.poll()
+                if rc is not None and self.error is None:  # died with nothing to write
+                    self._fail(McapWriterError(f"writer exited (code {rc})"))
             n = len(q)
             if n and self.error is not None:  # no writer any more: count what cannot be logged
                 for _ in range(n):
@@ -175,6 +180,27 @@ class ProcessLog:
                 return
             self._write_out(fd)
 
+    def _fail(self, exc: BaseException) -> None:
+        """The writer is gone: drop what waits for it (counted) so nothing blocks on it."""
+        self.error = exc
+        self.dropped += self._out_items
+        self._out.clear()
+        self._out_items = 0
+        self.out_bytes = 0
+
+    @property
+    def failed(self) -> str | None:
+        """Why the writer stopped taking records (died, disk full, pipe broken), else None.
+
+        Set by the pump thread within ``batch_s`` of a failed write, or within 0.5 s of the
+        writer's death while nothing is written: a node polls it and goes safe."""
+        if self.error is None:
+            return None
+        rc = self._proc.poll()
+        how = ("" if rc is None else f", writer killed by signal {-rc}" if rc < 0
+               else f", writer exit code {rc}")
+        return f"MCAP writer for {self.path} failed ({self.error}{how})"
+
     def _write_out(self, fd: int) -> None:
         """Write what the pipe takes now (everything, once ``fd`` is blocking)."""
         out = self._out
@@ -184,9 +210,8 @@ class ProcessLog:
                 w = os.write(fd, view)
             except BlockingIOError:
                 return
-            except OSError as exc:  # the writer died: keep the node running, report at close
-                self.error = exc
-                out.clear()
+            except OSError as exc:  # the writer died: nothing waits for it any more
+                self._fail(exc)
                 return
             self.out_bytes -= w
             if w < len(view):
@@ -221,10 +246,10 @@ class ProcessLog:
 
         The pipe's back-pressure reaches the loop here. Small bounds keep each wait far below
         the peer's lockstep answer timeout (1,500 records at ~20-40 us is 30-60 ms)."""
-        if self.backlog <= high or not self._thread.is_alive():
+        if self.backlog <= high or not self._thread.is_alive() or self.error is not None:
             return 0.0
         t0 = time.monotonic()
-        while self.backlog > low and self._thread.is_alive():
+        while self.backlog > low and self._thread.is_alive() and self.error is None:
             time.sleep(0.002)
         return time.monotonic() - t0
 
@@ -283,25 +308,31 @@ def _apply(logger: Any, op: tuple[Any, ...]) -> None:
         raise ValueError(f"log item {kind!r}: expected one of f, e, r, a, m")
 
 
-def _apply_batch(logger: Any, ops: list[tuple[Any, ...]], *, fast: bool) -> list[Exception]:
-    """Apply one batch in order; the errors of the items not written. With ``fast`` (nothing to
-    decode) runs of frames are encoded here and logged together (half the writer's CPU a frame:
-    docs/bridge-logging.md)."""
+def _apply_batch(logger: Any, ops: list[tuple[Any, ...]], *, fast: bool,
+                 decoder: FrameDecoder | None = None) -> list[Exception]:
+    """Apply one batch in order; the errors of the items not written. With ``fast`` runs of
+    frames are encoded here and logged together (half the writer's CPU a frame:
+    docs/bridge-logging.md), each with its decoded signals when there is a ``decoder``."""
     errors: list[Exception] = []
-    run: list[tuple[int, bytes]] = []
+    run: list[Any] = []
+    flush = logger.log_frame_records if decoder is None else logger.log_decoded_frame_records
     for op in ops:
         try:
             if fast and op[0] == "f":
-                run.append(frame_json(*op[1:14]))
+                rec: tuple[Any, ...] = frame_json(*op[1:14])
+                if decoder is not None:
+                    got = decoder.decode(op[2], op[3], op[7], op[8], op[10], op[13])
+                    rec = (*rec, None, None) if got is None else (*rec, *got)
+                run.append(rec)
                 continue
             if run:
-                logger.log_frame_records(run)
+                flush(run)
                 run = []
             _apply(logger, op)
         except (ValueError, TypeError, KeyError, AttributeError) as exc:
             errors.append(exc)
     if run:
-        logger.log_frame_records(run)
+        flush(run)
     return errors
 
 
@@ -317,12 +348,29 @@ def writer_main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the node decides when the log ends
     with contextlib.suppress(OSError):  # root / CAP_SYS_NICE only: ahead of ordinary jobs
         os.setpriority(os.PRIO_PROCESS, 0, -5)
-    from bridge.mcap_log import McapLogger
-
-    db = None
+    db = decoder = None
     if args.decoded:
         from bridge.dbc import load_database
         db = load_database()
+        decoder = FrameDecoder(db)
+
+    def give_up(exc: BaseException) -> None:  # disk full, file gone: one line, no traceback
+        print(f"mcap writer {args.name}: cannot write the file: {exc}", file=sys.stderr,
+              flush=True)
+        os._exit(1)  # the node sees its pipe break; finishing the file would fail the same way
+
+    threading.excepthook = lambda hook: give_up(hook.exc_value or RuntimeError("thread died"))
+    try:
+        return _write_batches(args, db, decoder)
+    except OSError as exc:
+        give_up(exc)
+        return 1
+
+
+def _write_batches(args: argparse.Namespace, db: Any, decoder: Any) -> int:
+    """The writer's loop: batches from stdin into the MCAP file ``args.fd``."""
+    from bridge.mcap_log import McapLogger
+
     src = sys.stdin.buffer
     errors = 0
     trimmer = HeapTrimmer()  # RSS follows what is in use (bridge/heaptrim.py)
@@ -336,7 +384,7 @@ def writer_main(argv: list[str] | None = None) -> int:
                 print(f"mcap writer {args.name}: input cut inside a batch", file=sys.stderr)
                 return 1
             for exc in _apply_batch(log, cast(list[tuple[Any, ...]], pickle.loads(body)),
-                                    fast=db is None):
+                                    fast=True, decoder=decoder):
                 errors += 1
                 if errors == 1:
                     print(f"mcap writer {args.name}: record not written: {exc}",

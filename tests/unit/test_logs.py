@@ -3,11 +3,14 @@ and the ``bench convert`` / ``bench decode`` commands."""
 
 from __future__ import annotations
 
+import gzip
+import importlib.util
 import json
 from pathlib import Path
 
 import can
 import pytest
+from can.io.asc import ASCReader
 
 from bridge.logs import (
     READERS,
@@ -21,12 +24,15 @@ from tools.cli import main
 
 ROOT = Path(__file__).resolve().parents[2]
 FIXTURES = ROOT / "tests" / "fixtures" / "real-logs"
-REAL = sorted(p for p in FIXTURES.iterdir() if p.suffix in (".asc", ".blf", ".trc"))
+REAL = sorted(p for p in FIXTURES.iterdir() if p.suffix in (".asc", ".blf", ".trc", ".gz"))
 # frame counts from the fixtures' README (python-can 4.6.1)
 COUNTS = {"logfile.asc": 20, "logfile_errorframes.asc": 12, "test_CanFdMessage64.asc": 2,
           "issue_1905.blf": 22, "test_CanFdMessage64.blf": 2, "test_CanMessage.blf": 2,
-          "test_CanMessage2.blf": 2, "test_CanMessage_V2_1.trc": 11}
+          "test_CanMessage2.blf": 2, "test_CanMessage_V2_1.trc": 11,
+          "test_CanErrorFrameExt.blf": 2, "test_CanMessage.asc.gz": 2,
+          "cantools_pcan_v2_1.trc": 7}
 FORMATS = [".mcap", ".blf", ".asc", ".log", ".csv", ".trc"]
+READ_ONLY_FROM_PLUGINS = [".mf4"]  # python-can with the optional asammdf
 
 TINY_DBC = """VERSION ""
 NS_ :
@@ -54,43 +60,56 @@ def _expected(m: can.Message, fmt: str) -> dict[str, object]:
     }
     if fmt in (".asc", ".blf", ".log") and m.is_error_frame:
         e["fd"], e["rx"] = False, True
+        del e["dlc"]  # BLF's error frames carry a dlc byte python-can's writers do not keep
     if fmt == ".log":
         e["channel"] = None if m.channel is None or m.is_error_frame else f"can{m.channel}"
         if m.is_remote_frame:
             e["dlc"] = 0
-    if fmt == ".csv":
-        e.update(fd=False, brs=False, esi=False, channel=None, rx=True)
     if fmt == ".trc":
         e.update(channel=(m.channel or 0) + 1 if isinstance(m.channel, int) else 1)
     return e
 
 
-def _got(m: can.Message) -> dict[str, object]:
-    return {"id": m.arbitration_id, "ext": m.is_extended_id, "remote": m.is_remote_frame,
+def _got(m: can.Message, fmt: str = "") -> dict[str, object]:
+    got = {"id": m.arbitration_id, "ext": m.is_extended_id, "remote": m.is_remote_frame,
             "error": m.is_error_frame, "fd": m.is_fd, "brs": m.bitrate_switch,
             "esi": m.error_state_indicator, "dlc": m.dlc, "data": bytes(m.data),
             "channel": m.channel, "rx": m.is_rx}
+    if fmt in (".asc", ".blf", ".log") and m.is_error_frame:
+        del got["dlc"]
+    return got
 
 
 @pytest.mark.parametrize("src", REAL, ids=lambda p: p.name)
 def test_reads_real_logs_as_python_can_does(src: Path) -> None:
     ours = list(iter_frames(src))
-    theirs = list(can.LogReader(str(src)))
+    # ASC: absolute times from the header's date (python-can's default is relative to 0)
+    if src.suffix == ".gz":  # python-can's LogReader passes no options to a gzipped reader
+        with ASCReader(gzip.open(src, "rt"), relative_timestamp=False) as reader:
+            theirs = list(reader)
+    else:
+        theirs = list(can.LogReader(str(src), relative_timestamp=False))
     assert len(ours) == len(theirs) == COUNTS[src.name]
     for a, b in zip(ours, theirs, strict=True):
         assert _got(a) == _got(b) and a.timestamp == b.timestamp
 
 
-@pytest.mark.parametrize("fmt", FORMATS)
+HAVE_MF4 = importlib.util.find_spec("asammdf") is not None
+ROUND_TRIP = FORMATS + [".asc.gz", ".log.gz", ".csv.gz", ".trc.gz"] + (
+    [".mf4"] if HAVE_MF4 else [])
+
+
+@pytest.mark.parametrize("fmt", ROUND_TRIP)
 @pytest.mark.parametrize("src", REAL, ids=lambda p: p.name)
 def test_round_trip_every_format(src: Path, fmt: str, tmp_path: Path) -> None:
-    # what bench convert writes: the frames the format can hold (trc: classic data, csv: no FD)
+    # through bench convert: the frames the format can hold (trc: classic data frames)
     frames = [m for m in iter_frames(src) if unsupported(fmt, m) is None]
     out = tmp_path / f"out{fmt}"
-    write_frames(out, frames)
+    assert main(["convert", str(src), str(out), "--drop-unsupported"]) == 0
     back, rep = read_frames(out)
     assert rep.complete, rep
-    if fmt == ".mcap":  # keeps everything, exactly
+    fmt = fmt.removesuffix(".gz")
+    if fmt in (".mcap", ".csv"):  # keep everything, exactly
         assert len(back) == len(frames)
         for a, b in zip(frames, back, strict=True):
             assert _got(a) == _got(b) and a.timestamp == b.timestamp
@@ -105,8 +124,8 @@ def test_round_trip_every_format(src: Path, fmt: str, tmp_path: Path) -> None:
     if not pairs:
         return
     for a, b in pairs:
-        assert _got(b) == _expected(a, fmt), (a, b)
-    rel = fmt in (".asc", ".blf", ".trc")  # these store times from the file start
+        assert _got(b, fmt) == _expected(a, fmt), (a, b)
+    rel = fmt in (".asc", ".blf", ".trc", ".mf4")  # these store times from the file start
     t0a, t0b = (kept[0].timestamp, back[0].timestamp) if rel else (0.0, 0.0)
     for a, b in zip(kept, back, strict=True):
         tol = 1.1e-6 if fmt != ".trc" else 1.1e-4
@@ -130,7 +149,7 @@ def test_unknown_extension_names_the_supported_ones(tmp_path: Path) -> None:
         list(iter_frames(p))
     with pytest.raises(FileNotFoundError):
         list(iter_frames(tmp_path / "missing.asc"))
-    assert set(READERS) == set(FORMATS)
+    assert set(READERS) == set(FORMATS + READ_ONLY_FROM_PLUGINS)
 
 
 def _many(n: int = 400) -> list[can.Message]:
@@ -163,7 +182,7 @@ def test_truncated_logs_read_what_is_readable(fmt: str, tmp_path: Path) -> None:
 
 
 @pytest.mark.parametrize("fmt", [".blf", ".log"])
-def test_corrupted_logs_stop_at_the_damage(fmt: str, tmp_path: Path) -> None:
+def test_corrupted_logs_skip_or_stop_at_the_damage(fmt: str, tmp_path: Path) -> None:
     full = tmp_path / f"full{fmt}"
     write_frames(full, _many())
     bad = bytearray(full.read_bytes())
@@ -174,8 +193,13 @@ def test_corrupted_logs_stop_at_the_damage(fmt: str, tmp_path: Path) -> None:
     rep = LogReadReport(str(p), fmt)
     got = list(iter_frames(p, tolerant=True, report=rep))
     assert not rep.complete and rep.stopped_at is not None
-    assert len(got) < 400
-    assert [bytes(m.data) for m in got] == [bytes(m.data) for m in _many()[: len(got)]]
+    want = [bytes(m.data) for m in _many()]
+    if fmt == ".log":  # the damaged lines are skipped, the read goes on
+        assert rep.skipped >= 1 and 400 - 3 <= len(got) < 400
+        kept = iter(want)
+        assert all(any(g == w for w in kept) for g in (bytes(m.data) for m in got))
+    else:
+        assert len(got) < 400 and [bytes(m.data) for m in got] == want[: len(got)]
 
 
 def test_convert_cli(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -211,9 +235,27 @@ def test_decode_cli(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     write_frames(log, frames)
     assert main(["decode", str(log), "--dbc", str(dbc), "--json"]) == 0
     rows = [json.loads(x) for x in capsys.readouterr().out.splitlines()]
-    assert [r["message"] for r in rows] == ["WheelAccel"] * 3
-    assert [r["signals"]["AccelFL"] for r in rows] == pytest.approx([0.0, 0.1, 0.2])
+    assert [r["message"] for r in rows] == ["WheelAccel"] * 3 + [None]
+    assert [r["signals"]["AccelFL"] for r in rows[:3]] == pytest.approx([0.0, 0.1, 0.2])
+    assert rows[3]["error"] == "Unknown frame id 1365 (0x555)"
     out_csv = tmp_path / "d.csv"
     assert main(["decode", str(log), "--dbc", str(dbc), "--csv", str(out_csv)]) == 0
     assert len(out_csv.read_text().splitlines()) == 1 + 3 * 2
     assert main(["decode", str(log), "--dbc", str(tmp_path / "none.dbc")]) == 2
+
+
+def test_gzipped_blf_reads_as_python_can(tmp_path: Path) -> None:
+    """python-can reads NAME.blf.gz (it refuses to write one): so do we, and say where a cut
+    one ends."""
+    src = FIXTURES / "issue_1905.blf"
+    gz = tmp_path / "x.blf.gz"
+    with gzip.open(gz, "wb") as f:
+        f.write(src.read_bytes())
+    ours, theirs = list(iter_frames(gz)), list(can.LogReader(str(gz)))
+    assert len(ours) == 22 and [_got(m) for m in ours] == [_got(m) for m in theirs]
+    cut = tmp_path / "cut.blf.gz"
+    cut.write_bytes(gz.read_bytes()[:-40])
+    frames, rep = read_frames(cut, tolerant=True)
+    assert not rep.complete and rep.truncated and rep.unit == "byte" and len(frames) <= 22
+    with pytest.raises(ValueError, match=r"write log format '\.blf\.gz'"):
+        write_frames(tmp_path / "y.blf.gz", ours)
