@@ -2,7 +2,7 @@
 
 The 30-minute soak (``make soak``) found the plant's writer process growing ~15 MB/h. This bench
 replays the same stream in minutes. A tick holds 3 IMU frames sent, 4 actuator frames received
-(verdict ``ok``), a ``/plant/truth`` record of 33 numbers, and a status frame every 100 ticks
+(verdict ``ok``), a ``/plant/truth`` record of 36 named numbers, and a status frame every 100 ticks
 (the mix of a real plant's log). It is played at ``WRITER_BENCH_SPEED`` x real time (default 4)
 for ``WRITER_BENCH_S`` simulated seconds (default 600). The node's batch and the writer's flush
 are scaled down by the same factor, so a simulated second makes one chunk of the size the soak
@@ -32,6 +32,8 @@ import numpy as np
 from bench_suite import soak_analysis as sa
 from bench_suite import write_result
 from bridge.mcap_proc import FrameView, ProcessLog
+from sim.truth import TOPIC as TRUTH_TOPIC
+from sim.truth import declare as declare_truth
 
 RATE = 1000.0
 SAMPLE_S = 10.0  # simulated
@@ -77,10 +79,10 @@ def _ticks(n: int, seed: int = 8) -> list[list[tuple[Any, ...]]]:
             items.append(("f", frame._replace(arbitration_id=i, data=rng.bytes(8)), "rx", "ok"))
         if k % 100 == 0:
             items.append(("f", frame._replace(arbitration_id=256, data=rng.bytes(8)), "tx", None))
-        truth = {"tick": float(k), "t": k / RATE, "x": rng.normal(0, 1e-3, 15).tolist(),
-                 "q": rng.normal(0, 0.2, 4).tolist(), "forces": rng.normal(0, 300, 4).tolist(),
-                 "imu": rng.normal(0, 1, 6).tolist(), "mode": 2.0}
-        items.append(("r", "/plant/truth", truth))
+        truth = [k, k / RATE, 2, *rng.normal(0, 1e-3, 15).tolist(),
+                 *rng.normal(0, 0.2, 4).tolist(), *rng.normal(0, 300, 4).tolist(),
+                 *rng.normal(0, 1, 6).tolist()]
+        items.append(("w", TRUTH_TOPIC, truth))
         ticks.append(items)
     return ticks
 
@@ -89,6 +91,7 @@ def play(path: Path, *, speed: float, sim_s: float) -> dict[str, Any]:
     """Feed ``sim_s`` simulated seconds of the stream to one writer; its RSS series and slope."""
     ticks = _ticks(1000)
     log = ProcessLog(path, batch_s=0.005 / speed, flush_s=1.0 / speed)
+    declare_truth(log)
     pid = log._proc.pid
     series: list[dict[str, float]] = []
     k = 0
@@ -103,7 +106,7 @@ def play(path: Path, *, speed: float, sim_s: float) -> dict[str, Any]:
                     if item[0] == "f":
                         log.log_frame(item[1]._replace(timestamp=t_ns / 1e9), item[2], item[3])
                     else:
-                        log.log_record(item[1], item[2], t_ns)
+                        log.log_row(item[1], item[2], t_ns)
                 k += 1
             if sim >= next_sample:
                 next_sample += SAMPLE_S

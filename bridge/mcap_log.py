@@ -16,9 +16,17 @@ Topics
 ``/can/decoded/<MessageName>``
     One scalar ``number`` field per DBC signal, values in the DBC's physical units.
 ``/events``
-    ``{"kind": str, ...}`` from :meth:`McapLogger.log_event`.
+    From :meth:`McapLogger.log_event`: a ``foxglove.Log`` message (timestamp, level, message,
+    node name) with the event's ``kind`` and fields beside (:mod:`bridge.mcap_events`).
 any topic given to :meth:`McapLogger.log_record`
     numeric fields (number or array of numbers), schema made on first use.
+a topic declared with :meth:`McapLogger.declare_row`
+    one named field a value of each :meth:`McapLogger.log_row` (the plant's ``/plant/truth``).
+
+Live view
+---------
+With ``live`` (:class:`bridge.foxglove_live.LiveServer`) every schema, channel and message that
+goes into the file is also served over the Foxglove WebSocket protocol.
 
 Crash safety
 ------------
@@ -57,9 +65,9 @@ import can
 import orjson
 from mcap.writer import CompressionType, Writer
 
+from bridge.mcap_events import EVENT_SCHEMA, event_record
 from bridge.mcap_records import (
     DECODED_PREFIX,
-    EVENT_SCHEMA,
     EVENTS_TOPIC,
     FRAME_SCHEMA,
     FRAMES_TOPIC,
@@ -126,6 +134,10 @@ class McapLogger(can.Listener):
         Chunk size [bytes] before a chunk is closed regardless of time.
     compression
         ``"zstd"``, ``"lz4"`` or ``"none"``.
+    node
+        The node's name, the ``name`` of its ``/events`` Log messages.
+    live
+        Optional live server (:class:`bridge.foxglove_live.LiveServer`): serves what is written.
     """
 
     def __init__(
@@ -137,6 +149,8 @@ class McapLogger(can.Listener):
         flush_interval: float | None = 0.5,
         chunk_size: int = 256 * 1024,
         compression: str = "zstd",
+        node: str = "",
+        live: Any = None,
     ) -> None:
         comp = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4}.get(
             compression, CompressionType.NONE
@@ -151,7 +165,10 @@ class McapLogger(can.Listener):
         else:
             self._file = path
             self._owns_file = False
-        self._writer = Writer(self._file, chunk_size=chunk_size, compression=comp)
+        writer = Writer(self._file, chunk_size=chunk_size, compression=comp)
+        self._writer = writer if live is None else live.tee(writer)
+        self._node = str(node)
+        self._rows: dict[str, tuple[int, tuple[str, ...]]] = {}
         self._writer.start(profile=PROFILE, library="suspension-bench bridge.mcap_log")
         self._lock = threading.Lock()
         self._closed = False
@@ -303,10 +320,15 @@ class McapLogger(can.Listener):
         self.log_frame(msg, "tx")
 
     # -- other data -----------------------------------------------------------------------
-    def log_event(self, kind: str, t_ns: int | None = None, **fields: Any) -> None:
-        """Log an event (phase change, fault, config) on ``/events``; fields must be JSON-able."""
+    def log_event(self, kind: str, t_ns: int | None = None, *, level: int | str | None = None,
+                  **fields: Any) -> None:
+        """Log an event (phase change, fault, config) on ``/events``; fields must be JSON-able.
+
+        ``level``: ``foxglove.LogLevel`` (0..5 or a name); None chooses from the kind
+        (:func:`bridge.mcap_events.event_level`).
+        """
         t = time.time_ns() if t_ns is None else int(t_ns)
-        rec = {"kind": kind, **fields}
+        rec = event_record(kind, t, fields, self._node, level)
         with self._lock:
             if not self._closed:
                 self._write(self._events_ch, t, rec)
@@ -323,6 +345,34 @@ class McapLogger(can.Listener):
             if ch is None:
                 ch = self._channel(topic, _numeric_schema(f"suspension_bench{topic}", rec))
             self._write(ch, int(t_ns), rec)
+
+    def declare_row(self, topic: str, names: Sequence[str], schema: Mapping[str, Any]) -> None:
+        """Declare ``topic`` for :meth:`log_row`: the field ``names`` of its values, in order,
+        and its JSON ``schema`` (the channel is registered now). Declaring again replaces it."""
+        if not topic.startswith("/") or topic in (FRAMES_TOPIC, EVENTS_TOPIC):
+            raise ValueError(f"topic {topic!r}: expected '/name' not used by the CAN log")
+        names = tuple(str(n) for n in names)
+        if len(set(names)) != len(names):
+            raise ValueError(f"declare_row {topic}: field names repeat")
+        with self._lock:
+            if not self._closed:
+                self._channels.pop(topic, None)
+                self._rows[topic] = (self._channel(topic, schema), names)
+
+    def log_row(self, topic: str, values: Sequence[Any], t_ns: int) -> None:
+        """Log one message of a declared topic: ``values`` (numbers, in the declared order)
+        become the named fields. The plant's truth record, one a tick."""
+        with self._lock:
+            if self._closed:
+                return
+            try:
+                ch, names = self._rows[topic]
+            except KeyError:
+                raise ValueError(f"log_row {topic}: not declared (declare_row first)") from None
+            if len(values) != len(names):
+                raise ValueError(f"log_row {topic}: {len(values)} values, expected "
+                                 f"{len(names)}")
+            self._write(ch, int(t_ns), dict(zip(names, values, strict=True)))
 
     def attach(self, name: str, data: bytes, media_type: str) -> None:
         """Store a file (the DBC, a config, an identified model) as an MCAP attachment."""

@@ -104,10 +104,16 @@ class ProcessLog:
         Uncompressed chunk size [bytes] before a chunk is written regardless of time. The
         default is above the ~2.2 MB a second of a 1 kHz plant, so chunks close on time: at
         1 MiB the plant's writer closed three a second and grew 6-8 MB an hour.
+    node : str
+        The node's name (the ``name`` of its ``/events`` Log messages).
+    foxglove_port : int or None
+        Also serve every topic live over the Foxglove WebSocket protocol on
+        ``127.0.0.1:PORT``, from the writer process (:mod:`bridge.foxglove_live`).
     """
 
     def __init__(self, path: str | Path, *, decoded: bool = False, batch_s: float = 0.005,
-                 flush_s: float = 1.0, chunk_size: int = 8 << 20) -> None:
+                 flush_s: float = 1.0, chunk_size: int = 8 << 20, node: str = "",
+                 foxglove_port: int | None = None) -> None:
         if not batch_s > 0 or not flush_s > 0:
             raise ValueError(f"batch_s={batch_s!r}, flush_s={flush_s!r}: expected > 0 s")
         self.path = Path(path)
@@ -118,6 +124,10 @@ class ProcessLog:
                    "--name", str(self.path)]
             if decoded:
                 cmd.append("--decoded")
+            if node:
+                cmd += ["--node", node]
+            if foxglove_port is not None:
+                cmd += ["--foxglove", str(int(foxglove_port))]
             self._proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.DEVNULL,
                                           pass_fds=(fd,), start_new_session=True)
         finally:
@@ -203,11 +213,18 @@ class ProcessLog:
     def log_tx(self, msg: Any) -> None:
         self._q.append(("f", msg, "tx", None))
 
-    def log_event(self, kind: str, t_ns: int | None = None, **fields: Any) -> None:
-        self._q.append(("e", kind, time.time_ns() if t_ns is None else int(t_ns), fields))
+    def log_event(self, kind: str, t_ns: int | None = None, *, level: int | str | None = None,
+                  **fields: Any) -> None:
+        self._q.append(("e", kind, time.time_ns() if t_ns is None else int(t_ns), fields, level))
 
     def log_record(self, topic: str, fields: Any, t_ns: int) -> None:
         self._q.append(("r", topic, fields, int(t_ns)))
+
+    def declare_row(self, topic: str, names: Any, schema: Any) -> None:
+        self._q.append(("d", topic, tuple(names), schema))
+
+    def log_row(self, topic: str, values: Any, t_ns: int) -> None:
+        self._q.append(("w", topic, values, t_ns))
 
     def attach(self, name: str, data: bytes, media_type: str) -> None:
         self._q.append(("a", name, bytes(data), media_type))
@@ -271,16 +288,20 @@ def _apply(logger: Any, op: tuple[Any, ...]) -> None:
     kind = op[0]
     if kind == "f":
         logger.log_frame(FrameView(*op[1:12]), op[12], op[13])
+    elif kind == "w":
+        logger.log_row(op[1], op[2], op[3])
     elif kind == "e":
-        logger.log_event(op[1], op[2], **op[3])
+        logger.log_event(op[1], op[2], level=op[4] if len(op) > 4 else None, **op[3])
     elif kind == "r":
         logger.log_record(op[1], op[2], op[3])
+    elif kind == "d":
+        logger.declare_row(op[1], op[2], op[3])
     elif kind == "a":
         logger.attach(op[1], op[2], op[3])
     elif kind == "m":
         logger.metadata(op[1], op[2])
     else:
-        raise ValueError(f"log item {kind!r}: expected one of f, e, r, a, m")
+        raise ValueError(f"log item {kind!r}: expected one of f, w, e, r, d, a, m")
 
 
 def _apply_batch(logger: Any, ops: list[tuple[Any, ...]], *, fast: bool) -> list[Exception]:
@@ -313,6 +334,8 @@ def writer_main(argv: list[str] | None = None) -> int:
     p.add_argument("--chunk-size", type=int, default=8 << 20)
     p.add_argument("--name", default="")
     p.add_argument("--decoded", action="store_true")
+    p.add_argument("--node", default="")
+    p.add_argument("--foxglove", type=int, default=None, metavar="PORT")
     args = p.parse_args(argv)
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the node decides when the log ends
     with contextlib.suppress(OSError):  # root / CAP_SYS_NICE only: ahead of ordinary jobs
@@ -323,13 +346,24 @@ def writer_main(argv: list[str] | None = None) -> int:
     if args.decoded:
         from bridge.dbc import load_database
         db = load_database()
+    live = None
+    if args.foxglove is not None:
+        from bridge.foxglove_live import LiveServer
+        try:
+            live = LiveServer(args.foxglove, name=args.node or args.name)
+            print(f"{args.node or 'mcap writer'}: Foxglove live view on "
+                  f"ws://127.0.0.1:{live.port}", file=sys.stderr, flush=True)
+        except (ImportError, OSError, RuntimeError) as err:  # no SDK, port taken: log anyway
+            print(f"mcap writer {args.name}: no live view on port {args.foxglove}: {err}",
+                  file=sys.stderr, flush=True)
     src = sys.stdin.buffer
     errors = 0
     trimmer = HeapTrimmer()  # RSS follows what is in use (bridge/heaptrim.py)
     # blocking reads; the logger writes chunks in this thread while records flow, its flush
     # thread only when the node is quiet (see the module docstring)
     with os.fdopen(args.fd, "wb") as f, McapLogger(f, db=db, flush_interval=args.flush,
-                                                   chunk_size=args.chunk_size) as log:
+                                                   chunk_size=args.chunk_size, node=args.node,
+                                                   live=live) as log:
         while (head := _read_exact(src, _LEN.size)) is not None:
             body = _read_exact(src, _LEN.unpack(head)[0])
             if body is None:
@@ -342,6 +376,8 @@ def writer_main(argv: list[str] | None = None) -> int:
                     print(f"mcap writer {args.name}: record not written: {exc}",
                           file=sys.stderr)
             trimmer.poll()
+    if live is not None:
+        live.close()
     return 1 if errors else 0
 
 

@@ -40,16 +40,6 @@ FRAME_SCHEMA: dict[str, Any] = {
     "required": ["t_ns", "id", "extended", "fd", "remote", "error", "dlc", "data", "direction"],
 }
 
-EVENT_SCHEMA: dict[str, Any] = {
-    "title": "suspension_bench.Event",
-    "description": "A phase change, fault or configuration event.",
-    "type": "object",
-    "properties": {"kind": {"type": "string"}},
-    "required": ["kind"],
-    "additionalProperties": True,
-}
-
-
 def seconds_to_ns(t: float) -> int:
     """Convert a python-can timestamp [s] to integer nanoseconds, exact to 0.5 ns.
 

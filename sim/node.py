@@ -22,7 +22,8 @@ zero. Under the real-time clock a road test starts at the first tick after its r
 off the loop (:mod:`sim.road_builder`, tens of ms); under lockstep, in the tick of the command.
 A road test ends after its ticks: the true metrics (:func:`sim.metrics.trace_metrics`) go to the
 MCAP (``road_test_result`` event) and out as ``PLANT_Result`` frames; the plant goes idle.
-Truth per tick is logged on ``/plant/truth`` during campaigns and road tests.
+Truth per tick is logged on ``/plant/truth`` during campaigns and road tests (named fields:
+:mod:`sim.truth`).
 
 Latency: round trip = last IMU frame sent (``time.time``) to the fourth ``ACT_*`` frame answering
 it (its receive timestamp, the receiver's kernel time on udp_multicast).
@@ -62,6 +63,8 @@ from sim.plant import Plant
 from sim.results import RoadResults
 from sim.road_builder import RoadBuilder
 from sim.roads import Road, make_road
+from sim.truth import TOPIC as TRUTH_TOPIC
+from sim.truth import declare as declare_truth
 from sim.vehicle import VehicleParams
 
 
@@ -123,6 +126,8 @@ class PlantNode:
         self.secoc_rejects = 0
         self.frames = PlantFrames(codec.fd)  # the bus profile (classic or CAN FD)
         self._last_y = np.zeros(6)
+        if log is not None and config.log_truth:
+            declare_truth(log)  # /plant/truth's field names (sim/truth.py)
 
     # -- receive -----------------------------------------------------------------------------
     def poll(self, timeout: float) -> None:
@@ -195,11 +200,11 @@ class PlantNode:
         if new and self.log is not None:
             self.log.log_event(kind, tick=self.k, mode=self.mode, **fields)
 
-    def _clear(self, bit: int, kind: str) -> None:
+    def _clear(self, bit: int, kind: str, **fields: Any) -> None:
         if self.faults & bit:
             self.faults &= ~bit
             if self.log is not None:
-                self.log.log_event(kind, tick=self.k, mode=self.mode)
+                self.log.log_event(kind, tick=self.k, mode=self.mode, **fields)
 
     # -- bench commands ----------------------------------------------------------------------
     def _apply_pending(self) -> None:
@@ -278,7 +283,7 @@ class PlantNode:
                 if out:
                     self._raise(1 << i, "actuator_timeout", actuator=ACT[i][4:])
                 else:
-                    self._clear(1 << i, "actuator_recovered")
+                    self._clear(1 << i, "actuator_recovered", actuator=ACT[i][4:])
             if out:
                 target[i] = 0.0
                 continue  # the safe state comes at once
@@ -338,7 +343,7 @@ class PlantNode:
         q = self._road_input()
         status = (self._status_now() if self.frames.fd or k % self.status_every == 0
                   else None)
-        x = self.plant.s[:15].copy() if self._truth_on() else None
+        x = self.plant.s[:15].tolist() if self._truth_on() else None
         self.plant.record = self.mode == "road_test"  # the metrics' trace; nothing else grows
         y = self.plant.tick(q, forces)
         seq = k & 0xFF
@@ -349,10 +354,8 @@ class PlantNode:
             self._send(name, signals)
         self._t_sent = time.time()
         if x is not None and self.log is not None:
-            self.log.log_record("/plant/truth", {
-                "tick": k, "t": k * self.dt, "x": x.tolist(), "q": q.tolist(),
-                "forces": forces.tolist(), "imu": y.tolist(),
-                "mode": MODES[self.mode]}, time.time_ns())
+            self.log.log_row(TRUTH_TOPIC, [k, k * self.dt, MODES[self.mode], *x, *q.tolist(),
+                                           *forces.tolist(), *y.tolist()], time.time_ns())
         self.k = k + 1
         if self.mode == "road_test" and self.road is not None and self.k >= self.road.v.shape[0]:
             self.road_results.finish(self.plant, self.road.v.shape[0], self.test_info)

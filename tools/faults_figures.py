@@ -22,6 +22,7 @@ from mcap.reader import make_reader
 from bridge.codec import Codec
 from bridge.fault_spec import RATE_KINDS, FaultSpec
 from bridge.mcap_io import McapScan, scan_mcap
+from sim.truth import FORCE_FIELDS
 from tools.faults_campaign import ACT, CaseRun
 
 IMU = ("IMU_X", "IMU_Y", "IMU_Z")
@@ -89,7 +90,7 @@ def _take(view: LogView, topic: str, data: bytes, frames: bool) -> None:
                 bytes.fromhex(rec["data"])[:5] + bytes(3))  # SecOC trailer zeroed
             view.act_tx.append((rec["t_ns"], abs(float(sig["Force"]))))
     elif topic == "/plant/truth" and int(rec["mode"]) == 2:
-        view.truth.append((int(rec["tick"]), list(rec["forces"])))
+        view.truth.append((int(rec["tick"]), [rec[f] for f in FORCE_FIELDS]))
 
 
 def _text(path: Path) -> str:

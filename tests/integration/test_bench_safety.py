@@ -20,6 +20,7 @@ from bridge.codec import Codec
 from controller.excitation import multisine_plan
 from controller.session import ControllerSession, SessionConfig
 from sim.plant import Plant
+from sim.truth import FORCE_FIELDS
 from sim.vehicle import resolve_vehicle
 from tools.offline import run_campaign
 
@@ -105,7 +106,7 @@ def test_plant_goes_passive_within_3_cycles_when_controller_killed(tmp_path: Pat
     with (tmp_path / "plant.mcap").open("rb") as fh:
         rows = [json.loads(m.data) for _, _, m in make_reader(fh).iter_messages(
             topics=["/plant/truth"])]
-    forces = np.array([r["forces"] for r in rows if r["mode"] == 2])
+    forces = np.array([[r[f] for f in FORCE_FIELDS] for r in rows if r["mode"] == 2])
     assert np.abs(forces[:500]).max() > 1.0  # the loop was active before the kill
     nonzero = np.flatnonzero(np.any(forces != 0.0, axis=1))
     last = nonzero[-1]
