@@ -115,12 +115,13 @@ async def _receive(port: int, topics: set[str], need: int, timeout: float) -> di
     return got
 
 
-def receive_live(port: int, topics: set[str], need: int = 3, timeout: float = 20.0
+def receive_live(port: int, topics: set[str], need: int = 3, timeout: float = 20.0,
+                 connect_s: float = 60.0
                  ) -> dict[str, list[tuple[int, Any]]]:
     """Connect to a Foxglove WebSocket server on 127.0.0.1, subscribe to ``topics`` and collect
     ``(log_time_ns, decoded JSON)`` until each has ``need`` messages or ``timeout`` s pass
-    (the server may still be starting: connecting is retried for 10 s)."""
-    end = time.monotonic() + 10.0
+    (the server may still be starting: connecting is retried for ``connect_s``)."""
+    end = time.monotonic() + connect_s
     while True:
         try:
             return asyncio.run(_receive(port, topics, need, timeout))

@@ -110,5 +110,11 @@ def node_options(args: object) -> None:
         input_file(model, "--model")
     for name in ("mcap", "stats", "save_model", "json"):
         output_file(get(name), "--" + name.replace("_", "-"))
+    if get("foxglove") is not None:
+        from tools.nodelog import foxglove_node_args, foxglove_port
+
+        foxglove_port(args)  # type: ignore[arg-type]
+        if get("command") == "run":
+            foxglove_node_args(args)  # type: ignore[arg-type]
     if get("command") == "run":
         output_dir(get("out"), "--out")

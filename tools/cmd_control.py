@@ -37,12 +37,12 @@ from tools.nodeguard import (
     guard_stats,
     secoc_key,
 )
+from tools.nodelog import add_foxglove_argument, node_logger
 from tools.runfiles import (
     StopFlag,
     add_node_arguments,
     bus_description,
     check_rate,
-    node_logger,
     open_node_bus,
     write_json,
 )
@@ -56,6 +56,7 @@ def add_subparser(subparsers: Any) -> None:
                               description="Campaign, identification, LQG closed loop over CAN.")
     add_session_arguments(p)
     add_node_arguments(p)
+    add_foxglove_argument(p)
     add_guard_arguments(p)
     p.add_argument("--model", default=None, metavar="FILE",
                    help="start in closed loop from this saved model (skips the campaign)")
@@ -160,7 +161,7 @@ def run(args: argparse.Namespace) -> int:
     node: ControllerNode | None = None
     rc = 0
     try:
-        log = node_logger(args)
+        log = node_logger(args, "controller")
         node = ControllerNode(bus, codec, cfg, log, view)
         node.sign = signer
         recorder.log = log
@@ -183,12 +184,12 @@ def run(args: argparse.Namespace) -> int:
                 print(f"bench control: {exc}; zero force sent, stopping", file=sys.stderr,
                       flush=True)
                 if log is not None:
-                    log.log_event("plant_gone", message=str(exc))
+                    log.log_event("plant_gone", error=str(exc))
                 rc = EXIT_PLANT_GONE
             except (can.CanError, OSError) as exc:  # the bus went away under the loop
                 print(bus_gone_message("control", exc), file=sys.stderr, flush=True)
                 if log is not None:
-                    log.log_event("bus_error", message=str(exc))
+                    log.log_event("bus_error", error=str(exc))
                 rc = EXIT_BUS_GONE
     finally:
         view.close()

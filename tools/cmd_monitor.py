@@ -25,6 +25,7 @@ from bridge.busload import DEFAULT_BITRATE, DEFAULT_DATA_BITRATE, BusLoadMeter
 from bridge.codec import Codec
 from bridge.errors import BridgeError
 from tools.errors import BenchError
+from tools.nodelog import add_foxglove_argument, monitor_live
 from tools.runfiles import enlarge_receive_buffer
 
 HIDDEN_SIGNALS = ("CRC", "Counter")
@@ -149,6 +150,7 @@ def build_table(state: MonitorState, now: float) -> Table:
 def add_subparser(subparsers: Any) -> None:
     p = subparsers.add_parser("monitor", help="live table of the bench's CAN traffic")
     add_bus_arguments(p)
+    add_foxglove_argument(p, "the frames heard, decoded through the DBC,")
     p.add_argument("--data-bitrate", type=int, default=None, help="CAN FD data bitrate (bit/s)")
     p.add_argument("--duration", type=float, default=None, help="stop after S seconds")
     p.add_argument("--once", action="store_true",
@@ -171,6 +173,7 @@ def run(args: argparse.Namespace, console: Console | None = None) -> int:
         data_bitrate=args.data_bitrate or DEFAULT_DATA_BITRATE,
     )
     console = console or Console()
+    tap = monitor_live(args)  # --foxglove: the frames served live too
     try:
         bus = bus_from_args(args)
     except BridgeError as exc:
@@ -183,28 +186,33 @@ def run(args: argparse.Namespace, console: Console | None = None) -> int:
     try:
         if args.once:
             with contextlib.suppress(KeyboardInterrupt):  # Ctrl-C ends the listening early
-                _listen(bus, state, start, duration, None)
+                _listen(bus, state, start, duration, None, tap)
             console.print(build_table(state, time.time()))
         else:
             with Live(
                 build_table(state, time.time()), console=console, refresh_per_second=4
             ) as live:
-                _listen(bus, state, start, duration, live)
+                _listen(bus, state, start, duration, live, tap)
     except KeyboardInterrupt:
         console.print("[dim]monitor: interrupted[/]")
     finally:
         bus.shutdown()
+        if tap is not None:
+            tap.close()
     return 0
 
 
 def _listen(
-    bus: can.BusABC, state: MonitorState, start: float, duration: float | None, live: Live | None
+    bus: can.BusABC, state: MonitorState, start: float, duration: float | None, live: Live | None,
+    tap: Any = None,
 ) -> None:
     next_draw = 0.0
     while duration is None or time.monotonic() - start < duration:
         msg = bus.recv(0.05)
         if msg is not None:
             state.feed(msg)
+            if tap is not None:
+                tap.feed(msg)
         now = time.monotonic()
         if live is not None and now >= next_draw:
             live.update(build_table(state, time.time()))

@@ -28,6 +28,7 @@ from sim.node import ROAD_NAMES
 from tools.checks import node_options
 from tools.errors import BenchError
 from tools.nodeguard import check_faults, secoc_key
+from tools.nodelog import add_foxglove_argument, foxglove_node_args
 from tools.runfiles import (
     StopFlag,
     add_node_arguments,
@@ -60,6 +61,7 @@ def add_subparser(subparsers: Any) -> None:
     p = subparsers.add_parser("run", help="the whole bench: plant + controller processes, "
                               "campaign, road tests, Table 2")
     add_node_arguments(p)
+    add_foxglove_argument(p, "the plant's topics (on PORT) and the controller's (PORT + 1)")
     p.add_argument("--out", default=None, metavar="DIR", help="run folder (default runs/<time>)")
     p.add_argument("--json", default=None, metavar="FILE|-", help="also write the summary here")
     p.add_argument("--seed", type=int, default=0, help="road and IMU noise seed (default 0)")
@@ -211,6 +213,8 @@ def start_nodes(args: argparse.Namespace, folder: Path) -> tuple[dict[str, subpr
             cmds[name] += ["--secoc-key-file", args.secoc_key_file]
         elif args.secoc:
             cmds[name].append("--secoc")
+    for name, extra in foxglove_node_args(args).items():
+        cmds[name] += extra
     procs, logs = {}, {}
     for name, argv in cmds.items():
         logs[name] = folder / f"{name}.log"
@@ -300,6 +304,9 @@ def run(args: argparse.Namespace) -> int:
     rc = 0
     try:
         log(f"bench run: {folder} ({args.clock}, {args.rate:g} Hz, {bus_info})")
+        if args.foxglove:
+            log(f"bench run: Foxglove live view on ws://127.0.0.1:{args.foxglove} (plant), "
+                f"ws://127.0.0.1:{args.foxglove + 1} (controller)")
         run_tests(rig, args, roads, log)
     except InterruptedRunError:
         error, rc = "interrupted (Ctrl-C / SIGTERM): both nodes stopped", 130

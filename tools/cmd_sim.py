@@ -31,12 +31,12 @@ from tools.nodeguard import (
     guard_stats,
     secoc_key,
 )
+from tools.nodelog import add_foxglove_argument, node_logger
 from tools.runfiles import (
     StopFlag,
     add_node_arguments,
     bus_description,
     check_rate,
-    node_logger,
     open_node_bus,
     write_json,
 )
@@ -46,6 +46,7 @@ def add_subparser(subparsers: Any) -> None:
     p = subparsers.add_parser("sim", help="run the plant node (real-time simulator) on a CAN bus",
                               description="The plant: IMU frames out, actuator forces in.")
     add_node_arguments(p)
+    add_foxglove_argument(p)
     add_guard_arguments(p)
     p.add_argument("--vehicle", default=None, metavar="FILE",
                    help="vehicle TOML file or built-in name (default paper_sedan)")
@@ -83,7 +84,7 @@ def run(args: argparse.Namespace) -> int:
     bus = open_node_bus(args, codec, recorder)
     clock = (LockstepClock(rate, args.lockstep_timeout) if args.clock == "lockstep"
              else RealTimeClock(rate))
-    log = node_logger(args)
+    log = node_logger(args, "plant")
     node = PlantNode(bus, codec, clock, vehicle, cfg, log)
     recorder.log = log
     if key is not None:
@@ -114,7 +115,7 @@ def run(args: argparse.Namespace) -> int:
             except (can.CanError, OSError) as exc:  # the bus went away under the loop
                 print(bus_gone_message("sim", exc), file=sys.stderr, flush=True)
                 if log is not None:
-                    log.log_event("bus_error", tick=node.k, message=str(exc))
+                    log.log_event("bus_error", tick=node.k, error=str(exc))
                 rc = EXIT_BUS_GONE
     finally:
         stats = node.stats()

@@ -30,7 +30,6 @@ from bridge.bus import (
 )
 from bridge.codec import Codec
 from bridge.faults import wrap_bus
-from bridge.mcap_proc import ProcessLog
 from tools.errors import BenchError
 from tools.nodeguard import check_faults
 
@@ -71,15 +70,6 @@ def add_node_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--mcap-decoded", action="store_true",
                    help="MCAP: also log each frame's decoded signals (/can/decoded/<Message>, "
                    "~10-20 us more a frame; off: frames raw with their E2E verdict)")
-
-
-def node_logger(args: argparse.Namespace) -> ProcessLog | None:
-    """The node's MCAP log for ``--mcap`` (decoded topics with ``--mcap-decoded``), or None.
-
-    Written by a child process (:mod:`bridge.mcap_proc`), off the node's loop and GIL."""
-    if not args.mcap:
-        return None
-    return ProcessLog(args.mcap, decoded=getattr(args, "mcap_decoded", False))
 
 
 def check_rate(rate: float) -> float:

@@ -161,6 +161,7 @@ CASES: list[tuple[list[str], tuple[str, ...]]] = [
     (["sim", "-i", "nosuch", "--duration", "1"], ("nosuch", "python-can's interfaces")),
     (["sim", "-i", "socketcan", "-c", "nosuch0", "--duration", "1"], ("socketcan", "nosuch0")),
     ([*SIM, "-b", "0"], ("bitrate 0",)),
+    ([*SIM, "--foxglove", "70000"], ("--foxglove", "0..65535")),
     # the controller node
     ([*CTRL, "--rate", "0"], ("--rate", "10 .. 2000")),
     ([*CTRL, "--rate", "1e9"], ("--rate",)),
@@ -173,6 +174,7 @@ CASES: list[tuple[list[str], tuple[str, ...]]] = [
     ([*CTRL, "--save-model", "{d}/no/such/dir/m.npz"], ("--save-model", "does not exist")),
     ([*CTRL, "--mcap", "{d}/folder.log"], ("--mcap", "directory")),
     ([*CTRL, "--faults", "delay=-2ms"], ("--faults",)),
+    ([*CTRL, "--foxglove", "-1"], ("--foxglove", "0..65535")),
     (["control", "-i", "nosuch", "--plant-timeout", "1"], ("nosuch",)),
     # the whole bench
     ([*RUN, "--rate", "0"], ("--rate",)),
@@ -184,11 +186,13 @@ CASES: list[tuple[list[str], tuple[str, ...]]] = [
     (["run", "-i", "virtual", "--start-timeout", "-1"], ("--start-timeout",)),
     (["run", "-i", "virtual", "--out", "{d}/good.log"], ("--out", "is a file")),
     (["run", "-i", "nosuch", "--out", "{d}/run"], ("nosuch",)),
+    ([*RUN, "--foxglove", "65535"], ("--foxglove", "65534")),
     # live monitor
     (["monitor", "-i", "virtual", "--once", "--dbc", "{d}/garbled.dbc"], ("garbled.dbc",)),
     (["monitor", "-i", "virtual", "--once", "--dbc", "{d}/none.dbc"], ("none.dbc", "not found")),
     (["monitor", "-i", "virtual", "--once", "--dbc", "{d}/other.dbc"], ("Foo", "CRC")),
     (["monitor", "-i", "virtual", "--duration", "nan"], ("--duration",)),
+    (["monitor", "-i", "virtual", "--once", "--foxglove", "99999"], ("--foxglove", "0..65535")),
     (["monitor", "-i", "virtual", "--once", "--data-bitrate", "-1"], ("data_bitrate",)),
     (["monitor", "-i", "nosuch", "--once"], ("nosuch",)),
     # replay
