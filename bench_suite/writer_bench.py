@@ -2,7 +2,7 @@
 
 The 30-minute soak (``make soak``) found the plant's writer process growing ~15 MB/h. This bench
 replays the same stream in minutes. A tick holds 3 IMU frames sent, 4 actuator frames received
-(verdict ``ok``), a ``/plant/truth`` record of 36 named numbers, and a status frame every 100 ticks
+(verdict ``ok``), a ``/plant/truth`` record of 32 named numbers, and a status frame every 100 ticks
 (the mix of a real plant's log). It is played at ``WRITER_BENCH_SPEED`` x real time (default 4)
 for ``WRITER_BENCH_S`` simulated seconds (default 600). The node's batch and the writer's flush
 are scaled down by the same factor, so a simulated second makes one chunk of the size the soak

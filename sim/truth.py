@@ -3,7 +3,7 @@
 Fields (each a JSON number; corners ``fl fr rl rr``, fullcar's order):
 
 - ``tick`` (of the sequence), ``t`` [s] (its plant time), ``mode``
-  (:data:`sim.node_config.MODES`: 0 idle, 2 road test, 3 campaign);
+  (:class:`bridge.protocol.PlantMode`: 0 idle, 2 road test, 3 campaign);
 - the 15 states of :data:`fullcar.STATE_NAMES` at the start of the tick: ``defl_<c>``
   suspension and ``tyre_<c>`` tyre deflections [m], ``zs_dot`` heave rate [m/s],
   ``theta_dot`` pitch and ``phi_dot`` roll rate [rad/s], ``zw_<c>_dot`` wheel vertical
