@@ -10,6 +10,8 @@ import sys
 import time
 from pathlib import Path
 
+from mcap.reader import make_reader
+
 from bridge.logs import LogReadReport, iter_frames, read_mcap_tolerant
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -85,7 +87,11 @@ def test_truncated_or_damaged_mcap_reads_what_it_can(tmp_path: Path) -> None:
     assert "truncated" in (rep.error or "")
 
     bad = bytearray(data)
-    mid = len(bad) // 3
+    with path.open("rb") as fh:  # inside the middle chunk's records (the schemas come first)
+        summary = make_reader(fh).get_summary()
+    assert summary is not None
+    chunks = sorted(c.chunk_start_offset for c in summary.chunk_indexes)
+    mid = chunks[len(chunks) // 2] + 40
     bad[mid : mid + 64] = bytes(64)
     damaged = tmp_path / "damaged.mcap"
     damaged.write_bytes(bytes(bad))
