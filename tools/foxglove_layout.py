@@ -17,18 +17,24 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from sim.truth import TOPIC
+from sim.truth import TOPIC, TRUTH_FIELDS
 
 LAYOUT_FILE = Path(__file__).resolve().parents[1] / "layouts" / "suspension-bench.json"
-CORNERS = ("fl", "fr", "rl", "rr")
+
+
+def _per_corner(prefix: str) -> tuple[str, ...]:
+    """The truth fields ``<prefix>_<corner>``, in fullcar's corner order."""
+    return tuple(n for n in TRUTH_FIELDS if n.startswith(prefix + "_") and n.count("_") == 1)
+
+
 #: (panel title, y-axis label, truth fields)
 PLOTS: tuple[tuple[str, str, tuple[str, ...]], ...] = (
     ("IMU specific force", "m/s^2", ("imu_ax", "imu_ay", "imu_az")),
     ("IMU rates", "rad/s", ("imu_p", "imu_q", "imu_r")),
-    ("Actuator forces", "N", tuple(f"F_{c}" for c in CORNERS)),
-    ("Suspension deflections", "m", tuple(f"defl_{c}" for c in CORNERS)),
-    ("Tyre deflections", "m", tuple(f"tyre_{c}" for c in CORNERS)),
-    ("Road inputs", "m/s", tuple(f"q_{c}" for c in CORNERS)),
+    ("Actuator forces", "N", _per_corner("F")),
+    ("Suspension deflections", "m", _per_corner("defl")),
+    ("Tyre deflections", "m", _per_corner("tyre")),
+    ("Road inputs", "m/s", _per_corner("q")),
 )
 EVENTS = "/events"
 
