@@ -25,7 +25,7 @@ from bridge.busload import DEFAULT_BITRATE, DEFAULT_DATA_BITRATE, BusLoadMeter
 from bridge.codec import Codec
 from bridge.errors import BridgeError
 from tools.errors import BenchError
-from tools.nodelog import add_foxglove_argument, monitor_live
+from tools.nodemcap import add_foxglove_argument, monitor_live
 from tools.runfiles import enlarge_receive_buffer
 
 HIDDEN_SIGNALS = ("CRC", "Counter")

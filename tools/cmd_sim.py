@@ -2,7 +2,8 @@
 
 Road tests and campaigns are commanded over the bus (``BENCH_Command`` from the rig, e.g.
 ``bench run``). On exit: forces to zero, a last status, the MCAP closed, ``--stats`` written.
-``--faults`` / ``--secoc``: :mod:`tools.nodeguard`. Exit code 4 when the bus fails while running.
+``--faults`` / ``--secoc``: :mod:`tools.nodeguard`. Exit code 4 when the bus fails while running,
+5 when the MCAP writer dies or the stats cannot be written (:mod:`tools.nodelog`).
 """
 
 from __future__ import annotations
@@ -31,14 +32,15 @@ from tools.nodeguard import (
     guard_stats,
     secoc_key,
 )
-from tools.nodelog import add_foxglove_argument, node_logger
+from tools.nodelog import EXIT_LOG_FAILED, LogWatch, close_log, say, write_stats
+from tools.nodemcap import add_foxglove_argument, node_logger
 from tools.runfiles import (
+    SpaceReserve,
     StopFlag,
     add_node_arguments,
     bus_description,
     check_rate,
     open_node_bus,
-    write_json,
 )
 
 
@@ -91,9 +93,12 @@ def run(args: argparse.Namespace) -> int:
         node.secoc = ActVerifier(key, codec)
     t_end = None if args.duration is None else time.monotonic() + args.duration
 
-    def should_stop() -> bool:
+    def stop_asked() -> bool:
         return stop() or (t_end is not None and time.monotonic() >= t_end)
 
+    should_stop = LogWatch(stop_asked, log)  # a dead MCAP writer stops the plant too
+
+    reserve = SpaceReserve(args.stats)  # room for the stats on a disk the log fills
     rc = 0
     try:
         if log is not None:
@@ -117,6 +122,9 @@ def run(args: argparse.Namespace) -> int:
                 if log is not None:
                     log.log_event("bus_error", tick=node.k, error=str(exc))
                 rc = EXIT_BUS_GONE
+            if should_stop.failure is not None:
+                say("sim", f"{should_stop.failure}; forces zero, plant stopped")
+                rc = EXIT_LOG_FAILED
     finally:
         stats = node.stats()
         stats.update(guard_stats(bus, codec, node.secoc))
@@ -124,12 +132,12 @@ def run(args: argparse.Namespace) -> int:
         stats["signal"] = stop.signal
         if node is not None and node.gc is not None:
             stats["gc"] = node.gc.summary()
-        if log is not None:
-            log.close()
-            stats["mcap"] = log.summary()
+        closed = close_log(log, stats)
         bus.shutdown()
-        if args.stats:
-            write_json(args.stats, stats)
+        if not write_stats("sim", args.stats, stats, reserve) or (closed and rc == 0):
+            rc = rc or EXIT_LOG_FAILED
+        if closed and should_stop.failure is None:
+            say("sim", closed)
     print(f"bench sim: stopped after {clock.ticks} ticks, {clock.misses} deadline misses",
           file=sys.stderr, flush=True)
     return rc

@@ -1,133 +1,80 @@
-"""The node's log: ``--mcap FILE``, the live view ``--foxglove [PORT]``, the files attached.
+"""What a node command does when its MCAP log or its stats file cannot be written.
 
-:func:`node_logger` opens the node's :class:`bridge.mcap_proc.ProcessLog` (written by a child
-process, off the node's loop and GIL) and attaches the DBC the node speaks (``suspension.dbc``,
-``text/x-dbc``) and the run configuration (``config.json``, ``application/json``: the command,
-its arguments and every option's value), so a file says how it was made. With ``--foxglove``
-the writer process also serves every topic over the Foxglove WebSocket protocol on
-``127.0.0.1:PORT`` (:mod:`bridge.foxglove_live`); without ``--mcap`` the records are then
-served only (the file is ``/dev/null``).
+A node whose MCAP writer died (killed, disk full, pipe broken) stops: its loop's stop test
+(:class:`LogWatch`) turns true within a tick of :attr:`bridge.mcap_proc.ProcessLog.failed`, the
+node's own ``finally`` puts the forces to zero, and the command says so in one line and exits
+with :data:`EXIT_LOG_FAILED`. Running on with no record would make every result of the run
+unverifiable. :func:`close_log` and :func:`write_stats` finish the log and the ``--stats``
+file without a traceback whatever the disk does (the stats go into space held since the start,
+:class:`tools.runfiles.SpaceReserve`).
 """
 
 from __future__ import annotations
 
-import argparse
-import importlib.util
-import json
-import os
 import sys
-from importlib import metadata
-from pathlib import Path
+from collections.abc import Callable
 from typing import Any
 
-from bridge.dbc import DEFAULT_DBC
-from bridge.foxglove_live import DEFAULT_PORT, check_port
-from bridge.mcap_proc import ProcessLog
-from tools.errors import BenchError
+from bridge.mcap_proc import McapWriterError, ProcessLog
+from tools.runfiles import SpaceReserve, write_json
+
+#: Exit code of a node whose log or stats file could not be written.
+EXIT_LOG_FAILED = 5
 
 
-def add_foxglove_argument(p: argparse.ArgumentParser, what: str = "the node's topics") -> None:
-    """``--foxglove [PORT]`` (default port 8765)."""
-    p.add_argument("--foxglove", nargs="?", type=int, const=DEFAULT_PORT, default=None,
-                   metavar="PORT",
-                   help=f"serve {what} live over the Foxglove WebSocket protocol on "
-                   f"127.0.0.1:PORT (default {DEFAULT_PORT}; needs the foxglove-sdk package)")
+class LogWatch:
+    """``should_stop()`` of a node loop: ``stop()`` or the MCAP writer failed.
+
+    Parameters
+    ----------
+    stop : callable
+        The command's own stop test (signals, duration).
+    log : ProcessLog or None
+        The node's MCAP log (nothing to watch when None or an in-process logger).
+    """
+
+    def __init__(self, stop: Callable[[], bool], log: Any) -> None:
+        self._stop = stop
+        self._log = log if isinstance(log, ProcessLog) else None
+        self.failure: str | None = None
+
+    def __call__(self) -> bool:
+        if self._log is not None and self.failure is None:
+            self.failure = self._log.failed
+        return self.failure is not None or self._stop()
 
 
-def foxglove_port(args: argparse.Namespace) -> int | None:
-    """The checked ``--foxglove`` port, or None; refuses it without the foxglove-sdk package."""
-    port = getattr(args, "foxglove", None)
-    if port is None:
+def say(node: str, text: str) -> None:
+    """One line on stderr, flushed: ``bench <node>: <text>``."""
+    print(f"bench {node}: {text}", file=sys.stderr, flush=True)
+
+
+def close_log(log: ProcessLog | None, stats: dict[str, Any]) -> str | None:
+    """Close ``log`` (its summary into ``stats["mcap"]``); the failure in one line, or None."""
+    if log is None:
         return None
+    why = None
     try:
-        check_port(port)
-    except ValueError as exc:
-        raise BenchError(str(exc)) from None
-    if importlib.util.find_spec("foxglove") is None:
-        raise BenchError("--foxglove: the foxglove-sdk package is not installed (pip install "
-                         "'suspension-bench[foxglove]')")
-    return int(port)
+        log.close()
+    except McapWriterError as exc:
+        why = str(exc)
+    stats["mcap"] = log.summary()
+    if why is not None:
+        stats["mcap"]["error"] = why
+    return why
 
 
-def _jsonable(value: Any) -> Any:
-    if value is None or isinstance(value, bool | int | float | str):
-        return value
-    if isinstance(value, list | tuple):
-        return [_jsonable(v) for v in value]
-    return str(value)
-
-
-def run_config(args: argparse.Namespace, node: str) -> dict[str, Any]:
-    """The ``config.json`` attachment: command line, every option, versions."""
+def write_stats(node: str, path: str | None, stats: dict[str, Any],
+                reserve: SpaceReserve | None = None) -> bool:
+    """Write the ``--stats`` JSON (atomically) into the space ``reserve`` held for it; False,
+    after one line on stderr, if it failed."""
+    if reserve is not None:
+        reserve.release()
+    if not path:
+        return True
     try:
-        version = metadata.version("suspension-bench")
-    except metadata.PackageNotFoundError:
-        version = "unknown"
-    options = {k: _jsonable(v) for k, v in sorted(vars(args).items()) if k != "func"}
-    return {"node": node, "argv": [Path(sys.argv[0]).name, *sys.argv[1:]], "options": options,
-            "suspension_bench": version, "python": sys.version.split()[0]}
-
-
-def attach_run_files(log: Any, args: argparse.Namespace, node: str) -> None:
-    """Attach the DBC and the run configuration to ``log``."""
-    dbc = Path(getattr(args, "dbc", None) or DEFAULT_DBC)
-    log.attach(dbc.name, dbc.read_bytes(), "text/x-dbc")
-    log.attach("config.json", json.dumps(run_config(args, node), indent=1).encode(),
-               "application/json")
-
-
-def node_logger(args: argparse.Namespace, node: str = "") -> ProcessLog | None:
-    """The node's log for ``--mcap`` / ``--foxglove`` (decoded topics with ``--mcap-decoded``),
-    with the DBC and run configuration attached; None with neither option."""
-    port = foxglove_port(args)
-    if not args.mcap and port is None:
-        return None
-    log = ProcessLog(args.mcap or os.devnull, decoded=getattr(args, "mcap_decoded", False),
-                     node=node, foxglove_port=port)
-    attach_run_files(log, args, node)
-    return log
-
-
-def foxglove_node_args(args: argparse.Namespace) -> dict[str, list[str]]:
-    """``bench run --foxglove PORT``: the plant serves on PORT, the controller on PORT + 1
-    (0: each any free port, printed in its log)."""
-    port = foxglove_port(args)
-    if port is None:
-        return {}
-    if port == 65535:
-        raise BenchError("--foxglove 65535: expected at most 65534 (the controller serves on "
-                         "PORT + 1)")
-    return {"plant": ["--foxglove", str(port)],
-            "controller": ["--foxglove", str(port + 1 if port else 0)]}
-
-
-class LiveMonitor:
-    """``bench monitor --foxglove``: the frames heard served live (``/can/frames`` and the
-    decoded ``/can/decoded/<Message>`` topics), nothing written; :meth:`feed` each frame."""
-
-    def __init__(self, port: int, dbc: str | Path | None = None) -> None:
-        from bridge.dbc import load_database
-        from bridge.foxglove_live import LiveServer
-        from bridge.mcap_log import McapLogger
-
-        try:
-            self.server = LiveServer(port, name="bench monitor", keep_file=False)
-        except RuntimeError as exc:
-            raise BenchError(f"--foxglove {port}: cannot serve ({exc})") from None
-        self.log = McapLogger(os.devnull, db=load_database(dbc), node="monitor",
-                              live=self.server, flush_interval=None)
-        print(f"bench monitor: Foxglove live view on ws://127.0.0.1:{self.server.port}",
-              file=sys.stderr, flush=True)
-
-    def feed(self, msg: Any) -> None:
-        self.log.on_message_received(msg)
-
-    def close(self) -> None:
-        self.log.close()
-        self.server.close()
-
-
-def monitor_live(args: argparse.Namespace) -> LiveMonitor | None:
-    """The monitor's :class:`LiveMonitor` for ``--foxglove``, or None."""
-    port = foxglove_port(args)
-    return None if port is None else LiveMonitor(port, getattr(args, "dbc", None))
+        write_json(path, stats)
+    except OSError as exc:
+        say(node, f"cannot write --stats {path}: {exc.strerror or exc}")
+        return False
+    return True

@@ -11,9 +11,11 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import signal
 import sys
 import time
+import zipfile
 from collections.abc import Callable, Iterable
 from pathlib import Path
 from types import FrameType
@@ -32,6 +34,14 @@ from bridge.codec import Codec
 from bridge.faults import wrap_bus
 from tools.errors import BenchError
 from tools.nodeguard import check_faults
+from tools.run_integrity import (
+    campaign_integrity,
+    integrity_header,
+    integrity_rows,
+    mode_valid,
+    road_entry,
+    run_valid,
+)
 
 
 class StopFlag:
@@ -67,9 +77,10 @@ def add_node_arguments(p: argparse.ArgumentParser) -> None:
                    help="realtime (fixed rate) or lockstep (advance on the answer)")
     p.add_argument("--realtime", action="store_true",
                    help="run the loop under SCHED_FIFO (needs root/CAP_SYS_NICE; else ignored)")
-    p.add_argument("--mcap-decoded", action="store_true",
+    p.add_argument("--mcap-decoded", action=argparse.BooleanOptionalAction, default=True,
                    help="MCAP: also log each frame's decoded signals (/can/decoded/<Message>, "
-                   "~10-20 us more a frame; off: frames raw with their E2E verdict)")
+                   "decoded by the writer process, not the loop; default on; "
+                   "--no-mcap-decoded: frames raw with their E2E verdict only)")
 
 
 def check_rate(rate: float) -> float:
@@ -164,13 +175,72 @@ def _clean(obj: Any) -> Any:
 
 
 def write_json(path: str | Path, data: dict[str, Any]) -> None:
-    """Write ``data`` as indented JSON (NaN/inf as null); ``-`` for stdout."""
+    """Write ``data`` as indented JSON (NaN/inf as null); ``-`` for stdout.
+
+    Atomic: written beside ``path`` and renamed over it, so a full disk leaves the old file or
+    none, never a truncated one (the ``OSError`` is raised after the partial file is removed).
+    """
     text = json.dumps(_clean(data), indent=2, default=float)
     if str(path) == "-":
         sys.stdout.write(text + "\n")
         sys.stdout.flush()
         return
-    Path(path).write_text(text + "\n", encoding="utf-8")
+    write_atomic(Path(path), (text + "\n").encode("utf-8"))
+
+
+class SpaceReserve:
+    """Disk space held for a file written at the end (a full disk still gets its summary).
+
+    ``nbytes`` allocated at once (``posix_fallocate``) in a hidden file beside ``path``;
+    :meth:`release` frees it just before the file is written. Where the file system cannot
+    allocate (or ``path`` is ``-``/None) nothing is held.
+    """
+
+    def __init__(self, path: str | Path | None, nbytes: int = 256 << 10) -> None:
+        self.file: Path | None = None
+        if path is None or str(path) == "-":
+            return
+        target = Path(path)
+        spare = target.with_name(f".{target.name[:200]}.reserve")
+        try:
+            fd = os.open(spare, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+        except OSError:
+            return
+        try:
+            os.posix_fallocate(fd, 0, nbytes)
+            self.file = spare
+        except OSError:
+            spare.unlink(missing_ok=True)
+        finally:
+            os.close(fd)
+
+    def release(self) -> None:
+        if self.file is not None:
+            self.file.unlink(missing_ok=True)
+            self.file = None
+
+    @staticmethod
+    def clean(folder: Path) -> None:
+        """Remove what killed processes held in ``folder``."""
+        for spare in folder.glob(".*.reserve"):
+            spare.unlink(missing_ok=True)
+
+
+def write_atomic(path: Path, data: bytes) -> None:
+    """``data`` into ``path`` through a temporary file in the same folder and a rename."""
+    import tempfile
+
+    fd, tmp = tempfile.mkstemp(prefix=".", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
 
 
 # -- the run summary ------------------------------------------------------------------------------
@@ -223,17 +293,22 @@ def build_summary(args: argparse.Namespace, folder: Path, rig_results: dict[int,
     plant, ctrl = _read_json(folder / "plant.json"), _read_json(folder / "controller.json")
     roads: dict[str, dict[str, Any]] = {}
     for res in plant.get("results", []):
-        roads.setdefault(res["road"], {})[res["controller"]] = res["metrics"]
+        roads.setdefault(res["road"], {})[res["controller"]] = road_entry(res)
     ident: dict[str, Any] = {"fit_percent": None}
     model = folder / "model.npz"
     if model.is_file():
-        ident["fit_percent"] = validation_fit(model, args.vehicle, args.rate, args.seed)
+        try:
+            ident["fit_percent"] = validation_fit(model, args.vehicle, args.rate, args.seed)
+        except (ValueError, KeyError, OSError, EOFError, zipfile.BadZipFile) as exc:
+            ident["fit_error"] = f"{model}: {exc}"  # a model file cut short (disk full)
         ident["model"] = str(model)
     by_phase = ctrl.get("latency_us_by_phase", {})
     clock = plant.get("clock", {})
-    return {
+    summary = {
         "bus": bus, "rate_hz": args.rate, "clock": args.clock, "seed": args.seed,
         "campaign_s": ctrl.get("campaign_s"), "identification": ident, "roads": roads,
+        "campaign": {"ran": not getattr(args, "model", None),
+                     "integrity": campaign_integrity(plant)},
         "paper": {"passive": PAPER_PASSIVE, "active": PAPER_ACTIVE},
         "latency_us": {
             "controller": by_phase.get("closed_loop_active", ctrl.get("latency_us")),
@@ -247,6 +322,8 @@ def build_summary(args: argparse.Namespace, folder: Path, rig_results: dict[int,
         "results_seen_by_rig": len(rig_results),
         "exit_codes": codes, "wall_s": wall_s, "error": error, "folder": str(folder),
     }
+    summary["valid"] = run_valid(summary)
+    return summary
 
 
 def _fmt(v: Any) -> str:
@@ -258,6 +335,15 @@ def _row_value(metrics: dict[str, Any] | None, name: str, i: int | None) -> Any:
         return None
     v = metrics[name]
     return v[i] if i is not None else v
+
+
+def table2_header(summary: dict[str, Any], road: str) -> list[str]:
+    """Table 2's columns; a road test that is not valid says so in its column."""
+    cols = ["measure", "paper passive", "ours passive", "paper active", "ours active"]
+    for i, mode in ((2, "passive"), (4, "active")):
+        if mode_valid(summary, road, mode) is False:
+            cols[i] += " (INVALID)"
+    return cols
 
 
 def table2_rows(summary: dict[str, Any], road: str) -> list[list[str]]:
@@ -287,6 +373,8 @@ def _headline(summary: dict[str, Any]) -> list[str]:
         f"max {_fmt(c.get('max'))}; round trip us: p50 {_fmt(r.get('p50'))} "
         f"p99 {_fmt(r.get('p99'))} max {_fmt(r.get('max'))}",
         f"plant deadline misses {dm.get('plant')} of {dm.get('ticks')} ticks",
+        "results: " + ("every test valid" if summary.get("valid") else
+                       "NOT every test valid (see Integrity: a host glitch is in them)"),
     ]
 
 
@@ -298,11 +386,17 @@ def print_summary(summary: dict[str, Any]) -> None:
     console = Console()
     for road in summary["roads"]:
         t = Table(title=f"Table 2, {road}: paper beside ours")
-        for col in ("measure", "paper passive", "ours passive", "paper active", "ours active"):
+        for col in table2_header(summary, road):
             t.add_column(col, justify="left" if col == "measure" else "right")
         for row in table2_rows(summary, road):
             t.add_row(*row)
         console.print(t)
+    t = Table(title="Integrity: each result is the controller's (valid) or not")
+    for col in integrity_header():
+        t.add_column(col, justify="left" if col == "test" else "right")
+    for row in integrity_rows(summary):
+        t.add_row(*row)
+    console.print(t)
     for line in _headline(summary):
         console.print(line)
     if summary.get("error"):
@@ -318,7 +412,13 @@ def write_markdown(path: Path, summary: dict[str, Any]) -> None:
         out.append(f"- **error**: {summary['error']}")
     for road in summary["roads"]:
         out += ["", f"## Table 2, {road}", "",
-                "| measure | paper passive | ours passive | paper active | ours active |",
+                "| " + " | ".join(table2_header(summary, road)) + " |",
                 "|---|---:|---:|---:|---:|"]
         out += ["| " + " | ".join(row) + " |" for row in table2_rows(summary, road)]
-    path.write_text("\n".join(out) + "\n", encoding="utf-8")
+    head = integrity_header()
+    out += ["", "## Integrity", "",
+            "A test is valid when no actuator fell back and at most 0.1 % of its ticks missed "
+            "their deadline (docs/bench.md).", "",
+            "| " + " | ".join(head) + " |", "|---|" + "---:|" * (len(head) - 1)]
+    out += ["| " + " | ".join(row) + " |" for row in integrity_rows(summary)]
+    write_atomic(path, ("\n".join(out) + "\n").encode("utf-8"))
