@@ -32,6 +32,7 @@ from tools.benchlock import lock_bus, lock_folder, probe_bus, probe_ids, release
 from tools.checks import node_options
 from tools.errors import BenchError
 from tools.nodeguard import check_faults, secoc_key
+from tools.nodemcap import add_foxglove_argument, foxglove_node_args
 from tools.rigwait import ResultWait
 from tools.run_integrity import EXIT_INVALID, final_exit_code
 from tools.runfiles import (
@@ -68,6 +69,7 @@ def add_subparser(subparsers: Any) -> None:
         f"{EXIT_INVALID} a road test or the campaign is not valid (a fallback, or more than "
         "0.1 % of its ticks missed: see the Integrity table); 130 interrupted")
     add_node_arguments(p)
+    add_foxglove_argument(p, "the plant's topics (on PORT) and the controller's (PORT + 1)")
     p.add_argument("--out", default=None, metavar="DIR", help="run folder (default runs/<time>)")
     p.add_argument("--json", default=None, metavar="FILE|-", help="also write the summary here")
     p.add_argument("--seed", type=int, default=0, help="road and IMU noise seed (default 0)")
@@ -221,6 +223,8 @@ def start_nodes(args: argparse.Namespace, folder: Path) -> tuple[dict[str, subpr
             cmds[name] += ["--secoc-key-file", args.secoc_key_file]
         elif args.secoc:
             cmds[name].append("--secoc")
+    for name, extra in foxglove_node_args(args).items():
+        cmds[name] += extra
     procs, logs = {}, {}
     for name, argv in cmds.items():
         logs[name] = folder / f"{name}.log"
@@ -334,6 +338,9 @@ def run_alone(args: argparse.Namespace) -> int:
     rc = 0
     try:
         log(f"bench run: {folder} ({args.clock}, {args.rate:g} Hz, {bus_info})")
+        if args.foxglove:
+            log(f"bench run: Foxglove live view on ws://127.0.0.1:{args.foxglove} (plant), "
+                f"ws://127.0.0.1:{args.foxglove + 1} (controller)")
         run_tests(rig, args, roads, log)
     except InterruptedRunError:
         error, rc = "interrupted (Ctrl-C / SIGTERM): both nodes stopped", 130

@@ -32,7 +32,6 @@ from bridge.bus import (
 )
 from bridge.codec import Codec
 from bridge.faults import wrap_bus
-from bridge.mcap_proc import ProcessLog
 from tools.errors import BenchError
 from tools.nodeguard import check_faults
 from tools.run_integrity import (
@@ -82,15 +81,6 @@ def add_node_arguments(p: argparse.ArgumentParser) -> None:
                    help="MCAP: also log each frame's decoded signals (/can/decoded/<Message>, "
                    "decoded by the writer process, not the loop; default on; "
                    "--no-mcap-decoded: frames raw with their E2E verdict only)")
-
-
-def node_logger(args: argparse.Namespace) -> ProcessLog | None:
-    """The node's MCAP log for ``--mcap`` (decoded topics unless ``--no-mcap-decoded``), or None.
-
-    Written by a child process (:mod:`bridge.mcap_proc`), off the node's loop and GIL."""
-    if not args.mcap:
-        return None
-    return ProcessLog(args.mcap, decoded=getattr(args, "mcap_decoded", True))
 
 
 def check_rate(rate: float) -> float:
