@@ -112,3 +112,34 @@ def node_options(args: object) -> None:
         output_file(get(name), "--" + name.replace("_", "-"))
     if get("command") == "run":
         output_dir(get("out"), "--out")
+
+
+def bus_reaches_peers(args: object) -> None:
+    """Refuse python-can's ``virtual`` bus where nobody could be at the other end.
+
+    The virtual bus carries frames only between buses of one process. ``bench run``'s plant
+    and controller are two processes, so it can never work there; a node, monitor or replay
+    started as the ``bench`` program (``standalone`` set by :func:`tools.cli.entry`) is alone in
+    its process. Called from Python (``tools.cli.main``), the caller may hold the other end.
+    The interface may come from ``-i``, ``CAN_INTERFACE`` or python-can's config file.
+
+    Raises
+    ------
+    BenchError
+        One line with the reason and what to use instead.
+    """
+    from bridge.bus import configured_interface
+
+    opts: dict[str, Any] = vars(args)
+    command = opts.get("command")
+    if command != "run" and not opts.get("standalone"):
+        return
+    given = opts.get("interface")
+    iface = given or configured_interface()
+    if iface != "virtual":
+        return
+    source = "-i virtual" if given else "interface virtual (python-can config/CAN_INTERFACE)"
+    who = ("bench run's plant and controller are two processes" if command == "run"
+           else f"bench {command} is alone in its process")
+    raise BenchError(f"{source}: python-can's virtual bus does not cross processes and {who}: "
+                     "use -i socketcan -c vcan0, or -i udp_multicast (the default without vcan0)")

@@ -41,6 +41,7 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
         prog="bench",
         description="suspension-bench: full-car active suspension HIL bench over CAN",
     )
+    parser.add_argument("-V", "--version", action="version", version=version_text())
     subparsers = parser.add_subparsers(title="subcommands", dest="command", metavar="COMMAND")
     names = sorted(m.name for m in pkgutil.iter_modules(tools.__path__)
                    if m.name.startswith("cmd_"))
@@ -53,12 +54,35 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     return parser
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """Run the CLI; returns the process exit code."""
+def version_text() -> str:
+    """``bench X.Y.Z (python-can A, cantools B)``: the installed versions."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    def ver(dist: str) -> str:
+        try:
+            return version(dist)
+        except PackageNotFoundError:
+            return "not installed"
+
+    return (f"bench {ver('suspension-bench')} (python-can {ver('python-can')}, "
+            f"cantools {ver('cantools')}, Python {sys.version.split()[0]})")
+
+
+def main(argv: Sequence[str] | None = None, *, standalone: bool = False) -> int:
+    """Run the CLI; returns the process exit code.
+
+    ``standalone``: this process is the ``bench`` program (:func:`entry`), so nothing else in it
+    can be at the other end of python-can's in-process virtual bus
+    (:func:`tools.checks.bus_reaches_peers`).
+    """
     argv = list(sys.argv[1:] if argv is None else argv)
+    if argv[:1] in (["--version"], ["-V"]):  # before importing every subcommand
+        print(version_text())
+        return 0
     first = argv[0] if argv and not argv[0].startswith("-") else None
     parser = build_parser(first)
     args = parser.parse_args(argv)
+    args.standalone = standalone
     if not hasattr(args, "func"):
         parser.print_help()
         return EXIT_USAGE
@@ -80,7 +104,7 @@ def entry() -> None:
     node and also ``bench run``, which then stops its nodes) during interpreter teardown would
     otherwise kill the process by the signal (exit -2) instead of its own exit code.
     """
-    rc = main()
+    rc = main(standalone=True)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     sys.exit(rc)
 

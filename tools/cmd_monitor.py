@@ -20,12 +20,13 @@ from rich.console import Console
 from rich.live import Live
 from rich.table import Table
 
-from bridge.bus import add_bus_arguments, bus_from_args
+from bridge.bus import add_bus_arguments, bus_from_args, resolved_config
 from bridge.busload import DEFAULT_BITRATE, DEFAULT_DATA_BITRATE, BusLoadMeter
 from bridge.codec import Codec
 from bridge.errors import BridgeError
+from tools.checks import bus_reaches_peers
 from tools.errors import BenchError
-from tools.runfiles import enlarge_receive_buffer
+from tools.runfiles import bus_description, enlarge_receive_buffer
 
 HIDDEN_SIGNALS = ("CRC", "Counter")
 
@@ -149,7 +150,6 @@ def build_table(state: MonitorState, now: float) -> Table:
 def add_subparser(subparsers: Any) -> None:
     p = subparsers.add_parser("monitor", help="live table of the bench's CAN traffic")
     add_bus_arguments(p)
-    p.add_argument("--data-bitrate", type=int, default=None, help="CAN FD data bitrate (bit/s)")
     p.add_argument("--duration", type=float, default=None, help="stop after S seconds")
     p.add_argument("--once", action="store_true",
                    help="listen (1 s or --duration, or until Ctrl-C), print once")
@@ -165,11 +165,13 @@ def run(args: argparse.Namespace, console: Console | None = None) -> int:
     if args.once and duration is None:
         duration = 1.0
     codec = Codec(args.dbc, fd=args.fd)
+    config = resolved_config(args)  # -b / --data-bitrate, else python-can's config, for the load
     state = MonitorState(
         codec,
-        bitrate=args.bitrate or DEFAULT_BITRATE,
-        data_bitrate=args.data_bitrate or DEFAULT_DATA_BITRATE,
+        bitrate=config.get("bitrate") or DEFAULT_BITRATE,
+        data_bitrate=config.get("data_bitrate") or DEFAULT_DATA_BITRATE,
     )
+    bus_reaches_peers(args)
     console = console or Console()
     try:
         bus = bus_from_args(args)
@@ -179,7 +181,7 @@ def run(args: argparse.Namespace, console: Console | None = None) -> int:
     start = time.monotonic()
     codec.start(time.time())
     # on stderr, so scripts (and tests) know when frames start being counted
-    print(f"bench monitor: listening on {bus.channel_info}", file=sys.stderr, flush=True)
+    print(f"bench monitor: listening on {bus_description(bus)}", file=sys.stderr, flush=True)
     try:
         if args.once:
             with contextlib.suppress(KeyboardInterrupt):  # Ctrl-C ends the listening early

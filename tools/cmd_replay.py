@@ -12,9 +12,11 @@ from pathlib import Path
 from typing import Any
 
 from bridge.bus import add_bus_arguments, bus_from_args
+from bridge.errors import BridgeError
 from bridge.logs import LogReadReport, log_format
 from bridge.replay import parse_ids, replay
-from tools.checks import input_file, number
+from tools.checks import bus_reaches_peers, input_file, number
+from tools.errors import BenchError
 
 
 def add_subparser(subparsers: Any) -> None:
@@ -38,8 +40,12 @@ def run(args: argparse.Namespace) -> int:
     number(args.speed, "--speed", lo=0.0)
     log_format(args.log)
     input_file(args.log, "log")
+    bus_reaches_peers(args)
     rep = LogReadReport(args.log, Path(args.log).suffix.lower())
-    bus = bus_from_args(args)
+    try:
+        bus = bus_from_args(args)
+    except BridgeError as exc:
+        raise BenchError(str(exc)) from None
     try:
         stats = replay(
             args.log,

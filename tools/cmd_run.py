@@ -25,7 +25,7 @@ from typing import Any
 
 from bridge.codec import Codec
 from sim.node import ROAD_NAMES
-from tools.checks import node_options
+from tools.checks import bus_reaches_peers, node_options
 from tools.errors import BenchError
 from tools.nodeguard import check_faults, secoc_key
 from tools.runfiles import (
@@ -174,9 +174,12 @@ def tail(path: Path, n: int = 3) -> str:
 def _common_args(args: argparse.Namespace) -> list[str]:
     out = ["--rate", repr(args.rate), "--clock", args.clock]
     for flag, value in (("-i", args.interface), ("-c", args.channel), ("-b", args.bitrate),
-                        ("--port", args.port)):
+                        ("--port", args.port), ("--data-bitrate", args.data_bitrate)):
         if value is not None:
             out += [flag, str(value)]
+    for flag, items in (("--timing", args.timing), ("--bus-kwargs", args.bus_kwargs)):
+        if items:
+            out += [flag, *items]
     if args.fd:
         out.append("--fd")
     if not args.no_realtime:
@@ -283,6 +286,7 @@ def run(args: argparse.Namespace) -> int:
             raise BenchError(f"--roads {name!r}: expected some of "
                              f"{','.join(r[0] for r in PAPER_ROADS)}")
         roads.append(match[0])
+    bus_reaches_peers(args)
     folder = run_folder(args.out)
     quiet = args.json == "-"
 

@@ -2,7 +2,8 @@
 
 - :class:`StopFlag`: SIGINT/SIGTERM set a flag the node loops poll (no exception in the middle of
   an MCAP write); a second signal while stopping is ignored.
-- :func:`add_node_arguments` / :func:`open_node_bus`: the bus options plus ``--port``.
+- :func:`add_node_arguments` / :func:`open_node_bus`: the bus options and the node's bus;
+  :func:`bus_description`: the bus as JSON and as one line.
 - :func:`run_folder`, :func:`write_json`: the run folder and its JSON files.
 """
 
@@ -31,6 +32,7 @@ from bridge.bus import (
 from bridge.codec import Codec
 from bridge.faults import wrap_bus
 from bridge.mcap_proc import ProcessLog
+from tools.checks import bus_reaches_peers
 from tools.errors import BenchError
 from tools.nodeguard import check_faults
 
@@ -58,10 +60,9 @@ class StopFlag:
 
 
 def add_node_arguments(p: argparse.ArgumentParser) -> None:
-    """Bus options (bridge.bus) plus ``--port``, ``--rate``, ``--clock``, ``--realtime``."""
+    """Bus options (:func:`bridge.bus.add_bus_arguments`) plus ``--rate``, ``--clock``,
+    ``--realtime``, ``--mcap-decoded``."""
     add_bus_arguments(p)
-    p.add_argument("--port", type=int, default=None,
-                   help="udp_multicast port (default python-can's/bridge.bus's)")
     p.add_argument("--rate", type=float, default=500.0, metavar="HZ",
                    help="tick rate (default 500, up to 2000)")
     p.add_argument("--clock", default="realtime", choices=("realtime", "lockstep"),
@@ -99,13 +100,9 @@ def open_node_bus(args: argparse.Namespace, codec: Codec,
     in software elsewhere. Injected faults act after the filter (they are the node's view).
     """
     spec = check_faults(getattr(args, "faults", None))
-    extra: dict[str, Any] = {}
-    if getattr(args, "port", None) is not None:
-        if getattr(args, "interface", None) not in (None, "udp_multicast"):
-            raise BenchError(f"--port {args.port}: only for -i udp_multicast")
-        extra["port"] = args.port
+    bus_reaches_peers(args)
     try:
-        bus = bus_from_args(args, **extra)
+        bus = bus_from_args(args)
     except Exception as exc:  # BusOpenError and friends: one line
         raise BenchError(str(exc)) from None
     enlarge_receive_buffer(bus)
@@ -143,17 +140,47 @@ def enlarge_receive_buffer(bus: Any, size: int = 8 << 20) -> int | None:
     return int(sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF))
 
 
-def bus_description(bus: NodeBus) -> dict[str, Any]:
-    """``{"interface": .., "channel": ..}`` of an open bus (udp_multicast: group and port)."""
-    inner = bus.bus
+class BusInfo(dict[str, Any]):
+    """An open bus's ``{"interface", "channel"[, "port"]}`` (plain JSON), printed on one line
+    the way python-can users write it: ``udp_multicast 239.74.163.2:43113``, ``socketcan vcan0``.
+    """
+
+    def __str__(self) -> str:
+        port = self.get("port")
+        return f"{self['interface']} {self['channel']}" + ("" if port is None else f":{port}")
+
+    def __reduce__(self) -> tuple[Any, ...]:  # pickled (to a log writer process) as a dict
+        return (dict, (dict(self),))
+
+
+def bus_description(bus: Any) -> BusInfo:
+    """:class:`BusInfo` of an open bus (a python-can bus, or one wrapped in a
+    :class:`~bridge.bus.NodeBus` and/or a :class:`~bridge.faults.FaultyBus`)."""
+    inner = getattr(bus, "bus", bus)  # under a NodeBus
     inner = getattr(inner, "inner", inner)  # under a FaultyBus
     if type(inner).__name__ == "UdpMulticastBus":
         mc = getattr(inner, "_multicast", None)
         port, group = getattr(mc, "port", None), getattr(mc, "group", None)
-        return {"interface": "udp_multicast", "channel": str(group or UDP_GROUP_IPV4),
-                "port": port}
-    return {"interface": getattr(inner, "interface", None) or type(inner).__name__,
-            "channel": str(getattr(inner, "channel", None) or getattr(inner, "channel_info", ""))}
+        return BusInfo(interface="udp_multicast", channel=str(group or UDP_GROUP_IPV4),
+                       port=port)
+    if type(inner).__name__ == "VirtualBus":  # its .channel is the list of receive queues
+        return BusInfo(interface="virtual", channel=str(getattr(inner, "channel_id", "")))
+    iface = getattr(inner, "interface", None) or _interface_name(inner)
+    channel = getattr(inner, "channel", None)
+    if not isinstance(channel, str | int):
+        channel = getattr(inner, "channel_info", "") or ""
+    return BusInfo(interface=str(iface), channel=str(channel))
+
+
+def _interface_name(bus: Any) -> str:
+    """python-can's interface name of a bus class (``SocketcanBus`` -> ``socketcan``)."""
+    import can
+
+    cls = type(bus)
+    for name, (module, cls_name) in can.interfaces.BACKENDS.items():
+        if cls_name == cls.__name__ and cls.__module__.startswith(module):
+            return name
+    return cls.__name__
 
 
 def run_folder(out: str | None, root: str | Path = "runs") -> Path:

@@ -184,6 +184,11 @@ CASES: list[tuple[list[str], tuple[str, ...]]] = [
     (["run", "-i", "virtual", "--start-timeout", "-1"], ("--start-timeout",)),
     (["run", "-i", "virtual", "--out", "{d}/good.log"], ("--out", "is a file")),
     (["run", "-i", "nosuch", "--out", "{d}/run"], ("nosuch",)),
+    (["run", "-i", "virtual", "--out", "{d}/run"], ("-i virtual", "does not cross processes")),
+    ([*SIM, "--timing", "f_clock=8000000"], ("--timing", "missing", "tseg1")),
+    ([*SIM, "--timing", "f_clock=8M", "brp=1", "tseg1=5", "tseg2=2", "sjw=1"], ("--timing",)),
+    ([*SIM, "--bus-kwargs", "novalue"], ("--bus-kwargs", "'novalue'", "NAME=VALUE")),
+    ([*SIM, "--data-bitrate", "0"], ("data bitrate 0",)),
     # live monitor
     (["monitor", "-i", "virtual", "--once", "--dbc", "{d}/garbled.dbc"], ("garbled.dbc",)),
     (["monitor", "-i", "virtual", "--once", "--dbc", "{d}/none.dbc"], ("none.dbc", "not found")),
@@ -191,6 +196,7 @@ CASES: list[tuple[list[str], tuple[str, ...]]] = [
     (["monitor", "-i", "virtual", "--duration", "nan"], ("--duration",)),
     (["monitor", "-i", "virtual", "--once", "--data-bitrate", "-1"], ("data_bitrate",)),
     (["monitor", "-i", "nosuch", "--once"], ("nosuch",)),
+    (["monitor", "-i", "virtual", "--once", "--port", "5000"], ("--port", "udp_multicast")),
     # replay
     (["replay", "{d}/none.log", "-i", "virtual"], ("none.log", "no such file")),
     (["replay", "{d}/folder.log", "-i", "virtual"], ("folder.log", "directory")),
@@ -200,6 +206,7 @@ CASES: list[tuple[list[str], tuple[str, ...]]] = [
     (["replay", "{d}/good.log", "-i", "virtual", "--ids", "zz"], ("--ids", "zz")),
     (["replay", "{d}/good.log", "-i", "virtual", "--ids", "0x1FFFFFFFF"], ("--ids",)),
     (["replay", "{d}/good.log", "-i", "nosuch"], ("nosuch",)),
+    (["replay", "{d}/good.log", "-i", "socketcan", "--port", "1"], ("--port", "udp_multicast")),
     (["replay", "{d}/empty.mcap", "-i", "virtual"], ("empty file",)),
     # decode
     (["decode", "{d}/none.log"], ("none.log", "no such file")),
