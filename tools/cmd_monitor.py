@@ -4,12 +4,18 @@ Rows show the receive rate against the DBC cycle time, the last decoded values, 
 (CRC, counter jumps/repeats, frames lost), timeouts, and the bus load at the configured bitrate
 (see :mod:`bridge.busload`). :class:`MonitorState` builds everything from frames without a bus,
 so it is tested directly; :func:`run` only feeds it from the bus and redraws.
+
+Timeouts and rates are judged at the time up to which every frame has been read: the moment the
+receive queue was last found empty, or, while the monitor is behind (a loaded host, a redraw),
+the receive timestamp of the newest frame read. Judged on the wall clock instead, a monitor a few
+milliseconds behind a 500 Hz bus flags every message as timed out.
 """
 
 from __future__ import annotations
 
 import argparse
 import contextlib
+import math
 import sys
 import time
 from collections import deque
@@ -56,14 +62,33 @@ class MonitorState:
         self.meter = BusLoadMeter(bitrate, data_bitrate, window_s)
         self.arrivals: dict[str, deque[float]] = {n: deque() for n in codec.message_names()}
         self.frames = 0
+        self.newest = -math.inf  # receive time of the newest frame fed (s)
+        self.drained_at = -math.inf  # when the receive queue was last found empty (s)
+        self.formats = {name: _signal_formats(codec, name) for name in codec.message_names()}
 
     def feed(self, msg: can.Message) -> None:
         """Account for one received frame."""
         self.frames += 1
+        self.newest = max(self.newest, msg.timestamp)
         self.meter.add(msg)
         decoded = self.codec.decode(msg)
         if decoded.name is not None:
             self.arrivals[decoded.name].append(msg.timestamp)
+
+    def drained(self, now: float) -> None:
+        """The receive queue was found empty at ``now`` (s): every frame before it is fed."""
+        self.drained_at = now
+
+    def judge_time(self) -> float:
+        """The time (s) up to which every frame has been fed (see the module docstring)."""
+        t = max(self.newest, self.drained_at)
+        return t if math.isfinite(t) else time.time()
+
+    def behind_s(self, wall: float) -> float:
+        """How far (s) the frames fed lag ``wall`` while the queue is not empty (else 0)."""
+        if self.drained_at >= self.newest or not math.isfinite(self.newest):
+            return 0.0
+        return max(0.0, wall - self.newest)
 
     def rate_hz(self, name: str, now: float) -> float:
         """Frames of ``name`` per second over the last window."""
@@ -79,7 +104,9 @@ class MonitorState:
         for name in self.codec.message_names():
             st = self.codec.stats.messages[name]
             cycle = self.codec.cycle_time_s(name)
-            values = {k: v for k, v in st.last_signals.items() if k not in HIDDEN_SIGNALS}
+            fmt = self.formats[name]
+            values = {k: fmt[k](v) if k in fmt else v for k, v in st.last_signals.items()
+                      if k not in HIDDEN_SIGNALS}
             out.append(
                 {
                     "name": name,
@@ -103,34 +130,52 @@ class MonitorState:
         return self.meter.load(now)
 
 
+def _signal_formats(codec: Codec, name: str) -> dict[str, Any]:
+    """Per signal of ``name`` with DBC choices: a function giving the choice name of a decoded
+    number (``Mode=active``, as ``cantools monitor`` shows it)."""
+    out: dict[str, Any] = {}
+    for sig in codec.spec(name).message.signals:
+        if sig.choices:
+            choices = {int(k): str(v) for k, v in sig.choices.items()}
+
+            def choice(v: Any, choices: dict[int, str] = choices) -> Any:
+                return choices.get(int(v), v)
+
+            out[sig.name] = choice
+    return out
+
+
 def _fmt_values(values: dict[str, Any], limit: int = 6) -> str:
     parts = [f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in values.items()]
     more = len(parts) - limit
     return " ".join(parts[:limit]) + (f" (+{more})" if more > 0 else "")
 
 
-def build_table(state: MonitorState, now: float) -> Table:
-    """The rich table for ``state`` at time ``now`` (s, the clock of ``msg.timestamp``)."""
+def build_table(state: MonitorState, now: float, behind_s: float = 0.0) -> Table:
+    """The rich table for ``state`` judged at ``now`` (s, the clock of ``msg.timestamp``).
+
+    Message names and numbers never wrap or shorten; the values column wraps between signals.
+    ``behind_s`` > 0.1 is shown in the title (the monitor is reading frames that old).
+    """
     load = state.load(now)
     unknown = sum(state.codec.stats.unknown_ids.values())
     title = (
         f"bus load {100 * load:.1f}% at {state.meter.bitrate / 1e3:g} kbit/s"
         + (f" / {state.meter.data_bitrate / 1e6:g} Mbit/s" if state.codec.fd else "")
         + f"  frames {state.frames}  unknown ids {unknown}"
+        + (f"  [bold yellow]behind {behind_s:.1f} s[/]" if behind_s > 0.1 else "")
     )
-    table = Table(title=title, expand=False)
-    for col, justify in (
-        ("message", "left"),
-        ("id", "right"),
-        ("Hz", "right"),
-        ("DBC Hz", "right"),
-        ("last values", "left"),
-        ("CRC err", "right"),
-        ("cnt err", "right"),
-        ("lost", "right"),
-        ("timeout", "right"),
-    ):
-        table.add_column(col, justify=justify)  # type: ignore[arg-type]
+    # one space between columns, none at the edges: 80 columns leave ~20 for the values
+    table = Table(title=title, expand=False, padding=(0, 1), collapse_padding=True,
+                  pad_edge=False, caption="CRC: CRC errors, cnt: counter jumps and repeats, "
+                  "lost: frames lost, t/o: timeouts (NOW: late now)")
+    width = max((len(n) for n in state.codec.message_names()), default=7)
+    table.add_column("message", no_wrap=True, min_width=width)
+    for col in ("id", "Hz", "DBC"):
+        table.add_column(col, justify="right", no_wrap=True)
+    table.add_column("last values", overflow="fold", ratio=1, min_width=12)
+    for col in ("CRC", "cnt", "lost", "t/o"):
+        table.add_column(col, justify="right", no_wrap=True)
     for row in state.rows(now):
         timeout = ("[bold red]NOW[/] " if row["timed_out"] else "") + str(row["timeouts"])
         table.add_row(
@@ -186,11 +231,9 @@ def run(args: argparse.Namespace, console: Console | None = None) -> int:
         if args.once:
             with contextlib.suppress(KeyboardInterrupt):  # Ctrl-C ends the listening early
                 _listen(bus, state, start, duration, None)
-            console.print(build_table(state, time.time()))
+            console.print(_table(state))
         else:
-            with Live(
-                build_table(state, time.time()), console=console, refresh_per_second=4
-            ) as live:
+            with Live(_table(state), console=console, refresh_per_second=4) as live:
                 _listen(bus, state, start, duration, live)
     except KeyboardInterrupt:
         console.print("[dim]monitor: interrupted[/]")
@@ -199,15 +242,29 @@ def run(args: argparse.Namespace, console: Console | None = None) -> int:
     return 0
 
 
+def _table(state: MonitorState) -> Table:
+    return build_table(state, state.judge_time(), state.behind_s(time.time()))
+
+
 def _listen(
     bus: can.BusABC, state: MonitorState, start: float, duration: float | None, live: Live | None
 ) -> None:
+    """Feed ``state`` until ``duration`` (s) has passed; redraw ``live`` 4 times a second.
+
+    Between redraws the queue is read until empty (then :meth:`MonitorState.drained` marks the
+    moment) or until the next redraw is due.
+    """
     next_draw = 0.0
     while duration is None or time.monotonic() - start < duration:
         msg = bus.recv(0.05)
-        if msg is not None:
+        while msg is not None:
             state.feed(msg)
+            if live is not None and time.monotonic() >= next_draw:
+                break
+            msg = bus.recv(0.0)
+        if msg is None:
+            state.drained(time.time())
         now = time.monotonic()
         if live is not None and now >= next_draw:
-            live.update(build_table(state, time.time()))
+            live.update(_table(state))
             next_draw = now + 0.25

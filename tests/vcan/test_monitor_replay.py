@@ -82,7 +82,7 @@ def _bench_log(path: Path) -> dict[str, int]:
 
 
 def _row(table: str, name: str) -> list[str]:
-    line = next(ln for ln in table.splitlines() if f"│ {name} " in ln)
+    line = next(ln for ln in table.splitlines() if re.match(rf"│\s*{name}\s", ln))
     return [c.strip() for c in line.split("│")[1:-1]]
 
 
