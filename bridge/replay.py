@@ -31,6 +31,7 @@ class ReplayStats:
     failed: int = 0
     duration_s: float = 0.0
     errors_s: list[float] = field(default_factory=list)
+    interrupted: bool = False  # stopped by Ctrl-C (KeyboardInterrupt) before the end
 
     def _q(self, q: float) -> float:
         if not self.errors_s:
@@ -60,7 +61,22 @@ class ReplayStats:
             "median_us": self.median_us,
             "p99_us": self.p99_us,
             "max_us": self.max_us,
+            "interrupted": self.interrupted,
         }
+
+
+@dataclass
+class ReplayProgress:
+    """Where a replay is, for a display in another thread (plain attributes, written as it goes).
+
+    ``total`` frames to send (None with ``repeat=0``), ``span_s`` the schedule's length [s],
+    ``sent`` frames sent so far, ``offset_s`` the schedule offset of the last one [s].
+    """
+
+    total: int | None = None
+    span_s: float = 0.0
+    sent: int = 0
+    offset_s: float = 0.0
 
 
 def parse_ids(text: str | None) -> frozenset[int] | None:
@@ -117,29 +133,37 @@ def pace(
     sleep: Callable[[float], None] = time.sleep,
     spin_s: float = 200e-6,
     max_speed: bool = False,
+    progress: ReplayProgress | None = None,
 ) -> ReplayStats:
     """Send each frame of ``plan`` when its offset [s] is due on ``clock``.
 
     Sleeps until ``spin_s`` before the due time, then spins. With ``max_speed`` frames go out
     back to back (errors are then not recorded). ``can.CanError`` from ``send`` counts as failed.
+    Ctrl-C (``KeyboardInterrupt``) ends the replay: the stats so far come back with
+    ``interrupted`` set. ``progress`` is updated after each frame.
     """
     stats = ReplayStats()
     start = clock()
-    for offset, msg in plan:
-        due = start + offset
-        if not max_speed:
-            while True:
-                left = due - clock()
-                if left <= 0:
-                    break
-                if left > spin_s:
-                    sleep(left - spin_s)
-            stats.errors_s.append(clock() - due)
-        try:
-            send(msg)
-            stats.sent += 1
-        except can.CanError:
-            stats.failed += 1
+    try:
+        for offset, msg in plan:
+            due = start + offset
+            if not max_speed:
+                while True:
+                    left = due - clock()
+                    if left <= 0:
+                        break
+                    if left > spin_s:
+                        sleep(left - spin_s)
+                stats.errors_s.append(clock() - due)
+            try:
+                send(msg)
+                stats.sent += 1
+            except can.CanError:
+                stats.failed += 1
+            if progress is not None:
+                progress.sent, progress.offset_s = stats.sent, offset
+    except KeyboardInterrupt:
+        stats.interrupted = True
     stats.duration_s = clock() - start
     return stats
 
@@ -184,15 +208,22 @@ def replay(
     max_speed: bool = False,
     rt: bool = False,
     report: LogReadReport | None = None,
+    progress: ReplayProgress | None = None,
 ) -> ReplayStats:
     """Replay the log at ``path`` onto ``bus`` (see :func:`schedule` and :func:`pace`);
     ``rt`` asks for SCHED_FIFO during the replay (see :func:`realtime`). With ``report`` a
     damaged log is replayed up to the damage and ``report`` says where it stopped (else
-    ``ValueError`` before anything is sent)."""
+    ``ValueError`` before anything is sent). ``progress`` gets the totals before the first
+    frame is sent, then follows the replay (:func:`pace`)."""
     frames = list(iter_frames(path, tolerant=report is not None, report=report))
     skipped = sum(1 for m in frames if m.is_error_frame)
+    if progress is not None:
+        chosen = [m.timestamp for m in frames
+                  if not m.is_error_frame and (ids is None or m.arbitration_id in ids)]
+        progress.total = len(chosen) * repeat if repeat else None
+        progress.span_s = (chosen[-1] - chosen[0]) / speed if len(chosen) > 1 else 0.0
     plan = ((t, _fresh(m)) for t, m in schedule(frames, speed=speed, ids=ids, repeat=repeat))
     with realtime(rt):
-        stats = pace(plan, bus.send, max_speed=max_speed)
+        stats = pace(plan, bus.send, max_speed=max_speed, progress=progress)
     stats.skipped = skipped * max(repeat, 1)
     return stats
