@@ -218,6 +218,13 @@ CASES: list[tuple[list[str], tuple[str, ...]]] = [
     (["decode", "{d}/good.log", "--dbc", "{d}/none.dbc"], ("--dbc", "no such file")),
     (["decode", "{d}/good.log", "--dbc", "{d}/other.dbc"], ("none of the 400 frames", "DBC")),
     (["decode", "{d}/good.log", "--csv", "{d}/no/such/dir/x.csv"], ("--csv", "not exist")),
+    # plot
+    (["plot", "{d}/none.log", "IMU_Z.AccelZ", "-o", "{d}/p.png"], ("none.log", "no such file")),
+    (["plot", "{d}/good.log", "NoSuch.Sig", "-o", "{d}/p.png"], ("NoSuch.Sig", "matches no")),
+    (["plot", "{d}/good.log", "IMU_Z.AccelZ", "-o", "{d}/p.txt"], ("p.txt", ".png")),
+    (["plot", "{d}/good.log", "IMU_Z.AccelZ", "-o", "{d}/p.png"], ("none of its 400 frames",)),
+    (["plot", "{d}/good.log", "IMU_Z.AccelZ", "-o", "{d}/no/such/dir/p.png"], ("not exist",)),
+    (["plot", "{d}/good.log", "-", "-o", "{d}/p.png"], ("SIGNAL", "at least one")),
     # convert
     (["convert", "{d}/none.log", "{d}/o.asc"], ("none.log", "no such file")),
     (["convert", "{d}/folder.log", "{d}/o.asc"], ("folder.log", "directory")),
