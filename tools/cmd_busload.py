@@ -98,7 +98,8 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps(rows, indent=2))
         return 0
     table = Table(title="bus load of the bench traffic (exact stuffing; worst case for classic)")
-    for col in ("profile", "phase", "loop Hz", "bitrate", "frames/tick", "load %", "worst %"):
+    for col in ("profile", "phase", "loop (Hz)", "bitrate (bit/s)", "frames/tick", "load (%)",
+                "worst (%)"):
         table.add_column(col, justify="right")
     for r in rows:
         rate = f"{r['bitrate'] / 1e3:g}k" + (f"/{r['data_bitrate'] / 1e6:g}M" if r["data_bitrate"]

@@ -22,6 +22,7 @@ from sim.roads import ISO_CLASSES, Road, make_road, road_defaults
 from sim.vehicle import VehicleParams, resolve_vehicle
 from tools.checks import number, output_file
 from tools.errors import BenchError
+from tools.units import metric_label
 
 ROADS = ("bumpy", *(f"iso-{c}" for c in ISO_CLASSES))
 CONTROLLERS = ("passive", "lqg", "preview-lqg")
@@ -171,7 +172,7 @@ def print_table(result: dict[str, Any]) -> None:
     if paper_a:
         table.add_column("paper ratio", justify="right")
     for name, value in active.items():
-        row = [name, f"{value:.4g}"]
+        row = [metric_label(name), f"{value:.4g}"]
         row += [f"{values[name]:.4g}" if name in values else "" for _, values in columns]
         if passive:
             ref = passive.get(name, 0.0)

@@ -35,6 +35,7 @@ from bridge.mcap_proc import ProcessLog
 from tools.checks import bus_reaches_peers
 from tools.errors import BenchError
 from tools.nodeguard import check_faults
+from tools.units import metric_label
 
 
 class StopFlag:
@@ -303,7 +304,7 @@ def table2_rows(summary: dict[str, Any], road: str) -> list[list[str]]:
     paper = summary["paper"]
     rows = []
     for name, i in TABLE2_ROWS:
-        label = name if i is None else f"{name}[{i + 1}]"
+        label = metric_label(name, i)
         rows.append([label, _fmt(_row_value(paper["passive"].get(road), name, i)),
                      _fmt(_row_value(ours.get("passive"), name, i)),
                      _fmt(_row_value(paper["active"].get(road), name, i)),

@@ -39,7 +39,7 @@ def test_table_and_json_file(capsys: pytest.CaptureFixture[str], tmp_path: Path)
     path = tmp_path / "out.json"
     assert main(["simulate", "--json", str(path), "--imu-noise", "paper", "--rate", "1000"]) == 0
     text = capsys.readouterr().out
-    assert "paper passive" in text and "rms_zddot_m" in text
+    assert "paper passive" in text and "RMS z''_m (m/s^2)" in text and "rms_zddot_m" not in text
     assert json.loads(path.read_text())["metrics"]["peak_mu"][3] == pytest.approx(0.78, abs=0.03)
 
 

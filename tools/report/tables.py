@@ -13,18 +13,16 @@ import numpy as np
 
 from sim.metrics import PAPER_ACTIVE, PAPER_PASSIVE
 from tools.report.plan import ROBUSTNESS, TABLE2_ROADS, road_key
+from tools.units import metric_label
 
 Table = dict[str, Any]
 Results = dict[str, dict[str, Any]]
 METRIC_ROWS: list[tuple[str, int | None, str]] = [
-    ("peak_zddot_m", None, "peak z''_m (m/s^2)"), ("rms_zddot_m", None, "RMS z''_m (m/s^2)"),
-    ("peak_thetaddot", None, "peak theta'' (rad/s^2)"),
-    ("rms_thetaddot", None, "RMS theta'' (rad/s^2)"),
-    ("peak_phiddot", None, "peak phi'' (rad/s^2)"), ("rms_phiddot", None, "RMS phi'' (rad/s^2)"),
-    *[("rms_eta", i, f"RMS eta{i + 1}") for i in range(4)],
-    *[("peak_mu", i, f"peak mu{i + 1}") for i in range(4)],
-    ("iso2631_wk_rms", None, "ISO 2631-1 Wk RMS (m/s^2)"),
-    *[("peak_force_n", i, f"peak F{i + 1} (N)") for i in range(4)],
+    (name, idx, metric_label(name, idx))
+    for name, idx in (("peak_zddot_m", None), ("rms_zddot_m", None), ("peak_thetaddot", None),
+                      ("rms_thetaddot", None), ("peak_phiddot", None), ("rms_phiddot", None),
+                      *[("rms_eta", i) for i in range(4)], *[("peak_mu", i) for i in range(4)],
+                      ("iso2631_wk_rms", None), *[("peak_force_n", i) for i in range(4)])
 ]
 RATIO_ROWS = [("rms_zddot_m", None, "heave"), ("rms_thetaddot", None, "pitch"),
               ("rms_phiddot", None, "roll"), *[("rms_eta", i, f"eta{i + 1}") for i in range(4)],
