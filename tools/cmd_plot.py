@@ -2,7 +2,8 @@
 ``cantools plot``.
 
 SIGNAL is ``MESSAGE.SIGNAL`` or ``SIGNAL``, with shell wildcards (``IMU_Z.AccelZ``,
-``ACT_*.Force``, ``*Rate``), optionally ``:FMT`` with a matplotlib format (``AccelZ:r.``). A
+``ACT_*.Force``, ``*Rate``; a wildcard leaves out the E2E ``CRC`` and ``Counter`` signals, which
+only their own name selects), optionally ``:FMT`` with a matplotlib format (``AccelZ:r.``). A
 ``-`` between signals starts a new subplot below; all subplots share the time axis (seconds from
 the log's first frame). Each y axis carries the DBC unit; signals with DBC choices get their
 names as ticks. ``-o FILE`` writes the figure (PNG, SVG or PDF by its extension); without it a
@@ -18,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import fnmatch
+import re
 import sys
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -27,12 +29,14 @@ from typing import Any
 import cantools
 
 from bridge.codec import Codec
+from bridge.dbc import E2E_SIGNALS
 from bridge.logs import LogReadReport, iter_frames, log_format
 from tools.checks import input_file, output_file
 from tools.errors import BenchError
 
 DEFAULT_DBC = Path(__file__).resolve().parents[1] / "dbc" / "suspension.dbc"
 NEW_SUBPLOT = "-"
+_WILD = re.compile(r"[*?\[]")
 
 
 def add_subparser(subparsers: Any) -> None:
@@ -118,7 +122,8 @@ def match_series(db: Any, groups: list[list[tuple[str, str]]]) -> list[list[Seri
         series: list[Series] = []
         for pattern, fmt in group:
             full = pattern if "." in pattern else f"*.{pattern}"
-            hits = [(m, s) for m, s in names if fnmatch.fnmatchcase(f"{m.name}.{s.name}", full)]
+            hits = [(m, s) for m, s in names if fnmatch.fnmatchcase(f"{m.name}.{s.name}", full)
+                    and (s.name not in E2E_SIGNALS or not _WILD.search(pattern))]
             if not hits:
                 example = f"{names[0][0].name}.{names[0][1].name}" if names else "MSG.SIG"
                 raise ValueError(f"SIGNAL {pattern!r}: matches no signal of the DBC: expected "

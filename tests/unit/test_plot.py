@@ -83,3 +83,13 @@ def test_a_signal_missing_from_the_log_is_noted(log: Path, tmp_path: Path,
     assert "no valid frame of IMU_X.AccelX" in capsys.readouterr().err
     assert main(["plot", str(log), "IMU_X.AccelX", "-o", str(tmp_path / "r.png")]) == 2
     assert "none of its" in capsys.readouterr().err
+
+
+def test_wildcards_leave_out_the_e2e_signals() -> None:
+    from tools.cmd_plot import load_dbc, match_series
+
+    db = load_dbc("dbc/suspension.dbc")
+    [wild] = match_series(db, [[("POST_FL.*", "")]])
+    assert [s.signal for s in wild] == ["ReplySeq", "Disp", "Vel"]
+    [named] = match_series(db, [[("POST_FL.CRC", "")]])
+    assert [s.signal for s in named] == ["CRC"]
