@@ -18,15 +18,15 @@ METRIC_LABELS: dict[str, tuple[str, str]] = {
     "rms_thetaddot": ("RMS theta''", "rad/s^2"),
     "peak_phiddot": ("peak phi''", "rad/s^2"),
     "rms_phiddot": ("RMS phi''", "rad/s^2"),
-    "rms_eta": ("RMS eta", "dyn./static tyre load"),
-    "peak_mu": ("peak mu", "defl./zmax"),
+    "rms_eta": ("RMS eta", "dyn/static load"),
+    "peak_mu": ("peak mu", "defl/zmax"),
     "iso2631_wk_rms": ("ISO 2631-1 Wk RMS", "m/s^2"),
     "peak_force_n": ("peak F", "N"),
 }
 
 
 def metric_label(name: str, index: int | None = None) -> str:
-    """``"RMS z''_m (m/s^2)"``, ``"RMS eta1 FL (dyn./static tyre load)"``.
+    """``"RMS z''_m (m/s^2)"``, ``"RMS eta1 FL (dyn/static load)"``.
 
     Parameters
     ----------

@@ -102,7 +102,7 @@ def test_from_run_dir_table(report: dict[str, Any]) -> None:
     for road in TABLE2_ROADS:
         table = report["json"]["tables"][f"table2 {road}"]
         assert "bench run" in table["note"]
-        row = _row(table, "RMS eta1 FL (dyn./static tyre load)")
+        row = _row(table, "RMS eta1 FL (dyn/static load)")
         want = summary["roads"][road]["active"]["rms_eta"][0]
         assert row[_col(table, "ours active")] == pytest.approx(want, rel=1e-12)
     fit = _row(report["json"]["tables"]["fit"], "bench run (--from)")

@@ -12,7 +12,7 @@ def test_every_metric_has_a_label_with_a_unit() -> None:
     assert all(unit for _, unit in METRIC_LABELS.values())
     assert metric_label("peak_zddot_m") == "peak z''_m (m/s^2)"
     assert metric_label("rms_eta", 0) == metric_label("rms_eta[1]") == \
-        "RMS eta1 FL (dyn./static tyre load)"
+        "RMS eta1 FL (dyn/static load)"
     assert metric_label("peak_force_n[4]") == "peak F4 RR (N)"
     assert metric_label("not_a_metric") == "not_a_metric"
 
