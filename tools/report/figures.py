@@ -48,63 +48,139 @@ def fig04_excitation(art: R, out: Path) -> Path:
 
 
 def fig05_imu(art: R, out: Path) -> Path:
-    """Fig. 5: the IMU outputs during the campaign, time and frequency, with the noise floor."""
+    """Fig. 5: the IMU outputs during the campaign, time and frequency, with the noise floor.
+
+    The spectra are single-sided amplitudes in the output's unit, without the DC bin (the mean
+    is removed, so it holds only rounding noise), on a y range from a third of the noise floor
+    at rest to twice the largest response line.
+    """
     ex = art["excitation"]
-    fig, ax = plt.subplots(2, 3, figsize=(13, 6))
-    for i in range(3):
+    f = ex["freqs"]
+    pos = f > 0
+    fig, ax = plt.subplots(2, 3, figsize=(13, 6.5))
+    for i, name in enumerate(OUT_NAMES):
+        unit = name[name.index("(") + 1:-1]
         ax[0, i].plot(ex["t"], ex["y"][:, i], lw=0.5)
-        ax[0, i].set(xlabel="t (s)", title=OUT_NAMES[i])
-        ax[1, i].semilogy(ex["freqs"], ex["spec_y"][:, i], lw=0.5, label="response")
-        ax[1, i].semilogy(ex["freqs"], ex["spec_noise"][:, i], lw=0.5, label="noise (at rest)")
-        ax[1, i].set(xlabel="f (Hz)", xlim=(0, 1.2 * ex["band_hz"][1]))
-        ax[1, i].legend(fontsize=7)
+        ax[0, i].set(xlabel="t (s)", ylabel=name, title=f"{name.split(' (')[0]}, one period")
+        resp, noise = ex["spec_y"][pos, i], ex["spec_noise"][pos, i]
+        ax[1, i].semilogy(f[pos], resp, lw=0.5, label="response")
+        ax[1, i].semilogy(f[pos], noise, lw=0.5, label="noise (at rest)")
+        floor = np.percentile(noise[noise > 0], 1) if np.any(noise > 0) else resp.min()
+        ax[1, i].set(xlabel="f (Hz)", ylabel=f"amplitude ({unit})",
+                     xlim=(0, 1.2 * ex["band_hz"][1]), ylim=(floor / 3.0, 2.0 * resp.max()))
+        ax[1, i].legend(fontsize=8)
+    fig.suptitle("Fig. 5: IMU outputs of the campaign and their single-sided amplitude spectra")
     fig.tight_layout()
     return _save(fig, out, "fig05_imu")
 
 
-def _frf_grid(grey: R, black: R, out: Path, kind: str) -> Path:
+#: unit of each input of the FRFs (posts: velocity; actuators: force) and of each output
+IN_UNITS = ("m/s",) * 4 + ("N",) * 4
+OUT_SHORT = ("az", "q", "p")
+OUT_UNITS = ("m/s^2", "rad/s", "rad/s")
+
+
+def _db(h: Any) -> Any:
+    with np.errstate(divide="ignore"):
+        return 20.0 * np.log10(np.abs(h))
+
+
+def _wrap(h: Any) -> Any:
+    """Phase of ``h`` in degrees, wrapped to [-180, 180)."""
+    return (np.degrees(np.angle(h)) + 180.0) % 360.0 - 180.0
+
+
+def _wrapped_deg(h: Any) -> Any:
+    """:func:`_wrap` with NaN inserted where the phase wraps (so no vertical line is drawn
+    across the panel); returns the phase and the indices of the wraps."""
+    ph = _wrap(h)
+    jumps = np.flatnonzero(np.abs(np.diff(ph)) > 180.0)
+    return np.insert(ph, jumps + 1, np.nan) if jumps.size else ph, jumps
+
+
+def _with_breaks(x: Any, jumps: Any) -> Any:
+    return np.insert(x, jumps + 1, np.nan) if jumps.size else x
+
+
+def _bode(grey: R, black: R, out: Path, inputs: range, name: str, title: str) -> Path:
+    """Bode plots of the paths from ``inputs`` to the three outputs: per output a magnitude
+    row (dB re 1 output unit per input unit) over a phase row (degrees, every curve wrapped
+    into [-180, 180), so curves that agree overlap); one column per corner."""
     f, fd = grey["freqs"], grey["freqs_dense"]
-    fig, ax = plt.subplots(3, 8, figsize=(20, 8), sharex=True)
-    curves = [("true", grey["H_true"], "k-"), ("grey-box fit", grey["H_identified"], "C1-"),
-              ("black-box full fit", black.get("H_full"), "C2--"),
-              ("black-box reduced", black["H_identified"], "C3:")]
+    curves = [("true", grey["H_true"], dict(color="k", ls="-", lw=1.2)),
+              ("grey-box fit", grey["H_identified"], dict(color="C1", ls="-", lw=1.0)),
+              ("black-box full fit", black.get("H_full"), dict(color="C2", ls="--", lw=1.0)),
+              ("black-box reduced", black["H_identified"], dict(color="C3", ls=":", lw=1.2))]
+    cols = list(inputs)
+    fig, ax = plt.subplots(6, len(cols), figsize=(4.0 * len(cols), 15), sharex=True,
+                           gridspec_kw={"height_ratios": [3, 2] * 3})
+    for i in range(3):
+        for c, j in enumerate(cols):
+            am, ap = ax[2 * i, c], ax[2 * i + 1, c]
+            est = grey["H"][:, i, j]
+            sel = np.isfinite(est)
+            am.semilogx(f[sel], _db(est[sel]), ".", ms=2.5, color="0.55", label="estimated")
+            ap.semilogx(f[sel], _wrap(est[sel]), ".", ms=2.5, color="0.55")
+            for lab, H, style in curves:
+                if H is None:
+                    continue
+                am.semilogx(fd, _db(H[:, i, j]), label=lab, **style)
+                ph, jumps = _wrapped_deg(H[:, i, j])
+                ap.semilogx(_with_breaks(fd, jumps), ph, **style)
+            ref = _db(grey["H_true"][:, i, j])
+            am.set_ylim(np.nanmin(ref) - 15.0, np.nanmax(ref) + 10.0)
+            ap.set_ylim(-180.0, 180.0)
+            ap.set_yticks([-180, -90, 0, 90, 180])
+            for a in (am, ap):
+                a.grid(True, which="both", alpha=0.3)
+                a.tick_params(labelsize=9)
+            if i == 0:
+                am.set_title(f"from {IN_NAMES[j]} ({CORNERS[j % 4]}, {IN_UNITS[j]})", fontsize=11)
+            if c == 0:
+                unit = f"({OUT_UNITS[i]})/({IN_UNITS[j]})"
+                am.set_ylabel(f"{OUT_SHORT[i]}: |H| (dB re 1 {unit})", fontsize=10)
+                ap.set_ylabel(f"{OUT_SHORT[i]}: phase (deg)", fontsize=10)
+    for c in range(len(cols)):
+        ax[-1, c].set_xlabel("f (Hz)", fontsize=10)
+    handles, labels = ax[0, 0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="upper center", ncol=len(labels), fontsize=10,
+               bbox_to_anchor=(0.5, 0.965))
+    fig.suptitle(title, fontsize=13)
+    fig.tight_layout(rect=(0, 0, 1, 0.95))
+    return _save(fig, out, name)
+
+
+def _coherence(grey: R, out: Path) -> Path:
+    f = grey["freqs"]
+    fig, ax = plt.subplots(3, 8, figsize=(20, 8), sharex=True, sharey=True)
     for i in range(3):
         for j in range(8):
             a = ax[i, j]
-            if kind == "coherence":
-                sel = np.isfinite(grey["coherence"][:, i, j])
-                a.semilogx(f[sel], grey["coherence"][sel, i, j], ".", ms=2)
-                a.set_ylim(0, 1.05)
-            else:
-                fn = (np.abs if kind == "magnitude"
-                      else lambda h: np.degrees(np.unwrap(np.angle(h))))
-                sel = np.isfinite(grey["H"][:, i, j])
-                a.plot(f[sel], fn(grey["H"][sel, i, j]), ".", ms=2, color="0.6",
-                       label="estimated")
-                for lab, H, style in curves:
-                    if H is not None:
-                        a.plot(fd, fn(H[:, i, j]), style, lw=0.8, label=lab)
-                a.set_xscale("log")
-                if kind == "magnitude":
-                    a.set_yscale("log")
-            a.minorticks_off()
-            a.tick_params(labelsize=6)
+            sel = np.isfinite(grey["coherence"][:, i, j])
+            a.semilogx(f[sel], grey["coherence"][sel, i, j], ".", ms=2.5)
+            a.set_ylim(0, 1.05)
+            a.grid(True, which="both", alpha=0.3)
+            a.tick_params(labelsize=9)
             if i == 0:
-                a.set_title(IN_NAMES[j])
+                a.set_title(f"from {IN_NAMES[j]} ({CORNERS[j % 4]})", fontsize=10)
             if j == 0:
-                a.set_ylabel(OUT_NAMES[i].split(" (")[0])
+                a.set_ylabel(f"to {OUT_SHORT[i]}: coherence (1)", fontsize=10)
             if i == 2:
-                a.set_xlabel("f (Hz)")
-    if kind != "coherence":
-        ax[0, 0].legend(fontsize=6)
-    fig.suptitle(f"Fig. 6: the 24 FRFs, {kind}")
-    fig.subplots_adjust(left=0.04, right=0.99, bottom=0.06, top=0.92, wspace=0.35, hspace=0.15)
-    return _save(fig, out, f"fig06_frf_{kind}")
+                a.set_xlabel("f (Hz)", fontsize=10)
+    fig.suptitle("Fig. 6c: coherence of the 24 estimated FRFs (1 = output fully explained by "
+                 "the inputs)", fontsize=13)
+    fig.tight_layout(rect=(0, 0, 1, 0.96))
+    return _save(fig, out, "fig06_coherence")
 
 
 def fig06_frfs(grey: R, black: R, out: Path) -> list[Path]:
-    """Fig. 6: magnitude, phase and coherence of the 24 paths, models on top."""
-    return [_frf_grid(grey, black, out, k) for k in ("magnitude", "phase", "coherence")]
+    """Fig. 6: Bode plots of the 24 paths (road inputs, then actuator forces) with the models
+    on top, and the coherence of the estimates."""
+    return [_bode(grey, black, out, range(0, 4), "fig06_bode_road",
+                  "Fig. 6a: FRFs from the wheel-post velocities q1-q4 to the IMU outputs"),
+            _bode(grey, black, out, range(4, 8), "fig06_bode_force",
+                  "Fig. 6b: FRFs from the actuator forces F1-F4 to the IMU outputs"),
+            _coherence(grey, out)]
 
 
 def fig07_poles(grey: R, black: R, out: Path) -> Path:
