@@ -8,7 +8,7 @@ rattle space ``zmax``) are ratios by definition.
 
 from __future__ import annotations
 
-CORNERS = ("FL", "FR", "RL", "RR")
+from bridge.protocol import CORNERS
 
 #: metric key -> (label, unit); per-corner metrics get the corner number and name appended
 METRIC_LABELS: dict[str, tuple[str, str]] = {

@@ -16,9 +16,10 @@ import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.figure import Figure
 
+from bridge.protocol import CORNERS
+
 OUT_NAMES = ("az (m/s^2)", "pitch rate q (rad/s)", "roll rate p (rad/s)")
 IN_NAMES = ("q1", "q2", "q3", "q4", "F1", "F2", "F3", "F4")
-CORNERS = ("FL", "FR", "RL", "RR")
 R = dict[str, Any]
 
 
