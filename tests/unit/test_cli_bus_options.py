@@ -91,3 +91,17 @@ def test_monitor_takes_port_and_prints_the_bus() -> None:
                           capture_output=True, text=True, cwd=ROOT, timeout=120)
     assert proc.returncode == 0, proc.stderr
     assert "listening on udp_multicast 239.74.163.2:43219" in proc.stderr
+
+
+def test_bench_run_hands_every_bus_option_to_its_nodes() -> None:
+    from tools.cli import build_parser
+    from tools.cmd_run import _common_args
+
+    argv = ["run", "-i", "pcan", "-c", "PCAN_USBBUS1", "-b", "500000", "--fd",
+            "--data-bitrate", "2000000", "--timing", "f_clock=80000000", "nom_brp=1",
+            "--bus-kwargs", "app_name=Bench", "serial=7"]
+    args = build_parser("run").parse_args(argv)
+    node = build_parser("sim").parse_args(["sim", *_common_args(args)])
+    for name in ("interface", "channel", "bitrate", "fd", "data_bitrate", "timing",
+                 "bus_kwargs"):
+        assert getattr(node, name) == getattr(args, name), name
