@@ -287,7 +287,7 @@ def markdown(rows: list[dict[str, Any]]) -> str:
         return "-" if v is None else fmt.format(v) if isinstance(v, float) else str(v)
 
     out = ["| case | rate | frames affected | E2E detections | safe-state entries | "
-           "peak body acc m/s^2 (vs fault-free) | peak_mu (vs fault-free) | stable | "
+           "peak body acc. (m/s^2, vs fault-free) | peak mu (defl/zmax, vs fault-free) | stable | "
            "frames lost from logs | passed |", "|---|---|---:|---:|---:|---:|---:|---|---|---|"]
     for r in rows:
         lost = ", ".join(f"{k} {v}" for k, v in r["frames_lost_from_logs"].items()) or "-"
