@@ -133,12 +133,20 @@ def worst_case_classic_bits(length: int, extended: bool = False) -> int:
 class BusLoadMeter:
     """Bus load over a sliding time window.
 
+    The exact bits of a frame (:func:`frame_bits`: stuffing over the CRC) cost ~100 us in
+    Python, more than a monitor can spend on a 500 Hz bench's ~4,000 frames/s. So each kind
+    of frame (ID, format, length) is counted exactly for its first ``exact_frames`` frames and
+    at their mean duration after that: stuffing moves a frame by a few bits, so the load is
+    off by well under 1 %.
+
     Parameters
     ----------
     bitrate, data_bitrate : float
         Nominal and CAN FD data bitrates (bit/s).
     window_s : float
         Window length (s).
+    exact_frames : int or None
+        Frames of each kind counted exactly; None: every frame.
     """
 
     def __init__(
@@ -146,6 +154,7 @@ class BusLoadMeter:
         bitrate: float = DEFAULT_BITRATE,
         data_bitrate: float = DEFAULT_DATA_BITRATE,
         window_s: float = 1.0,
+        exact_frames: int | None = 32,
     ) -> None:
         if not (bitrate > 0 and data_bitrate > 0 and window_s > 0):
             raise ValueError(
@@ -155,12 +164,28 @@ class BusLoadMeter:
         self.bitrate = bitrate
         self.data_bitrate = data_bitrate
         self.window_s = window_s
+        self.exact_frames = exact_frames
         self._frames: deque[tuple[float, float]] = deque()
         self._busy = 0.0
+        self._kinds: dict[tuple[int, bool, bool, bool, bool, int], list[float]] = {}
+
+    def duration_s(self, msg: can.Message) -> float:
+        """Time on the wire (s) of ``msg``: exact, or its kind's mean (see the class)."""
+        if self.exact_frames is None:
+            return frame_bits(msg).time_s(self.bitrate, self.data_bitrate)
+        key = (msg.arbitration_id, msg.is_extended_id, msg.is_fd, msg.bitrate_switch,
+               msg.is_remote_frame, msg.dlc if msg.is_remote_frame else len(msg.data))
+        seen = self._kinds.setdefault(key, [0.0, 0.0])  # count, sum of durations
+        if seen[0] >= self.exact_frames:
+            return seen[1] / seen[0]
+        duration = frame_bits(msg).time_s(self.bitrate, self.data_bitrate)
+        seen[0] += 1
+        seen[1] += duration
+        return duration
 
     def add(self, msg: can.Message, t: float | None = None) -> float:
         """Account for a frame at ``t`` (default ``msg.timestamp``); returns its duration (s)."""
-        duration = frame_bits(msg).time_s(self.bitrate, self.data_bitrate)
+        duration = self.duration_s(msg)
         self._frames.append((msg.timestamp if t is None else t, duration))
         self._busy += duration
         return duration

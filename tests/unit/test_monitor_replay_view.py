@@ -111,3 +111,22 @@ def test_replay_stopped_by_ctrl_c_prints_its_summary(tmp_path: Path,
     line = next(ln for ln in out.splitlines() if ln.startswith("interrupted: sent"))
     sent = int(line.split("sent ")[1].split(" of ")[0])
     assert 0 < sent < 100 and sent == got and "of 100 frames" in line and "timing error" in line
+
+
+def test_load_meter_counts_each_kind_exactly_then_at_its_mean() -> None:
+    from bridge.busload import BusLoadMeter, frame_bits
+
+    plant = Codec(node="PLANT")
+    frames = []
+    for k in range(400):  # the data (and so the stuffing) change every frame
+        m = plant.encode("IMU_X", {"Seq": k % 256, "AccelX": 0.37 * k - 70.0, "RollRate": 0.0})
+        m.timestamp = T0 + 0.002 * k
+        frames.append(m)
+    exact, sampled = BusLoadMeter(exact_frames=None), BusLoadMeter(exact_frames=32)
+    for m in frames:
+        exact.add(m)
+        sampled.add(m)
+    first = [frame_bits(m).time_s(1e6) for m in frames[:32]]
+    assert sampled.duration_s(frames[-1]) == pytest.approx(sum(first) / 32)
+    now = frames[-1].timestamp
+    assert sampled.load(now) == pytest.approx(exact.load(now), rel=0.01)
