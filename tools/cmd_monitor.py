@@ -231,6 +231,7 @@ def run(args: argparse.Namespace, console: Console | None = None) -> int:
         if args.once:
             with contextlib.suppress(KeyboardInterrupt):  # Ctrl-C ends the listening early
                 _listen(bus, state, start, duration, None)
+            _drain(bus, state)  # what arrived before the stop is counted too
             console.print(_table(state))
         else:
             with Live(_table(state), console=console, refresh_per_second=4) as live:
@@ -244,6 +245,17 @@ def run(args: argparse.Namespace, console: Console | None = None) -> int:
 
 def _table(state: MonitorState) -> Table:
     return build_table(state, state.judge_time(), state.behind_s(time.time()))
+
+
+def _drain(bus: can.BusABC, state: MonitorState, budget_s: float = 5.0) -> None:
+    """Feed ``state`` the frames already queued (for at most ``budget_s`` seconds)."""
+    end = time.monotonic() + budget_s
+    while time.monotonic() < end:
+        msg = bus.recv(0.0)
+        if msg is None:
+            state.drained(time.time())
+            return
+        state.feed(msg)
 
 
 def _listen(
