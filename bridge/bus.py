@@ -284,7 +284,8 @@ def bus_from_args(args: argparse.Namespace, **kwargs: Any) -> can.BusABC:
     try:
         extra = {**bus_kwargs_from_args(args), **kwargs}
     except ValueError as exc:
-        raise BusOpenError(iface, channel, str(exc), "see bench COMMAND --help") from None
+        raise BusOpenError(iface, channel, str(exc), "correct that option (--help lists the "
+                           "bus options and their forms)") from None
     return open_bus(iface, channel, getattr(args, "bitrate", None),
                     fd=bool(getattr(args, "fd", False)), **extra)
 
