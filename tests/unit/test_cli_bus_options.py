@@ -105,3 +105,21 @@ def test_bench_run_hands_every_bus_option_to_its_nodes() -> None:
     for name in ("interface", "channel", "bitrate", "fd", "data_bitrate", "timing",
                  "bus_kwargs"):
         assert getattr(node, name) == getattr(args, name), name
+
+
+def test_python_can_config_file_fills_what_is_not_given(tmp_path: Path,
+                                                       monkeypatch: pytest.MonkeyPatch) -> None:
+    """~/.canrc (HOME moved to a temporary folder) names the interface, channel and bitrates."""
+    from bridge.bus import resolved_config
+
+    monkeypatch.setenv("HOME", str(tmp_path))
+    for var in ("CAN_INTERFACE", "CAN_CHANNEL", "CAN_BITRATE", "CAN_CONFIG"):
+        monkeypatch.delenv(var, raising=False)
+    (tmp_path / ".canrc").write_text("[default]\ninterface = virtual\nchannel = from_file\n"
+                                     "bitrate = 500000\ndata_bitrate = 4000000\n")
+    config = resolved_config(_args())
+    assert (config["interface"], config["channel"]) == ("virtual", "from_file")
+    assert (config["bitrate"], config["data_bitrate"]) == (500_000, 4_000_000)
+    with bus_from_args(_args()) as bus:
+        assert str(bus_description(bus)) == "virtual from_file"
+    assert resolved_config(_args("-b", "250000"))["bitrate"] == 250_000  # options win
