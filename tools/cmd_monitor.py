@@ -26,7 +26,7 @@ from rich.console import Console
 from rich.live import Live
 from rich.table import Table
 
-from bridge.bus import add_bus_arguments, bus_from_args, resolved_config
+from bridge.bus_args import add_bus_arguments, bus_from_args, resolved_config
 from bridge.busload import DEFAULT_BITRATE, DEFAULT_DATA_BITRATE, BusLoadMeter
 from bridge.codec import Codec
 from bridge.errors import BridgeError

@@ -18,7 +18,7 @@ from typing import Any
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
-from bridge.bus import add_bus_arguments, bus_from_args
+from bridge.bus_args import add_bus_arguments, bus_from_args
 from bridge.errors import BridgeError
 from bridge.logs import LogReadReport, log_format
 from bridge.replay import ReplayProgress, ReplayStats, parse_ids, replay

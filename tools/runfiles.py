@@ -23,12 +23,11 @@ from typing import Any
 from bridge.bus import (
     UDP_GROUP_IPV4,
     NodeBus,
-    add_bus_arguments,
     bus_echoes_own_frames,
-    bus_from_args,
     node_receive_ids,
     subscribe,
 )
+from bridge.bus_args import add_bus_arguments, bus_from_args
 from bridge.codec import Codec
 from bridge.faults import wrap_bus
 from bridge.mcap_proc import ProcessLog
@@ -69,7 +68,7 @@ class StopFlag:
 
 
 def add_node_arguments(p: argparse.ArgumentParser) -> None:
-    """Bus options (:func:`bridge.bus.add_bus_arguments`) plus ``--rate``, ``--clock``,
+    """Bus options (:func:`bridge.bus_args.add_bus_arguments`) plus ``--rate``, ``--clock``,
     ``--realtime``, ``--mcap-decoded``."""
     add_bus_arguments(p)
     p.add_argument("--rate", type=float, default=500.0, metavar="HZ",

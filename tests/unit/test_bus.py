@@ -12,7 +12,8 @@ import pytest
 from can.interfaces.virtual import VirtualBus
 
 from bridge import bus as bbus
-from bridge.bus import NodeBus, add_bus_arguments, bus_from_args, open_bus
+from bridge.bus import NodeBus, open_bus
+from bridge.bus_args import add_bus_arguments, bus_from_args
 from bridge.codec import Codec
 from bridge.errors import BridgeError, BusOpenError
 

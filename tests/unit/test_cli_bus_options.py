@@ -13,7 +13,12 @@ from pathlib import Path
 import can
 import pytest
 
-from bridge.bus import add_bus_arguments, bus_from_args, bus_kwargs_from_args, parse_timing
+from bridge.bus_args import (
+    add_bus_arguments,
+    bus_from_args,
+    bus_kwargs_from_args,
+    parse_timing,
+)
 from tools.cli import main
 from tools.runfiles import BusInfo, bus_description
 
@@ -110,7 +115,7 @@ def test_bench_run_hands_every_bus_option_to_its_nodes() -> None:
 def test_python_can_config_file_fills_what_is_not_given(tmp_path: Path,
                                                        monkeypatch: pytest.MonkeyPatch) -> None:
     """~/.canrc (HOME moved to a temporary folder) names the interface, channel and bitrates."""
-    from bridge.bus import resolved_config
+    from bridge.bus_args import resolved_config
 
     monkeypatch.setenv("HOME", str(tmp_path))
     for var in ("CAN_INTERFACE", "CAN_CHANNEL", "CAN_BITRATE", "CAN_CONFIG"):
