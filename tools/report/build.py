@@ -154,12 +154,16 @@ def build_report(results: dict[str, dict[str, Any]], out: Path, *, mode: str, jo
     for key in [k for k in tables if k.startswith("table2")]:
         page.table(tables[key])
     page.h(1, "Identification")
-    f4, f5, f6m, f6p, f6c, f7, f8, f11, f14, f15 = ident_figs
+    f4, f5, f6q, f6f, f6c, f7, f8, f11, f14, f15 = ident_figs
     page.fig(f4, "Fig. 4: excitation signals (one multisine period)")
-    page.fig(f5, "Fig. 5: IMU responses during the campaign, with the noise at rest")
-    for path in (f6m, f6p, f6c):
-        page.fig(path, "Fig. 6: estimated FRFs (grey dots), grey-box fit, black-box full fit "
-                       f"and reduced model, true model ({path.stem.split('_')[-1]})")
+    page.fig(f5, "Fig. 5: IMU responses during the campaign and their amplitude spectra, with "
+                 "the noise at rest")
+    for path, what in ((f6q, "from the wheel-post velocities"),
+                       (f6f, "from the actuator forces")):
+        page.fig(path, f"Fig. 6: Bode plots of the FRFs {what} (magnitude in dB, phase wrapped): "
+                       "estimated (grey dots), grey-box fit, black-box full fit and reduced "
+                       "model, true model")
+    page.fig(f6c, "Fig. 6: coherence of the 24 estimated FRFs")
     page.fig(f7, "Fig. 7: poles in the z-plane")
     page.fig(f8, "Fig. 8: Hankel singular values of the black-box fit and the cut")
     page.table(tables["fit"])
