@@ -5,6 +5,7 @@ summary after Ctrl-C."""
 from __future__ import annotations
 
 import _thread
+import signal
 import threading
 import time
 from pathlib import Path
@@ -96,15 +97,21 @@ def test_replay_stopped_by_ctrl_c_prints_its_summary(tmp_path: Path,
             out.on_message_received(can.Message(timestamp=100 + 0.1 * k, arbitration_id=0x123,
                                                 data=bytes([k]), is_extended_id=False))
     timer = threading.Timer(1.0, _thread.interrupt_main)
-    with can.Bus(interface="virtual", channel="replay-ctrl-c") as rx:
-        timer.start()
-        t0 = time.monotonic()
-        rc = main(["replay", str(log), "-i", "virtual", "-c", "replay-ctrl-c", "--no-progress"])
-        took = time.monotonic() - t0
-        got = 0
-        while rx.recv(0.0) is not None:
-            got += 1
-    timer.join()
+    # Ctrl-C as in a fresh bench process (an in-process node test may have left its handler)
+    old_handler = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        with can.Bus(interface="virtual", channel="replay-ctrl-c") as rx:
+            timer.start()
+            t0 = time.monotonic()
+            rc = main(["replay", str(log), "-i", "virtual", "-c", "replay-ctrl-c",
+                       "--no-progress"])
+            took = time.monotonic() - t0
+            got = 0
+            while rx.recv(0.0) is not None:
+                got += 1
+    finally:
+        timer.cancel()
+        signal.signal(signal.SIGINT, old_handler)
     out = capsys.readouterr().out
     assert rc == 130 and took < 9.0, out
     assert "replaying" in out and "onto virtual replay-ctrl-c" in out
