@@ -4,7 +4,8 @@ Waits for the plant, runs the campaign when the rig commands it (``bench run`` d
 and designs in a worker thread, saves the model, then answers every IMU sample in closed loop
 until Ctrl-C / SIGTERM. ``--model FILE`` starts in closed loop from a saved model.
 Exit codes: 0 on a signal, 3 when the plant is gone (no IMU frames), 4 when the bus fails while
-running, 2 on a bad option. ``--faults`` / ``--secoc``: :mod:`tools.nodeguard`.
+running, 5 when the MCAP writer dies or the stats cannot be written (:mod:`tools.nodelog`), 2 on
+a bad option. ``--faults`` / ``--secoc``: :mod:`tools.nodeguard`.
 """
 
 from __future__ import annotations
@@ -37,14 +38,15 @@ from tools.nodeguard import (
     guard_stats,
     secoc_key,
 )
+from tools.nodelog import EXIT_LOG_FAILED, LogWatch, close_log, say, write_stats
 from tools.runfiles import (
+    SpaceReserve,
     StopFlag,
     add_node_arguments,
     bus_description,
     check_rate,
     node_logger,
     open_node_bus,
-    write_json,
 )
 
 EXIT_PLANT_GONE = 3
@@ -158,9 +160,12 @@ def run(args: argparse.Namespace) -> int:
     signer = None if key is None else ActSigner(key, codec)
     log: ProcessLog | None = None
     node: ControllerNode | None = None
+    watch: LogWatch | None = None
+    reserve = SpaceReserve(args.stats)  # room for the stats on a disk the log fills
     rc = 0
     try:
         log = node_logger(args)
+        watch = LogWatch(stop, log)  # a dead MCAP writer stops the controller too
         node = ControllerNode(bus, codec, cfg, log, view)
         node.sign = signer
         recorder.log = log
@@ -178,7 +183,7 @@ def run(args: argparse.Namespace) -> int:
                 log.log_event("config", sched_fifo=rt, bus=bus_description(bus))
             try:
                 with GcPacer() as node.gc:
-                    node.run(stop)
+                    node.run(watch)
             except PlantGoneError as exc:
                 print(f"bench control: {exc}; zero force sent, stopping", file=sys.stderr,
                       flush=True)
@@ -190,6 +195,9 @@ def run(args: argparse.Namespace) -> int:
                 if log is not None:
                     log.log_event("bus_error", message=str(exc))
                 rc = EXIT_BUS_GONE
+            if watch.failure is not None:
+                say("control", f"{watch.failure}; zero force sent, controller stopped")
+                rc = EXIT_LOG_FAILED
     finally:
         view.close()
         stats = node.stats() if node is not None else {}
@@ -198,10 +206,10 @@ def run(args: argparse.Namespace) -> int:
         stats["signal"] = stop.signal
         if node is not None and node.gc is not None:
             stats["gc"] = node.gc.summary()
-        if log is not None:
-            log.close()
-            stats["mcap"] = log.summary()
+        closed = close_log(log, stats)
         bus.shutdown()
-        if args.stats:
-            write_json(args.stats, stats)
+        if not write_stats("control", args.stats, stats, reserve) or (closed and rc == 0):
+            rc = rc or EXIT_LOG_FAILED
+        if closed and (watch is None or watch.failure is None):
+            say("control", closed)
     return rc

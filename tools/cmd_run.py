@@ -28,11 +28,14 @@ from typing import Any
 
 from bridge.codec import Codec
 from bridge.protocol import ROAD_NAMES, BenchCommand, ControllerMode, FrameId, Phase
+from tools.benchlock import lock_bus, lock_folder, probe_bus, probe_ids, release_locks
 from tools.checks import bus_reaches_peers, node_options
 from tools.errors import BenchError
 from tools.nodeguard import check_faults, secoc_key
+from tools.rigwait import ResultWait
 from tools.run_integrity import EXIT_INVALID, final_exit_code
 from tools.runfiles import (
+    SpaceReserve,
     StopFlag,
     add_node_arguments,
     build_summary,
@@ -274,16 +277,34 @@ def run_tests(rig: Rig, args: argparse.Namespace, roads: list[tuple[str, float, 
             rig.command(BenchCommand.start_road_test, ROAD_NAMES.index(name), speed, duration,
                         args.seed, ControllerMode[mode])
 
-            def done(before: set[int] = before) -> bool:
-                return any(len(rig.results[t]) >= 14 for t in set(rig.results) - before)
-
+            done = ResultWait(rig, before, f"the {name} {mode} test")  # bounded once it ran
             rig.wait_for(done, 60.0 + 20.0 * duration, f"the {name} {mode} result")
             ids.setdefault(name, {})[mode] = max(set(rig.results) - before)
     rig.command(BenchCommand.stop)
     return ids
 
 
+def check_alone(args: argparse.Namespace) -> None:
+    """Refuse to start beside another bench on the same bus (:mod:`tools.benchlock`)."""
+    codec = Codec(node="RIG", fd=args.fd)
+    probe = open_node_bus(args, codec, receive_ids=probe_ids().values())
+    try:
+        info = bus_description(probe)
+        lock_bus(info, Path(args.out) if args.out else None)
+        probe_bus(probe, info)
+    finally:
+        probe.shutdown()
+
+
 def run(args: argparse.Namespace) -> int:
+    try:
+        return run_alone(args)
+    finally:
+        release_locks()
+
+
+def run_alone(args: argparse.Namespace) -> int:
+    """The run, once :func:`check_alone` passed (the bus and folder locks held till the end)."""
     check_rate(args.rate)
     node_options(args)  # every option checked before the bus opens
     check_faults(args.plant_faults)
@@ -297,7 +318,9 @@ def run(args: argparse.Namespace) -> int:
                              f"{','.join(r[0] for r in PAPER_ROADS)}")
         roads.append(match[0])
     bus_reaches_peers(args)
+    check_alone(args)  # a second bench on this bus, or in this folder, is refused here
     folder = run_folder(args.out)
+    lock_folder(folder)
     quiet = args.json == "-"
 
     def log(text: str) -> None:
@@ -308,6 +331,7 @@ def run(args: argparse.Namespace) -> int:
     bus = open_node_bus(args, codec, receive_ids=WATCH_FD if args.fd else WATCH)
     bus_info = bus_description(bus)
     t_start = time.monotonic()
+    reserve = SpaceReserve(folder / "summary.json", 512 << 10)  # the logs may fill the disk
     procs, logs = start_nodes(args, folder)
     rig = Rig(bus, codec, procs, logs, stop, log)
     error: str | None = None
@@ -324,17 +348,41 @@ def run(args: argparse.Namespace) -> int:
     finally:
         codes = stop_nodes(procs)
         bus.shutdown()
+        SpaceReserve.clean(folder)  # a node killed after the stop timeout leaves its reserve
+    if error is None:
+        error = missing_results(folder, codes)
+        rc = 1 if error else rc
     if error:
         log(f"bench run: {error}")
     summary = build_summary(args, folder, rig.results, codes, bus_info,
                             time.monotonic() - t_start, error)
-    write_json(folder / "summary.json", summary)
-    write_markdown(folder / "summary.md", summary)
-    if args.json:
-        write_json(args.json, summary)
+    reserve.release()
+    try:
+        write_json(folder / "summary.json", summary)
+        write_markdown(folder / "summary.md", summary)
+        if args.json:
+            write_json(args.json, summary)
+    except OSError as exc:
+        log(f"bench run: cannot write the summary in {folder}: {exc.strerror or exc}")
+        rc = rc or 1
     if not quiet:
         print_summary(summary)
     if rc == 0 and not summary["valid"]:
         log("bench run: not every result is the controller's (see the Integrity table)"
             + ("" if args.allow_invalid else f"; exit {EXIT_INVALID}"))
     return final_exit_code(summary, rc, args.allow_invalid)
+
+
+def missing_results(folder: Path, codes: dict[str, int]) -> str | None:
+    """Why a run whose tests all finished still has no complete record, or None.
+
+    A node that exited non-zero (its MCAP writer died, its stats could not be written) or a
+    plant whose stats file lacks the road results leaves the run without its evidence.
+    """
+    bad = {n: c for n, c in codes.items() if c != 0}
+    if bad:
+        return "node exit codes " + ", ".join(f"{n} {c}" for n, c in bad.items()) + (
+            " after the tests: the record is incomplete (see the node logs)")
+    if not (folder / "plant.json").is_file():
+        return f"the plant wrote no {folder / 'plant.json'}: no road results on record"
+    return None
