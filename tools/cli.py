@@ -41,7 +41,8 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
         prog="bench",
         description="suspension-bench: full-car active suspension HIL bench over CAN",
     )
-    parser.add_argument("-V", "--version", action="version", version=version_text())
+    parser.add_argument("-V", "--version", action=_VersionAction, nargs=0,
+                        help="print the versions of the bench, python-can and cantools")
     subparsers = parser.add_subparsers(title="subcommands", dest="command", metavar="COMMAND")
     names = sorted(m.name for m in pkgutil.iter_modules(tools.__path__)
                    if m.name.startswith("cmd_"))
@@ -66,6 +67,15 @@ def version_text() -> str:
 
     return (f"bench {ver('suspension-bench')} (python-can {ver('python-can')}, "
             f"cantools {ver('cantools')}, Python {sys.version.split()[0]})")
+
+
+class _VersionAction(argparse.Action):
+    """``--version``: :func:`version_text`, looked up only when asked (not at every start)."""
+
+    def __call__(self, parser: argparse.ArgumentParser, namespace: argparse.Namespace,
+                 values: object, option_string: str | None = None) -> None:
+        print(version_text())
+        parser.exit()
 
 
 def main(argv: Sequence[str] | None = None, *, standalone: bool = False) -> int:

@@ -39,6 +39,11 @@ def test_version_names_the_bench_and_python_can(capsys: pytest.CaptureFixture[st
     proc = subprocess.run([*BENCH, "--version"], capture_output=True, text=True, cwd=ROOT,
                           timeout=120)
     assert proc.returncode == 0 and proc.stdout == out
+    from tools.cli import build_parser
+
+    with pytest.raises(SystemExit) as stop:  # the same through argparse (bench --version sim)
+        build_parser().parse_args(["--version", "sim"])
+    assert stop.value.code == 0 and capsys.readouterr().out == out
 
 
 def test_bus_kwargs_are_cast_as_python_can_casts_them() -> None:
