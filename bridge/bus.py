@@ -15,7 +15,6 @@ receive IDs (:func:`node_receive_ids`) with python-can's ``can_filters``.
 
 from __future__ import annotations
 
-import argparse
 import gc
 import logging
 import os
@@ -44,7 +43,7 @@ def default_interface() -> tuple[str, str]:
     return "udp_multicast", UDP_GROUP_IPV4
 
 
-def _configured_interface() -> str | None:
+def configured_interface() -> str | None:
     """Interface named by the environment or a python-can config file, if any."""
     for source in (can.util.load_environment_config(), can.util.load_file_config()):
         value = source.get("interface") or source.get("bustype")
@@ -89,6 +88,25 @@ def _no_shutdown_warning(record: logging.LogRecord) -> bool:
     return "not properly shut down" not in record.getMessage()
 
 
+def given_config(interface: str | None, channel: Any, bitrate: int | None,
+           kwargs: dict[str, Any]) -> dict[str, Any]:
+    """The config dict handed to ``can.util.load_config``: what is given, plus the bench's
+    default interface when nothing (argument, environment, config file) names one."""
+    given: dict[str, Any] = {k: v for k, v in kwargs.items() if v is not None}
+    if interface is not None:
+        given["interface"] = interface
+    if channel is not None:
+        given["channel"] = channel
+    if bitrate is not None:
+        given["bitrate"] = bitrate
+    if interface is None and configured_interface() is None:
+        default_iface, default_channel = default_interface()
+        given["interface"] = default_iface
+        if channel is None:
+            given["channel"] = default_channel
+    return given
+
+
 def open_bus(
     interface: str | None = None,
     channel: Any = None,
@@ -113,22 +131,12 @@ def open_bus(
     BusOpenError
         One line naming interface, channel, reason and fix.
     """
-    if bitrate is not None and not (isinstance(bitrate, int) and 0 < bitrate <= 10_000_000):
-        raise BusOpenError(interface, channel, f"bitrate {bitrate!r} bit/s is impossible",
-                           "give the bus's nominal bitrate, e.g. -b 500000 (at most 1 Mbit/s "
-                           "classic)")
-    given: dict[str, Any] = {k: v for k, v in kwargs.items() if v is not None}
-    if interface is not None:
-        given["interface"] = interface
-    if channel is not None:
-        given["channel"] = channel
-    if bitrate is not None:
-        given["bitrate"] = bitrate
-    if interface is None and _configured_interface() is None:
-        default_iface, default_channel = default_interface()
-        given["interface"] = default_iface
-        if channel is None:
-            given["channel"] = default_channel
+    for name, value in (("bitrate", bitrate), ("data bitrate", kwargs.get("data_bitrate"))):
+        if value is not None and not (isinstance(value, int) and 0 < value <= 10_000_000):
+            raise BusOpenError(interface, channel, f"{name} {value!r} bit/s is impossible",
+                               "give the bus's nominal bitrate, e.g. -b 500000 (at most 1 Mbit/s "
+                               "classic), and an FD data bitrate up to 10 Mbit/s")
+    given = given_config(interface, channel, bitrate, kwargs)
     try:
         config = dict(can.util.load_config(config=given))
     except (can.CanInterfaceNotImplementedError, ValueError, TypeError) as exc:
@@ -155,28 +163,6 @@ def open_bus(
     finally:
         bus_log.removeFilter(_no_shutdown_warning)
     raise BusOpenError(iface, config.get("channel"), reason, fix) from None
-
-
-def add_bus_arguments(parser: argparse.ArgumentParser) -> None:
-    """Add ``-i/--interface``, ``-c/--channel``, ``-b/--bitrate`` and ``--fd`` to ``parser``."""
-    group = parser.add_argument_group("CAN bus (python-can; default vcan0, else udp_multicast)")
-    group.add_argument(
-        "-i", "--interface", help="python-can interface, e.g. socketcan, udp_multicast"
-    )
-    group.add_argument("-c", "--channel", help="channel, e.g. vcan0 or a multicast group")
-    group.add_argument("-b", "--bitrate", type=int, help="nominal bitrate in bit/s")
-    group.add_argument("--fd", action="store_true", help="CAN FD (the 64-byte frame profile)")
-
-
-def bus_from_args(args: argparse.Namespace, **kwargs: Any) -> can.BusABC:
-    """Open the bus named by :func:`add_bus_arguments` options."""
-    return open_bus(
-        getattr(args, "interface", None),
-        getattr(args, "channel", None),
-        getattr(args, "bitrate", None),
-        fd=bool(getattr(args, "fd", False)),
-        **kwargs,
-    )
 
 
 def bus_echoes_own_frames(bus: can.BusABC) -> bool:
@@ -345,7 +331,7 @@ class NodeBus:
 
 def environment_summary() -> str:
     """One line saying which bus :func:`open_bus` would open with no arguments (for logs)."""
-    configured = _configured_interface()
+    configured = configured_interface()
     if configured:
         return (
             f"configured interface {configured} (CAN_INTERFACE={os.environ.get('CAN_INTERFACE')})"

@@ -29,7 +29,7 @@ from typing import Any
 from bridge.codec import Codec
 from bridge.protocol import ROAD_NAMES, BenchCommand, ControllerMode, FrameId, Phase
 from tools.benchlock import lock_bus, lock_folder, probe_bus, probe_ids, release_locks
-from tools.checks import node_options
+from tools.checks import bus_reaches_peers, node_options
 from tools.errors import BenchError
 from tools.nodeguard import check_faults, secoc_key
 from tools.nodemcap import add_foxglove_argument, foxglove_node_args
@@ -186,9 +186,12 @@ def tail(path: Path, n: int = 3) -> str:
 def _common_args(args: argparse.Namespace) -> list[str]:
     out = ["--rate", repr(args.rate), "--clock", args.clock]
     for flag, value in (("-i", args.interface), ("-c", args.channel), ("-b", args.bitrate),
-                        ("--port", args.port)):
+                        ("--port", args.port), ("--data-bitrate", args.data_bitrate)):
         if value is not None:
             out += [flag, str(value)]
+    for flag, items in (("--timing", args.timing), ("--bus-kwargs", args.bus_kwargs)):
+        if items:
+            out += [flag, *items]
     if args.fd:
         out.append("--fd")
     if not args.no_realtime:
@@ -318,6 +321,7 @@ def run_alone(args: argparse.Namespace) -> int:
             raise BenchError(f"--roads {name!r}: expected some of "
                              f"{','.join(r[0] for r in PAPER_ROADS)}")
         roads.append(match[0])
+    bus_reaches_peers(args)
     check_alone(args)  # a second bench on this bus, or in this folder, is refused here
     folder = run_folder(args.out)
     lock_folder(folder)

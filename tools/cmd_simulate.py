@@ -26,6 +26,7 @@ from sim.roads import ISO_CLASSES, Road, make_road, road_defaults
 from sim.vehicle import VehicleParams, resolve_vehicle
 from tools.checks import input_file, number, output_file
 from tools.errors import BenchError
+from tools.units import metric_label
 
 ROADS = ("bumpy", *(f"iso-{c}" for c in ISO_CLASSES))
 #: The rungs of the ladder of limits that need the truth (``tools.limits.CONTROLLERS``).
@@ -194,7 +195,7 @@ def print_table(result: dict[str, Any]) -> None:
     if paper_a:
         table.add_column("paper ratio", justify="right")
     for name, value in active.items():
-        row = [name, f"{value:.4g}"]
+        row = [metric_label(name), f"{value:.4g}"]
         row += [f"{values[name]:.4g}" if name in values else "" for _, values in columns]
         if passive:
             ref = passive.get(name, 0.0)

@@ -187,6 +187,11 @@ CASES: list[tuple[list[str], tuple[str, ...]]] = [
     (["run", "-i", "virtual", "--out", "{d}/good.log"], ("--out", "is a file")),
     (["run", "-i", "nosuch", "--out", "{d}/run"], ("nosuch",)),
     ([*RUN, "--foxglove", "65535"], ("--foxglove", "65534")),
+    (["run", "-i", "virtual", "--out", "{d}/run"], ("-i virtual", "does not cross processes")),
+    ([*SIM, "--timing", "f_clock=8000000"], ("--timing", "missing", "tseg1")),
+    ([*SIM, "--timing", "f_clock=8M", "brp=1", "tseg1=5", "tseg2=2", "sjw=1"], ("--timing",)),
+    ([*SIM, "--bus-kwargs", "novalue"], ("--bus-kwargs", "'novalue'", "NAME=VALUE")),
+    ([*SIM, "--data-bitrate", "0"], ("data bitrate 0",)),
     # live monitor
     (["monitor", "-i", "virtual", "--once", "--dbc", "{d}/garbled.dbc"], ("garbled.dbc",)),
     (["monitor", "-i", "virtual", "--once", "--dbc", "{d}/none.dbc"], ("none.dbc", "not found")),
@@ -195,6 +200,7 @@ CASES: list[tuple[list[str], tuple[str, ...]]] = [
     (["monitor", "-i", "virtual", "--once", "--foxglove", "99999"], ("--foxglove", "0..65535")),
     (["monitor", "-i", "virtual", "--once", "--data-bitrate", "-1"], ("data_bitrate",)),
     (["monitor", "-i", "nosuch", "--once"], ("nosuch",)),
+    (["monitor", "-i", "virtual", "--once", "--port", "5000"], ("--port", "udp_multicast")),
     # replay
     (["replay", "{d}/none.log", "-i", "virtual"], ("none.log", "no such file")),
     (["replay", "{d}/folder.log", "-i", "virtual"], ("folder.log", "directory")),
@@ -204,6 +210,7 @@ CASES: list[tuple[list[str], tuple[str, ...]]] = [
     (["replay", "{d}/good.log", "-i", "virtual", "--ids", "zz"], ("--ids", "zz")),
     (["replay", "{d}/good.log", "-i", "virtual", "--ids", "0x1FFFFFFFF"], ("--ids",)),
     (["replay", "{d}/good.log", "-i", "nosuch"], ("nosuch",)),
+    (["replay", "{d}/good.log", "-i", "socketcan", "--port", "1"], ("--port", "udp_multicast")),
     (["replay", "{d}/empty.mcap", "-i", "virtual"], ("empty file",)),
     # decode
     (["decode", "{d}/none.log"], ("none.log", "no such file")),
@@ -215,6 +222,13 @@ CASES: list[tuple[list[str], tuple[str, ...]]] = [
     (["decode", "{d}/good.log", "--dbc", "{d}/none.dbc"], ("--dbc", "no such file")),
     (["decode", "{d}/good.log", "--dbc", "{d}/other.dbc"], ("none of the 400 frames", "DBC")),
     (["decode", "{d}/good.log", "--csv", "{d}/no/such/dir/x.csv"], ("--csv", "not exist")),
+    # plot
+    (["plot", "{d}/none.log", "IMU_Z.AccelZ", "-o", "{d}/p.png"], ("none.log", "no such file")),
+    (["plot", "{d}/good.log", "NoSuch.Sig", "-o", "{d}/p.png"], ("NoSuch.Sig", "matches no")),
+    (["plot", "{d}/good.log", "IMU_Z.AccelZ", "-o", "{d}/p.txt"], ("p.txt", ".png")),
+    (["plot", "{d}/good.log", "IMU_Z.AccelZ", "-o", "{d}/p.png"], ("none of its 400 frames",)),
+    (["plot", "{d}/good.log", "IMU_Z.AccelZ", "-o", "{d}/no/such/dir/p.png"], ("not exist",)),
+    (["plot", "{d}/good.log", "-", "-o", "{d}/p.png"], ("SIGNAL", "at least one")),
     # convert
     (["convert", "{d}/none.log", "{d}/o.asc"], ("none.log", "no such file")),
     (["convert", "{d}/folder.log", "{d}/o.asc"], ("folder.log", "directory")),
