@@ -11,7 +11,6 @@ observer output estimate >= 95% accurate.
 
 from __future__ import annotations
 
-import argparse
 import time
 from typing import Any
 
@@ -45,14 +44,12 @@ def _rows(m: dict[str, Any]) -> list[float]:
 
 
 def run_case(case: dict[str, Any], seed: int = 0) -> dict[str, Any]:
-    args = argparse.Namespace(rate=500.0, seed=seed, imu_noise=case["imu_noise"],
-                              cg_shift=case.get("cg_shift", 0.0),
-                              method=case.get("method", "grey-box"),
-                              controller=case.get("controller", "lqg"))
     vehicle = build_vehicle(case["vehicle"], None)
-    road = build_road(case["road"], None, None, vehicle, args.rate, seed)
+    road = build_road(case["road"], None, None, vehicle, 500.0, seed)
     t0 = time.perf_counter()
-    out = run_controlled(args, vehicle, road)
+    out = run_controlled(vehicle, road, case.get("controller", "lqg"), rate_hz=500.0, seed=seed,
+                         imu_noise=case["imu_noise"], cg_shift=case.get("cg_shift", 0.0),
+                         method=case.get("method", "grey-box"))
     wall = time.perf_counter() - t0
     act, pas, orc = (_rows(out[k]) for k in ("metrics", "passive_metrics", "oracle_metrics"))
     ratio = [a / p for a, p in zip(act, pas, strict=True)]

@@ -1,4 +1,4 @@
-"""The controller node: a :class:`controller.session.ControllerSession` on a CAN bus.
+"""The controller node: any :class:`controller.api.Controller` on a CAN bus.
 
 Event driven: every complete IMU sample (``IMU_X``, ``IMU_Y``, ``IMU_Z`` of one ``Seq``) is
 answered at once with the command for the next tick: in a campaign ``POST_*`` then ``ACT_*``,
@@ -6,23 +6,29 @@ otherwise the four ``ACT_*`` frames (``ReplySeq = Seq``). With the CAN FD profil
 ``fd=True``) one ``PLANT_FD`` is the sample and one ``CTRL_FD`` the answer; the mapping is
 :mod:`controller.frames`. Never imports ``sim``.
 
+The node handles the bus, the timing, the safety and the logging; what to answer is the
+controller's (default: :class:`controller.lqg_controller.LqgController` built from the config).
+
 Phases (``CTRL_Status.Phase`` at 10 Hz and at every change, and ``phase`` events in the MCAP):
-waiting (for the plant, then for the rig's ``start_campaign``) -> calibrating -> exciting ->
-identifying -> designing (fit and design in a worker thread; the loop answers zero force
-meanwhile) -> closed_loop (passive or active per road test, from ``BENCH_Command.ControllerMode``)
--> stopped. ``--model`` skips to closed_loop.
+the controller's ``phase`` (``closed_loop`` if it has none). The built-in LQG: waiting (for the
+rig's ``start_campaign``) -> calibrating -> exciting -> identifying -> designing (in its own
+thread; the loop answers zero force meanwhile) -> closed_loop -> stopped; ``--model`` starts in
+closed_loop. Once the controller reaches closed_loop after a campaign its model is saved
+(``model_out``, if it has ``save_model``); a controller in phase fault raises FaultFlags bit 2
+(identification) or 3 (design) by its ``error``.
 
 Sequences: the plant sends ``PLANT_Status`` (FD: ``PLANT_FD``) with ``Tick = 0, SimTime = 0``
 at tick 0 of each new sequence (campaign or road test); the node then maps the next ``Seq`` to
-``k = Seq`` and unwraps from there. A campaign sequence starts the session; a road-test sequence
-restarts the closed loop from rest (``restart_closed_loop``): the offline timeline of
-``tools.offline``.
+``k = Seq`` and unwraps from there, and tells the controller (``new_sequence``). A road test the
+rig commands passive (``BENCH_Command.ControllerMode``) is answered with zero force without
+asking the controller: the offline timeline of ``tools.offline``.
 
-Safety: a sample that is incomplete or fails E2E is missing; the session holds the last force
-for at most ``hold_ticks`` missing ticks and then zero (it never recomputes from a stale
-estimate). With the real-time clock, when no sample arrives for ``hold_ticks + 1`` ticks the node
-itself sends zero force every tick and raises CTRL FaultFlags bit 0; after ``plant_timeout_s``
-without IMU it stops with :class:`PlantGoneError`.
+Safety: a sample that is incomplete or fails E2E is missing (a gap in ``k``; the built-in LQG
+holds the last force for at most ``hold_ticks`` missing ticks and then zero). With the real-time
+clock, when no sample arrives for ``hold_ticks + 1`` ticks the node itself sends zero force every
+tick and raises CTRL FaultFlags bit 0; after ``plant_timeout_s`` without IMU it stops with
+:class:`PlantGoneError`. A controller that raises ``ValueError`` is answered with zero force for
+that sample and told a new road test (logged ``closed_loop_restart``).
 
 Latency: IMU frame completing the sample received (``time.perf_counter`` when ``recv`` returned)
 to the last force frame sent.
@@ -30,17 +36,16 @@ to the last force frame sent.
 
 from __future__ import annotations
 
-import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import can
 import numpy as np
 
-from bridge.clock import follow_main_priority, percentiles_us
+from bridge.clock import percentiles_us
 from bridge.codec import Codec
 from bridge.errors import BenchError
 from bridge.gcwatch import GcPacer
@@ -48,12 +53,16 @@ from bridge.latency import Durations
 from bridge.mcap_log import McapLogger
 from bridge.mcap_proc import ProcessLog
 from bridge.protocol import BenchCommand, ControllerMode, Phase, PlantMode
-from controller.excitation import multisine_plan
+from controller.api import Command, Controller, ControllerSetup, as_command
 from controller.frames import ControllerFrames
-from controller.session import Command, ControllerSession, SessionConfig
+from controller.lqg_controller import LqgController
+from controller.session import ControllerSession, SessionConfig
 
 BIT_IMU_TIMEOUT, BIT_E2E, BIT_IDENT, BIT_DESIGN = 1, 2, 4, 8
 _ZERO4 = np.zeros(4)
+#: Command modes sent with the actuators' Mode bit 0 (the controller is not acting).
+_IDLE_MODES = frozenset({"waiting", "idle", "identifying", "designing", "stopped", "fault",
+                         "restart"})
 
 
 class PlantGoneError(BenchError):
@@ -74,19 +83,43 @@ class ControllerNodeConfig:
     model_out: Path | None = None
 
 
+def default_controller(config: ControllerNodeConfig) -> LqgController:
+    """The built-in LQG for ``config`` (identification in a background thread)."""
+    s = config.session
+    setup = ControllerSetup(rate_hz=s.rate_hz, nominal=s.nominal, force_limit=s.force_limit,
+                            seed=config.plan_seed, method=s.method,
+                            campaign_periods=config.campaign_periods, model=config.model_in)
+    return LqgController(setup, session_config=s)
+
+
 class ControllerNode:
-    """The controller on a bus (see the module docstring)."""
+    """The controller on a bus (see the module docstring).
+
+    Parameters
+    ----------
+    bus : NodeBus-like
+        ``send(msg)`` and ``recv(timeout)``.
+    codec : Codec
+        ``Codec(node="CONTROLLER")``.
+    config : ControllerNodeConfig
+    log : McapLogger, ProcessLog or None
+    on_progress : callable, optional
+        Called with the node at every status (a progress view).
+    controller : Controller, optional
+        What answers the samples (default :func:`default_controller` of ``config``).
+    """
 
     def __init__(self, bus: Any, codec: Codec, config: ControllerNodeConfig,
                  log: McapLogger | ProcessLog | None = None,
-                 on_progress: Callable[[ControllerNode], None] | None = None) -> None:
+                 on_progress: Callable[[ControllerNode], None] | None = None,
+                 controller: Controller | None = None) -> None:
         self.bus, self.codec, self.cfg, self.log = bus, codec, config, log
         self.rate_hz = config.session.rate_hz
         self.dt = 1.0 / self.rate_hz
         self.on_progress = on_progress
-        self.session: ControllerSession | None = None
-        if config.model_in is not None:
-            self.session = ControllerSession.from_model(config.model_in, config.session)
+        self.controller: Controller = (controller if controller is not None
+                                       else default_controller(config))
+        self._campaign_run = False
         self.plant_seen = False
         self.road_mode = "active"
         self._next_mode = "active"
@@ -95,8 +128,6 @@ class ControllerNode:
         self.faults = 0
         self._fault_seen = 0
         self.error = ""
-        self._worker: threading.Thread | None = None
-        self._worker_error: str | None = None
         self.model_saved: Path | None = None
         self.latency = Durations()
         self.latency_phase: dict[str, Durations] = {}
@@ -108,7 +139,6 @@ class ControllerNode:
         self._last_zero = 0.0
         self.campaign_ticks = 0
         self.samples = 0
-        self._post_hold = _ZERO4.copy()
         self._throttle = config.clock == "lockstep" and isinstance(log, ProcessLog)
         self.rx_frames = 0  # every frame handed to the node (for the log-completeness check)
         self.sign: Callable[[can.Message], can.Message] | None = None  # SecOC of ACT_*
@@ -137,10 +167,18 @@ class ControllerNode:
     def _zero(self, seq: int) -> list[can.Message]:
         return self._answer(seq, Command(_ZERO4, _ZERO4, _ZERO4, "zero"), False, False)
 
+    @property
+    def session(self) -> ControllerSession | None:
+        """The built-in LQG's session (None for another controller)."""
+        return getattr(self.controller, "session", None)
+
+    def controller_phase(self) -> str:
+        """The controller's phase (``closed_loop`` if it does not say)."""
+        return str(getattr(self.controller, "phase", "closed_loop"))
+
     def status(self) -> None:
         """Send ``CTRL_Status`` now."""
-        s = self.session
-        pct = 0.0 if s is None else 100.0 * s.progress
+        pct = 100.0 * float(getattr(self.controller, "progress", 1.0))
         flags = (self.faults | self._fault_seen) & 0xFF
         self._fault_seen = 0
         self._send("CTRL_Status", {"Phase": Phase[self.phase], "Channel": 0,
@@ -166,6 +204,10 @@ class ControllerNode:
                 self.log.log_event(kind + "_cleared", tick=self.last_k)
 
     # -- receiving ---------------------------------------------------------------------------
+    def feed(self, msg: can.Message) -> None:
+        """Handle one frame now, as if just received (a recorded log: ``bench identify``)."""
+        self._handle(msg, time.perf_counter())
+
     def _handle(self, msg: can.Message, t_rx: float) -> None:
         self.rx_frames += 1
         d = self.codec.decode(msg)
@@ -219,50 +261,32 @@ class ControllerNode:
         return sent
 
     def _sample(self, k: int, seq: int, y: np.ndarray) -> list[can.Message]:
-        s = self.session
-        if s is None or self._worker is not None or s.phase in ("waiting", "stopped", "fault"):
-            if self._worker is not None and s is not None:  # posts hold while fitting
-                return self._answer(seq, Command(_ZERO4, self._post_hold, _ZERO4,
-                                                 "identifying"), True, False)
+        c = self.controller
+        if self.phase == "closed_loop" and self.road_mode != "active":
+            return self._zero(seq)  # a passive road test: the controller is not asked
+        try:
+            cmd = as_command(c.on_sample(k, y))
+        except ValueError as exc:  # e.g. tick bookkeeping lost: start again from rest
+            if self.log is not None:
+                self.log.log_event("closed_loop_restart", reason=str(exc), tick=k)
+            c.new_sequence("road_test")
             return self._zero(seq)
-        if s.phase in ("calibrating", "exciting"):
-            cmd = s.on_sample(k, y)
-            if s.phase == "identifying":
-                self.campaign_ticks = s.campaign_ticks
-                self._post_hold = cmd.post_disp.copy()
-                self._start_worker()
-            else:
-                self._set_phase(s.phase)
-            return self._answer(seq, cmd, True, True)
-        if s.phase == "closed_loop":
-            if self.road_mode != "active":
-                return self._zero(seq)
-            try:
-                cmd = s.on_sample(k, y)
-            except ValueError as exc:  # tick bookkeeping lost: start again from rest
-                if self.log is not None:
-                    self.log.log_event("closed_loop_restart", reason=str(exc), tick=k)
-                s.restart_closed_loop()
-                return self._zero(seq)
-            return self._answer(seq, cmd, False, True)
-        return self._zero(seq)
+        self._sync_phase()
+        return self._answer(seq, cmd, cmd.posts, cmd.mode not in _IDLE_MODES)
 
     def _new_sequence(self, plant_mode: int) -> None:
         self.last_k = None
         self.frames.reset()
-        s = self.session
-        if plant_mode == PlantMode.campaign and (s is None or s.phase == "waiting"):
-            cfg = replace(self.cfg.session, autostart=False, auto_advance=False)
-            extra = ({} if self.cfg.campaign_periods is None
-                     else {"n_periods": int(self.cfg.campaign_periods)})
-            plan = multisine_plan(cfg.rate_hz, seed=self.cfg.plan_seed, **extra)  # type: ignore[arg-type]
-            s = self.session = ControllerSession(cfg, plan)
-            s.start()
-            self._set_phase("calibrating", campaign_s=s.plan.n_samples / cfg.rate_hz)
-        elif plant_mode == PlantMode.road_test and s is not None and s.phase == "closed_loop":
+        if plant_mode == PlantMode.campaign:
+            self.controller.new_sequence("campaign")
+            self._campaign_run = True
+            s = self.session
+            extra = {} if s is None else {"campaign_s": s.plan.n_samples / self.rate_hz}
+            self._sync_phase(**extra)
+        elif plant_mode == PlantMode.road_test and self.controller_phase() == "closed_loop":
             self.road_mode = self._next_mode
             if self.road_mode == "active":
-                s.restart_closed_loop()
+                self.controller.new_sequence("road_test")
             if self.log is not None:
                 self.log.log_event("road_test", mode=self.road_mode)
 
@@ -272,63 +296,48 @@ class ControllerNode:
             mode = int(sig.get("ControllerMode", ControllerMode.active))
             self._next_mode = ControllerMode(mode).name
 
-    # -- identification worker ---------------------------------------------------------------
-    def _start_worker(self) -> None:
-        self._set_phase("identifying", campaign_ticks=self.campaign_ticks)
-        self._worker = threading.Thread(target=self._fit_and_design, name="identify", daemon=True)
-        self._worker.start()
+    # -- the controller's phase --------------------------------------------------------------
+    def sync(self) -> str:
+        """Report the controller's phase now (status, events, model saved); returns it."""
+        self._sync_phase()
+        return self.phase
 
-    def _fit_and_design(self) -> None:
-        s = self.session
-        assert s is not None
-        follow_main_priority()  # below the loop, above other processes (GIL hand-over)
-        try:
-            s.identify()
-        except (ValueError, np.linalg.LinAlgError, RuntimeError) as exc:
-            self._worker_error = f"identification failed: {exc}"
+    def _sync_phase(self, **fields: Any) -> None:
+        phase = self.controller_phase()
+        if phase == self.phase:
             return
-        try:
-            s.design()
-        except (ValueError, np.linalg.LinAlgError, RuntimeError) as exc:
-            self._worker_error = f"design failed: {exc}"
-
-    def _worker_done(self) -> None:
-        w = self._worker
-        if w is None or w.is_alive():
-            if w is not None and self.session is not None and self.session.phase == "designing":
-                self._set_phase("designing")
-            return
-        self._worker = None
-        s = self.session
-        assert s is not None
-        if self._worker_error is not None:
-            self.error = self._worker_error
+        if phase == "identifying":
+            self.campaign_ticks = int(getattr(self.controller, "campaign_ticks", 0))
+            fields["campaign_ticks"] = self.campaign_ticks
+        elif phase == "fault":
+            self.error = str(getattr(self.controller, "error", "") or "controller fault")
             bit = BIT_IDENT if self.error.startswith("ident") else BIT_DESIGN
             self._flag(bit, "fault", True, error=self.error)
-            s.phase = "fault"
-            self._set_phase("fault", error=self.error)
-            return
-        self._set_phase("designing")
-        self.save_model()
-        self._set_phase("closed_loop")
+            fields["error"] = self.error
+        elif phase == "closed_loop" and self._campaign_run:
+            self.campaign_ticks = int(getattr(self.controller, "campaign_ticks", 0))
+            if self.phase == "identifying":
+                self._set_phase("designing")
+            self.save_model()
+        self._set_phase(phase, **fields)
 
     def save_model(self) -> None:
         """Write the model file (``model_out``) and attach it to the MCAP."""
-        s = self.session
-        if s is None or self.cfg.model_out is None:
+        save = getattr(self.controller, "save_model", None)
+        if save is None or self.cfg.model_out is None:
             return
-        path = s.save_model(self.cfg.model_out)
+        path = Path(save(self.cfg.model_out))
         self.model_saved = path
         if self.log is not None:
             self.log.attach(path.name, path.read_bytes(), "application/x-npz")
-            ident = s.identified
+            ident = None if self.session is None else self.session.identified
             self.log.log_event("model", path=str(path), campaign_ticks=self.campaign_ticks,
                                order=None if ident is None else ident.order)
 
     # -- the loop ----------------------------------------------------------------------------
     def _housekeeping(self) -> None:
         now = time.monotonic()
-        self._worker_done()
+        self._sync_phase()
         if now - self._last_status >= 1.0 / self.cfg.status_hz:
             self.status()
             if self.on_progress is not None:
@@ -363,8 +372,7 @@ class ControllerNode:
         PlantGoneError
             After ``plant_timeout_s`` without IMU frames (zero force was sent first).
         """
-        if self.session is not None:
-            self._set_phase("closed_loop", model=str(self.cfg.model_in))
+        self._sync_phase(**({} if self.cfg.model_in is None else {"model": str(self.cfg.model_in)}))
         self.status()
         self._last_imu = self._last_sample = time.monotonic()
         next_house = 0.0

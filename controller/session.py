@@ -34,6 +34,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from controller.api import Command
 from controller.calibration import NoiseCalibration
 from controller.design import DesignModel, DesignReport, DesignWeights, Lqg, design_lqg
 from controller.excitation import ExcitationPlan, multisine_plan
@@ -46,16 +47,6 @@ FloatArray = NDArray[np.float64]
 #: IMU channel indices of the three measured outputs [az, q (pitch rate), p (roll rate)].
 IMU_OUTPUTS = (2, 4, 3)
 _ZERO4 = np.zeros(4)
-
-
-@dataclass(frozen=True)
-class Command:
-    """What to apply at tick k+1: forces (N), post displacement (m) and velocity (m/s), mode."""
-
-    forces: FloatArray
-    post_disp: FloatArray
-    post_vel: FloatArray
-    mode: str
 
 
 @dataclass(frozen=True)
@@ -243,14 +234,14 @@ class ControllerSession:
 
     # -- internals --------------------------------------------------------------------------
     def _send(self, forces: FloatArray, mode: str, post_disp: FloatArray | None = None,
-              post_vel: FloatArray | None = None) -> Command:
+              post_vel: FloatArray | None = None, posts: bool = False) -> Command:
         self._sent = np.asarray(forces, dtype=float).copy()
         disp = self._zr[-1] if post_disp is None and self._k0 is not None else post_disp
         return Command(self._sent.copy(), _ZERO4.copy() if disp is None else disp.copy(),
-                       _ZERO4.copy() if post_vel is None else post_vel.copy(), mode)
+                       _ZERO4.copy() if post_vel is None else post_vel.copy(), mode, posts)
 
     def _plan_command(self, j: int, mode: str) -> Command:
-        return self._send(self._u[j, 4:], mode, self._zr[j], self._u[j, :4])
+        return self._send(self._u[j, 4:], mode, self._zr[j], self._u[j, :4], posts=True)
 
     def _campaign_sample(self, k: int, y: FloatArray, missing: bool = False) -> Command:
         if self.phase in ("stopped", "fault"):
@@ -282,7 +273,7 @@ class ControllerSession:
                 return self._plan_command(j + 1, self.phase)
             self._campaign_end = j + 1
             self.phase = "identifying"
-            return self._send(_ZERO4, "identifying", self._zr[j + 1])
+            return self._send(_ZERO4, "identifying", self._zr[j + 1], posts=True)
         if self.phase in ("identifying", "designing") and self.config.auto_advance:
             try:
                 if self.phase == "identifying":

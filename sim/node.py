@@ -46,6 +46,7 @@ from bridge.latency import Durations
 from bridge.mcap_log import McapLogger
 from bridge.mcap_proc import ProcessLog
 from bridge.protocol import ACT, ROAD_NAMES, BenchCommand, ControllerMode, PlantMode
+from sim.api import PlantModel
 from sim.frames import PlantFrames, Status
 from sim.node_config import BIT_CLIP, BIT_E2E, BIT_POST, PlantNodeConfig
 from sim.plant import Plant
@@ -69,14 +70,18 @@ class PlantNode:
     vehicle : VehicleParams
     config : PlantNodeConfig
     log : McapLogger, ProcessLog or None
+    plant : PlantModel, optional
+        What is simulated (default :class:`sim.plant.Plant` of ``vehicle`` and ``config``).
     """
 
     def __init__(self, bus: Any, codec: Codec, clock: Clock, vehicle: VehicleParams,
-                 config: PlantNodeConfig, log: McapLogger | ProcessLog | None = None) -> None:
+                 config: PlantNodeConfig, log: McapLogger | ProcessLog | None = None,
+                 plant: PlantModel | None = None) -> None:
         self.bus, self.codec, self.clock, self.cfg, self.log = bus, codec, clock, config, log
         self.vehicle = vehicle
-        self.plant = Plant(vehicle, rate_hz=config.rate_hz, imu_noise=config.imu_noise,
-                           seed=config.seed, cg_shift=config.cg_shift)
+        self.plant: PlantModel = plant if plant is not None else Plant(
+            vehicle, rate_hz=config.rate_hz, imu_noise=config.imu_noise, seed=config.seed,
+            cg_shift=config.cg_shift)
         self.dt = 1.0 / config.rate_hz
         self.status_every = max(1, round(config.rate_hz / config.status_hz))
         self.mode = "idle"
@@ -328,7 +333,7 @@ class PlantNode:
         q = self._road_input()
         status = (self._status_now() if self.frames.fd or k % self.status_every == 0
                   else None)
-        x = self.plant.s[:15].copy() if self._truth_on() else None
+        x = self.plant.state if self._truth_on() else None
         self.plant.record = self.mode == "road_test"  # the metrics' trace; nothing else grows
         y = self.plant.tick(q, forces)
         seq = k & 0xFF

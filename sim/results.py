@@ -19,9 +19,10 @@ from typing import Any
 import numpy as np
 
 from bridge.clock import follow_main_priority
+from sim.api import PlantModel
 from sim.frames import result_frames
 from sim.metrics import trace_metrics
-from sim.plant import Plant, PlantTrace
+from sim.plant import PlantTrace
 
 RESULT_REPEATS = 2
 REPEAT_S = 0.5
@@ -45,11 +46,11 @@ class RoadResults:
         self.rate_hz = rate_hz
         self._send, self._event = send, event
         self.results: list[dict[str, Any]] = []
-        self._done: deque[tuple[dict[str, Any], Plant]] = deque()  # (result, its plant)
-        self._repeat: tuple[dict[str, Any], int, float, int, Plant] | None = None
+        self._done: deque[tuple[dict[str, Any], PlantModel]] = deque()  # (result, its plant)
+        self._repeat: tuple[dict[str, Any], int, float, int, PlantModel] | None = None
         self._threads: list[threading.Thread] = []
 
-    def finish(self, plant: Plant, n_ticks: int, info: dict[str, Any]) -> None:
+    def finish(self, plant: PlantModel, n_ticks: int, info: dict[str, Any]) -> None:
         """Compute the metrics of the first ``n_ticks`` of ``plant``'s trace in a helper.
 
         The trace is taken here, before the loop goes on (views, no copy): a road test started
@@ -95,7 +96,7 @@ class RoadResults:
             t.join(max(0.0, end - time.monotonic()))
         self.publish()
 
-    def _send_result(self, plant: Plant, m: dict[str, Any], test_id: int) -> None:
+    def _send_result(self, plant: PlantModel, m: dict[str, Any], test_id: int) -> None:
         loads = np.asarray(plant.params.static_wheel_loads()) * np.asarray(m["rms_eta"])
         for signals in result_frames(m, loads, test_id):
             self._send("PLANT_Result", signals)

@@ -1,8 +1,10 @@
 """``bench control``: the controller node (:mod:`controller.node`) on a CAN bus.
 
-Waits for the plant, runs the campaign when the rig commands it (``bench run`` does), identifies
-and designs in a worker thread, saves the model, then answers every IMU sample in closed loop
-until Ctrl-C / SIGTERM. ``--model FILE`` starts in closed loop from a saved model.
+``--controller`` chooses what answers (:mod:`tools.controllers`: ``lqg`` by default, ``passive``,
+a registered name or a user's ``PKG.MODULE:CLASS``). The built-in LQG waits for the plant, runs
+the campaign when the rig commands it (``bench run`` does), identifies and designs in a worker
+thread, saves the model, then answers every IMU sample in closed loop until Ctrl-C / SIGTERM;
+``--model FILE`` starts it in closed loop from a saved model.
 Exit codes: 0 on a signal, 3 when the plant is gone (no IMU frames), 4 when the bus fails while
 running, 2 on a bad option. ``--faults`` / ``--secoc``: :mod:`tools.nodeguard`.
 """
@@ -23,10 +25,12 @@ from bridge.codec import Codec
 from bridge.gcwatch import GcPacer
 from bridge.mcap_proc import ProcessLog
 from bridge.replay import realtime
+from controller.api import ControllerSetup
 from controller.node import ControllerNode, ControllerNodeConfig, PlantGoneError
 from controller.session import SessionConfig
 from sim.vehicle import resolve_vehicle
 from tools.checks import node_options
+from tools.controllers import make_controller
 from tools.nodeguard import (
     EXIT_BUS_GONE,
     ActSigner,
@@ -57,6 +61,9 @@ def add_subparser(subparsers: Any) -> None:
     add_session_arguments(p)
     add_node_arguments(p)
     add_guard_arguments(p)
+    p.add_argument("--controller", default="lqg", metavar="NAME|PKG.MODULE:CLASS",
+                   help="what answers the samples: lqg (default), passive, a registered name "
+                   "or a user's controller class")
     p.add_argument("--model", default=None, metavar="FILE",
                    help="start in closed loop from this saved model (skips the campaign)")
     p.add_argument("--save-model", default=None, metavar="FILE",
@@ -78,6 +85,15 @@ def add_session_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--force-limit", type=float, default=5000.0, metavar="N")
     p.add_argument("--campaign-periods", type=int, default=None, metavar="N",
                    help="multisine periods averaged (default the plan's 6; >= 2)")
+
+
+def controller_setup(args: argparse.Namespace, rate: float) -> ControllerSetup:
+    """What a controller factory is told (``--controller``), from the options."""
+    nominal = resolve_vehicle(args.vehicle).params
+    return ControllerSetup(rate_hz=rate, nominal=nominal, force_limit=args.force_limit,
+                           seed=args.plan_seed, method=args.method,
+                           campaign_periods=args.campaign_periods,
+                           model=None if args.model is None else Path(args.model))
 
 
 def session_config(args: argparse.Namespace, rate: float) -> SessionConfig:
@@ -149,6 +165,7 @@ def run(args: argparse.Namespace) -> int:
         model_in=None if args.model is None else Path(args.model),
         model_out=None if args.save_model is None else Path(args.save_model))
     check_faults(args.faults)  # bad options fail before any signal handler or bus
+    controller = make_controller(args.controller, controller_setup(args, rate))
     key = secoc_key(args)
     stop = StopFlag().install()
     codec = Codec(node="CONTROLLER", fd=args.fd)  # --fd: the CAN FD frame profile
@@ -161,13 +178,14 @@ def run(args: argparse.Namespace) -> int:
     rc = 0
     try:
         log = node_logger(args)
-        node = ControllerNode(bus, codec, cfg, log, view)
+        node = ControllerNode(bus, codec, cfg, log, view, controller=controller)
         node.sign = signer
         recorder.log = log
         if log is not None:
             log.metadata("controller", {
                 "rate_hz": str(rate), "method": args.method, "plan_seed": str(args.plan_seed),
                 "vehicle": str(args.vehicle or "paper_sedan"), "clock": args.clock,
+                "controller": args.controller,
                 "force_limit": str(args.force_limit), "model_in": str(args.model),
                 "campaign_periods": str(args.campaign_periods), "faults": str(args.faults),
                 "secoc": str(key is not None)})

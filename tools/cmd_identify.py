@@ -2,7 +2,8 @@
 
 The log is the controller's or the plant's MCAP, or a candump/ASC/BLF (any format of
 :mod:`bridge.logs`) of the same frames. Its frames are fed, in order, to a
-:class:`controller.node.ControllerNode` on a bus that sends nowhere, so the very code of the live
+:class:`controller.node.ControllerNode` (its public ``feed``, ``sync`` and the built-in
+controller's ``wait``) on a bus that sends nowhere, so the very code of the live
 run assembles the IMU samples, finds the campaign (``PLANT_Status``, FD profile ``PLANT_FD``, with
 ``Tick = 0, SimTime = 0`` in mode campaign) and drives the session; the fit and design then run to
 the end. From the controller's own MCAP this gives the live model bit for bit (same frames, same
@@ -102,20 +103,22 @@ def identify_log(path: Path, config: ControllerNodeConfig) -> ControllerNode:
             else:
                 continue
             for m in early:
-                node._handle(m, 0.0)
+                node.feed(m)
         if msg.arbitration_id not in ids:
             continue
-        node._handle(msg, 0.0)
-        if node._worker is not None:
+        node.feed(msg)
+        if node.phase in ("identifying", "designing", "closed_loop", "fault"):
             break
-    if node._worker is None:
+    if node.phase not in ("identifying", "designing", "closed_loop", "fault"):
         damage = ("" if rep.complete else f"; the log is damaged: read {rep.frames} frames, "
                   f"stopped at {rep.unit} {rep.stopped_at}: {rep.error}")
         raise BenchError(f"{path}: no complete campaign found (phase {node.phase}, "
                          f"{node.samples} IMU samples): expected a log of a bench campaign "
                          f"(IMU_X/Y/Z and PLANT_Status, or PLANT_FD frames){damage}")
-    node._worker.join()
-    node._worker_done()
+    wait = getattr(node.controller, "wait", None)
+    if wait is not None:
+        wait()
+    node.sync()
     if node.phase != "closed_loop":
         raise BenchError(f"{path}: identification ended in phase {node.phase}: {node.error}")
     return node

@@ -18,9 +18,12 @@ from bridge.clock import FIFO_SPIN_S, LockstepClock, RealTimeClock
 from bridge.codec import Codec
 from bridge.gcwatch import GcPacer
 from bridge.replay import realtime
+from sim.api import PlantModel
 from sim.node import PlantNode, PlantNodeConfig
+from sim.vehicle import VehicleParams
 from tools.checks import node_options
 from tools.cmd_simulate import build_vehicle
+from tools.errors import BenchError
 from tools.nodeguard import (
     EXIT_BUS_GONE,
     ActVerifier,
@@ -31,6 +34,7 @@ from tools.nodeguard import (
     guard_stats,
     secoc_key,
 )
+from tools.plugins import load_object
 from tools.runfiles import (
     StopFlag,
     add_node_arguments,
@@ -59,12 +63,26 @@ def add_subparser(subparsers: Any) -> None:
     p.add_argument("--lockstep-timeout", type=float, default=1.0, metavar="S",
                    help="lockstep: longest wait for the answer (default 1 s: long enough that a "
                    "loaded host still answers every tick, so runs repeat exactly)")
+    p.add_argument("--plant", default=None, metavar="PKG.MODULE:CLASS",
+                   help="a user's plant model (sim.api.PlantModel, built like sim.plant.Plant; "
+                   "default the linear full car)")
     p.add_argument("--mcap", default=None, metavar="FILE", help="log to this MCAP file")
     p.add_argument("--no-truth", action="store_true", help="do not log the true states")
     p.add_argument("--stats", default=None, metavar="FILE|-", help="write the run stats JSON")
     p.add_argument("--duration", type=float, default=None, metavar="S",
                    help="stop after this many wall seconds (default: until Ctrl-C)")
     p.set_defaults(func=run)
+
+
+def load_plant(spec: str, vehicle: VehicleParams, cfg: PlantNodeConfig) -> PlantModel:
+    """A user's plant model ``PKG.MODULE:CLASS``, built like :class:`sim.plant.Plant`."""
+    made = load_object(spec, "--plant")(vehicle, rate_hz=cfg.rate_hz, imu_noise=cfg.imu_noise,
+                                        seed=cfg.seed, cg_shift=cfg.cg_shift)
+    if not isinstance(made, PlantModel):
+        raise BenchError(f"--plant {spec}: {type(made).__name__} lacks members of "
+                         "sim.api.PlantModel (rate_hz, params, record, state, reset, reserve, "
+                         "tick, trace)")
+    return made
 
 
 def run(args: argparse.Namespace) -> int:
@@ -76,6 +94,7 @@ def run(args: argparse.Namespace) -> int:
                           cg_shift=args.cg_shift, force_limit=args.force_limit,
                           log_truth=not args.no_truth)
     check_faults(args.faults)  # bad options fail before any signal handler or bus
+    plant = None if args.plant is None else load_plant(args.plant, vehicle, cfg)
     key = secoc_key(args)
     stop = StopFlag().install()
     codec = Codec(node="PLANT", fd=args.fd)  # --fd: the CAN FD frame profile
@@ -84,7 +103,7 @@ def run(args: argparse.Namespace) -> int:
     clock = (LockstepClock(rate, args.lockstep_timeout) if args.clock == "lockstep"
              else RealTimeClock(rate))
     log = node_logger(args)
-    node = PlantNode(bus, codec, clock, vehicle, cfg, log)
+    node = PlantNode(bus, codec, clock, vehicle, cfg, log, plant=plant)
     recorder.log = log
     if key is not None:
         node.secoc = ActVerifier(key, codec)

@@ -1,14 +1,14 @@
 """``bench simulate``: run the vehicle offline over a road and print the metrics.
 
-Offline, no bus, deterministic. Passive by default; ``--controller lqg|preview-lqg`` hands over to
-``tools.offline.run_controlled`` (the closed-loop runner), which reuses :func:`build_road` and
-:func:`build_vehicle` from here.
+Offline, no bus, deterministic. Passive by default; ``--controller NAME`` (a name of
+:mod:`tools.controllers`, e.g. ``lqg``, ``preview-lqg``, or a user's ``PKG.MODULE:CLASS``) hands
+over to ``tools.offline.run_controlled`` (the closed-loop runner), which reuses
+:func:`build_road` and :func:`build_vehicle` from here.
 """
 
 from __future__ import annotations
 
 import argparse
-import importlib
 import json
 import sys
 from typing import Any
@@ -21,10 +21,8 @@ from sim.plant import Plant
 from sim.roads import ISO_CLASSES, Road, make_road, road_defaults
 from sim.vehicle import VehicleParams, resolve_vehicle
 from tools.checks import number, output_file
-from tools.errors import BenchError
 
 ROADS = ("bumpy", *(f"iso-{c}" for c in ISO_CLASSES))
-CONTROLLERS = ("passive", "lqg", "preview-lqg")
 MAX_RATE_HZ = 100_000.0  # far past any IMU or actuator; above it the run is a typo
 ISO_NOTE = (
     "paper's ISO road: class C, but its passive values sit ~20% below Gd(n0) = 256e-6 m^3 "
@@ -52,8 +50,9 @@ def add_subparser(subparsers: Any) -> None:
                    help="plant rate (default 500)")
     p.add_argument("--json", default=None, metavar="FILE|-",
                    help="write the result as one JSON object to FILE (- for stdout)")
-    p.add_argument("--controller", default="passive", choices=CONTROLLERS,
-                   help="passive (default) or a closed-loop controller")
+    p.add_argument("--controller", default="passive", metavar="NAME|PKG.MODULE:CLASS",
+                   help="passive (default), lqg, preview-lqg, a registered name or a user's "
+                   "controller class (tools.controllers)")
     p.add_argument("--method", default="grey-box", choices=("grey-box", "black-box"),
                    help="identification method for the controllers (default grey-box)")
     p.add_argument("--cg-shift", type=float, default=0.0, metavar="FRACTION",
@@ -99,12 +98,9 @@ def run(args: argparse.Namespace) -> int:
     if args.controller == "passive":
         metrics = run_passive(args, vehicle, road)
     else:
-        try:
-            offline = importlib.import_module("tools.offline")
-        except ModuleNotFoundError as exc:
-            if exc.name not in ("tools.offline",):
-                raise
-            raise BenchError(f"controller {args.controller} is not available yet") from None
+        from tools import controllers, offline
+
+        controllers.factory(args.controller)  # an unknown name fails before any run
     result: dict[str, Any] = {
         "road": args.road, "speed_mps": speed, "duration_s": duration,
         "vehicle": vehicle.name, "controller": args.controller,
@@ -112,8 +108,11 @@ def run(args: argparse.Namespace) -> int:
     if args.controller == "passive":
         result["metrics"] = metrics
     else:
-        # metrics, passive_metrics, oracle_metrics, identification (and design details)
-        result.update(offline.run_controlled(args, vehicle, road))
+        # metrics, passive_metrics (the LQG: oracle_metrics, identification, design)
+        result.update(offline.run_controlled(
+            vehicle, road, args.controller, rate_hz=args.rate, seed=args.seed,
+            imu_noise=args.imu_noise, cg_shift=args.cg_shift, method=args.method,
+            force_limit=args.force_limit))
     if args.json == "-":
         print(json.dumps(result))
         return 0

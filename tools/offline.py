@@ -1,4 +1,8 @@
-"""Offline closed-loop runs for ``bench simulate --controller lqg|preview-lqg`` (lockstep, seeded).
+"""Offline closed-loop runs for ``bench simulate --controller NAME`` (lockstep, seeded).
+
+Any controller of :mod:`tools.controllers` runs the same way: a campaign first if it asks for
+one (phase ``waiting``), then a lockstep road test from rest, and the passive run on the same
+road and seed. For the built-in LQG (an identified model):
 
 1. Campaign: a :class:`controller.session.ControllerSession` (which never sees the truth) runs its
    noise calibration and multisine campaign on the true plant (``sim.plant.Plant`` with the run's
@@ -17,25 +21,25 @@ This module has the truth; ``controller/`` never does.
 
 from __future__ import annotations
 
-import argparse
 import time
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from controller.api import Controller, as_command
 from controller.design import (
     Lqg,
     blackbox_design_model,
     design_lqg,
     physical_design_model,
 )
-from controller.excitation import multisine_plan
-from controller.session import ControllerSession, SessionConfig
+from controller.session import ControllerSession
 from sim.metrics import trace_metrics
 from sim.plant import Plant, PlantTrace
 from sim.roads import Road
 from sim.vehicle import VehicleParams
+from tools.controllers import OfflineSetup, make_controller
 
 FloatArray = NDArray[np.float64]
 
@@ -121,51 +125,121 @@ def _validation_fit(session: ControllerSession, trace: PlantTrace) -> list[float
     return nrmse_percent(_truth_outputs(trace), yhat)
 
 
-def run_controlled(args: argparse.Namespace, vehicle: VehicleParams, road: Road) -> dict[str, Any]:
-    """The whole offline pipeline; returns the JSON fields of issue 3.
+def controlled_road_test(ctrl: Controller, plant: Plant, road: Road) -> PlantTrace:
+    """Lockstep closed loop of any controller over ``road`` from rest: the controller answers
+    sample ``k`` with the forces for tick ``k+1``; returns the plant's trace."""
+    plant.reset()
+    ctrl.new_sequence("road_test")
+    forces = np.zeros(4)
+    for k in range(road.v.shape[0]):
+        y = plant.tick(road.v[k], forces)
+        forces = as_command(ctrl.on_sample(k, y)).forces
+    return plant.trace()
+
+
+def controller_campaign(ctrl: Controller, plant: Plant, max_s: float = 600.0) -> int:
+    """The campaign of a controller that asks for one (phase ``waiting``); returns its ticks.
+
+    A controller with a known open-loop plan (the built-in LQG's session) runs as one batch
+    (:func:`run_campaign`); any other in lockstep, its posts driving the plant's road input,
+    until it reaches ``closed_loop`` (RuntimeError on ``fault`` or after ``max_s`` of plant
+    time).
+    """
+    ctrl.new_sequence("campaign")
+    session = getattr(ctrl, "session", None)
+    if isinstance(session, ControllerSession):
+        return run_campaign(session, plant)
+    plant.reset()
+    cmd = as_command(np.zeros(4))
+    for k in range(int(max_s * plant.rate_hz)):
+        y = plant.tick(cmd.post_vel if cmd.posts else np.zeros(4), cmd.forces)
+        cmd = as_command(ctrl.on_sample(k, y))
+        phase = getattr(ctrl, "phase", "closed_loop")
+        if phase == "closed_loop":
+            return int(getattr(ctrl, "campaign_ticks", k + 1))
+        if phase == "fault":
+            break
+    raise RuntimeError(f"controller ended its campaign in phase {getattr(ctrl, 'phase', '?')!r}: "
+                       f"{getattr(ctrl, 'error', '')}")
+
+
+def run_controlled(vehicle: VehicleParams, road: Road, controller: str = "lqg", *,
+                   rate_hz: float = 500.0, seed: int = 0, imu_noise: str | None = None,
+                   cg_shift: float = 0.0, method: str = "grey-box", force_limit: float = 5000.0,
+                   campaign_periods: int | None = None) -> dict[str, Any]:
+    """The whole offline pipeline for one controller on one road; returns the JSON fields.
 
     Parameters
     ----------
-    args : argparse.Namespace
-        ``rate``, ``seed``, ``imu_noise``, ``cg_shift``, ``method``, ``controller``; optional
-        ``force_limit`` (N, default 5000) and ``campaign_periods`` (multisine periods, default 6).
     vehicle : VehicleParams
         The vehicle file (nominal; the plant applies the CG shift to make the truth).
     road : Road
+    controller : str
+        A name or ``PKG.MODULE:NAME`` of :mod:`tools.controllers`.
+    rate_hz : float
+        Loop rate, Hz.
+    seed : int
+        Seed of the IMU noise and of the controller's campaign.
+    imu_noise : str or None
+        IMU noise profile (None: the vehicle file's).
+    cg_shift : float
+        The true CG's shift (fraction of a and w).
+    method : str
+        Identification method (``grey-box``, ``black-box``).
+    force_limit : float
+        Actuator saturation, N.
+    campaign_periods : int or None
+        Multisine periods of a campaign (None: the plan's default).
+
+    Returns
+    -------
+    dict
+        ``controller``, ``metrics`` (active), ``passive_metrics``, ``wall_time_s``; for a
+        controller that identified a model (the built-in LQG) also ``oracle_metrics`` (the same
+        design on the true model), ``identification`` and ``design``.
     """
     t0 = time.perf_counter()
-    rate = float(args.rate)
-    seed = int(getattr(args, "seed", 0))
-    method = getattr(args, "method", "grey-box") or "grey-box"
-    noise = getattr(args, "imu_noise", None)
-    cg_shift = float(getattr(args, "cg_shift", 0.0) or 0.0)
-    limit = float(getattr(args, "force_limit", 5000.0) or 5000.0)
-    controller = getattr(args, "controller", "lqg")
-    if controller not in ("lqg", "preview-lqg"):
-        raise ValueError(f"controller {controller!r}: expected 'lqg' or 'preview-lqg'")
-    plant = Plant(vehicle, rate_hz=rate, imu_noise=noise, seed=seed, cg_shift=cg_shift)
-    config = SessionConfig(rate_hz=rate, method=method, nominal=vehicle.params,
-                           force_limit=limit,
-                           preview_speed=road.speed_mps if controller == "preview-lqg" else None)
-    periods = getattr(args, "campaign_periods", None)
-    plan = (multisine_plan(rate, seed=seed) if periods is None
-            else multisine_plan(rate, seed=seed, n_periods=int(periods)))
-    session = ControllerSession(config, plan)
-    campaign_ticks = run_campaign(session, plant)
+    rate = float(rate_hz)
+    plant = Plant(vehicle, rate_hz=rate, imu_noise=imu_noise, seed=seed, cg_shift=cg_shift)
+    setup = OfflineSetup(rate_hz=rate, nominal=vehicle.params, force_limit=float(force_limit),
+                         seed=int(seed), method=method or "grey-box",
+                         campaign_periods=None if campaign_periods is None
+                         else int(campaign_periods), speed_mps=road.speed_mps, offline=True,
+                         plant=plant, road=road)
+    ctrl = make_controller(controller, setup)
+    campaign_ticks = (controller_campaign(ctrl, plant)
+                      if getattr(ctrl, "phase", "closed_loop") == "waiting" else 0)
     t_ident = time.perf_counter()
-
-    active, est = road_test(session, plant, road)
-    passive = Plant(vehicle, rate_hz=rate, imu_noise=noise, seed=seed, cg_shift=cg_shift)
+    passive = Plant(vehicle, rate_hz=rate, imu_noise=imu_noise, seed=seed, cg_shift=cg_shift)
     passive_trace = passive.run(road.v)
-    oracle_session = ControllerSession(config, session.plan)
+    session = getattr(ctrl, "session", None)
+    out: dict[str, Any] = {"controller": controller}
+    if not (isinstance(session, ControllerSession) and session.identified is not None):
+        active_trace = controlled_road_test(ctrl, plant, road)
+        out["metrics"] = trace_metrics(active_trace, plant.params, rate)
+        out["passive_metrics"] = trace_metrics(passive_trace, plant.params, rate)
+        if campaign_ticks:
+            out["campaign_s"] = campaign_ticks / rate
+    else:
+        out.update(_identified_results(session, plant, road, passive_trace, campaign_ticks))
+    out["wall_time_s"] = {"campaign_and_identification": t_ident - t0,
+                          "total": time.perf_counter() - t0}
+    return out
+
+
+def _identified_results(session: ControllerSession, plant: Plant, road: Road,
+                        passive_trace: PlantTrace, campaign_ticks: int) -> dict[str, Any]:
+    """Active, passive and oracle metrics, identification and design of an identified LQG."""
+    rate = session.config.rate_hz
+    active, est = road_test(session, plant, road)
+    oracle_session = ControllerSession(session.config, session.plan)
     oracle_session.calibration = session.calibration
     oracle_session.engage(oracle_lqg(plant, session))
     oracle, _ = road_test(oracle_session, plant, road)
-
     ident = session.identified
     assert ident is not None
     identification: dict[str, Any] = {
-        "method": method,
+        "method": session.config.method,
         "fit_percent": _validation_fit(session, passive_trace),
         "order": ident.order,
         "hankel_singular_values": [float(v) for v in ident.hankel_singular_values],
@@ -178,7 +252,6 @@ def run_controlled(args: argparse.Namespace, vehicle: VehicleParams, road: Road)
         identification["fit_time_s"] = ident.greybox.fit_time_s
     report = session.report
     return {
-        "controller": controller,
         "metrics": trace_metrics(active, plant.params, rate),
         "passive_metrics": trace_metrics(passive_trace, plant.params, rate),
         "oracle_metrics": trace_metrics(oracle, plant.params, rate),
@@ -187,6 +260,4 @@ def run_controlled(args: argparse.Namespace, vehicle: VehicleParams, road: Road)
             "deflection_weight": report.weights.mu, "force_weight": report.weights.force,
             "design_peak_mu": report.peak_mu, "design_peak_force_n": report.peak_force_n,
         },
-        "wall_time_s": {"campaign_and_identification": t_ident - t0,
-                        "total": time.perf_counter() - t0},
     }

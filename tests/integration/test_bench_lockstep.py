@@ -8,8 +8,6 @@ force), active metrics within 2 % relative (measured: ~0.05 %).
 
 from __future__ import annotations
 
-import argparse
-
 import pytest
 from _lockstep import LOCKSTEP_PERIODS, LOCKSTEP_SEED, LockstepRun
 
@@ -38,10 +36,8 @@ def test_lockstep_over_the_bus_matches_offline(lockstep_run: LockstepRun) -> Non
     assert set(by_mode) <= {"idle"}, by_mode
     vehicle = build_vehicle(None)
     road = build_road("bumpy", None, None, vehicle, 500.0, LOCKSTEP_SEED)
-    args = argparse.Namespace(rate=500.0, seed=LOCKSTEP_SEED, imu_noise=None, cg_shift=0.0,
-                              method="grey-box", controller="lqg",
-                              campaign_periods=LOCKSTEP_PERIODS)
-    off = run_controlled(args, vehicle, road)
+    off = run_controlled(vehicle, road, "lqg", rate_hz=500.0, seed=LOCKSTEP_SEED,
+                         campaign_periods=LOCKSTEP_PERIODS)
     assert bus["campaign_s"] == pytest.approx(off["identification"]["campaign_s"])
     passive_bus = _scalars(bus["roads"]["bumpy"]["passive"])
     for k, v in _scalars(off["passive_metrics"]).items():

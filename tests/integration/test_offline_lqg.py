@@ -7,8 +7,10 @@ import argparse
 import numpy as np
 import pytest
 
+from sim.roads import Road
+from sim.vehicle import VehicleParams
+from tools import offline
 from tools.cmd_simulate import build_road, build_vehicle
-from tools.offline import run_controlled
 
 
 def args(**kw: object) -> argparse.Namespace:
@@ -16,6 +18,12 @@ def args(**kw: object) -> argparse.Namespace:
                 controller="lqg", campaign_periods=2)
     base.update(kw)
     return argparse.Namespace(**base)
+
+
+def run_controlled(a: argparse.Namespace, vehicle: VehicleParams, road: Road) -> dict:
+    return offline.run_controlled(vehicle, road, a.controller, rate_hz=a.rate, seed=a.seed,
+                                  imu_noise=a.imu_noise, cg_shift=a.cg_shift, method=a.method,
+                                  campaign_periods=a.campaign_periods)
 
 
 @pytest.fixture(scope="module")

@@ -16,7 +16,6 @@ side only (the controller never learns them). Only glue is written here.
 
 from __future__ import annotations
 
-import argparse
 import time
 from collections import deque
 from typing import Any
@@ -294,8 +293,8 @@ def offline_reference(spec: Spec) -> dict[str, Any]:
     vehicle = build_vehicle(spec.get("vehicle"), spec.get("imu_noise"))
     r = spec["road"]
     road = build_road(r[0], float(r[1]), float(r[2]), vehicle, RATE_HZ, int(spec.get("seed", 0)))
-    args = argparse.Namespace(rate=RATE_HZ, seed=int(spec.get("seed", 0)),
-                              method=spec.get("method", "grey-box"),
-                              imu_noise=spec.get("imu_noise"), cg_shift=0.0, controller="lqg",
-                              campaign_periods=spec.get("campaign_periods"))
-    return dict(run_controlled(args, vehicle, road))
+    return dict(run_controlled(vehicle, road, "lqg", rate_hz=RATE_HZ,
+                               seed=int(spec.get("seed", 0)),
+                               method=spec.get("method", "grey-box"),
+                               imu_noise=spec.get("imu_noise"),
+                               campaign_periods=spec.get("campaign_periods")))
