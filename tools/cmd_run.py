@@ -7,6 +7,9 @@ road test on each paper road) and listens to ``CTRL_Status``, ``PLANT_Status`` a
 ``summary.json`` / ``summary.md`` (see :mod:`tools.runfiles`) into the run folder beside
 ``plant.mcap``, ``controller.mcap``, ``model.npz`` and the two processes' logs.
 
+``--dut controller|plant`` leaves one node out: the device under test on the bus takes its
+place (:mod:`tools.dut`).
+
 Ctrl-C: both children receive it too (same process group) and stop cleanly; this process waits
 for them and writes what it has. A child that dies is reported with its exit code and the end of
 its log; the other one is stopped (the plant falls back to passive by itself first).
@@ -25,7 +28,9 @@ from typing import Any
 
 from bridge.codec import Codec
 from bridge.protocol import ROAD_NAMES, BenchCommand, ControllerMode, FrameId, Phase
+from sim.vehicle import resolve_vehicle
 from tools.checks import node_options
+from tools.dut import add_dut_arguments, appeared, roads_from_rig, started, wants_campaign
 from tools.errors import BenchError
 from tools.nodeguard import check_faults, secoc_key
 from tools.runfiles import (
@@ -84,6 +89,7 @@ def add_subparser(subparsers: Any) -> None:
                    "1 s; the summary counts the ticks that timed out)")
     p.add_argument("--start-timeout", type=float, default=30.0, metavar="S",
                    help="wait this long for both nodes to appear (default 30 s)")
+    add_dut_arguments(p)
     p.set_defaults(func=run)
 
 
@@ -200,6 +206,8 @@ def start_nodes(args: argparse.Namespace, folder: Path) -> tuple[dict[str, subpr
         cmds["plant"] += ["--lockstep-timeout", repr(args.lockstep_timeout)]
     if args.model:
         cmds["controller"] += ["--model", args.model]
+    if args.controller:
+        cmds["controller"] += ["--controller", args.controller]
     if args.campaign_periods is not None:
         cmds["controller"] += ["--campaign-periods", str(args.campaign_periods)]
     for name, spec in (("plant", args.plant_faults), ("controller", args.controller_faults)):
@@ -210,7 +218,7 @@ def start_nodes(args: argparse.Namespace, folder: Path) -> tuple[dict[str, subpr
         elif args.secoc:
             cmds[name].append("--secoc")
     procs, logs = {}, {}
-    for name, argv in cmds.items():
+    for name, argv in ((n, cmds[n]) for n in started(args.dut)):
         logs[name] = folder / f"{name}.log"
         with logs[name].open("wb") as fh:
             procs[name] = subprocess.Popen([sys.executable, "-m", "tools.cli", *argv],
@@ -237,19 +245,22 @@ def stop_nodes(procs: dict[str, subprocess.Popen[bytes]], timeout: float = 15.0)
 def run_tests(rig: Rig, args: argparse.Namespace, roads: list[tuple[str, float, float]],
               log: Callable[[str], None]) -> dict[str, dict[str, int]]:
     """Campaign (unless --model) then passive and active tests; returns road -> mode -> TestId."""
-    rig.wait_for(lambda: rig.phase is not None and rig.plant_mode is not None,
-                 args.start_timeout, "the plant and the controller to appear on the bus")
+    rig.wait_for(lambda: appeared(rig, args.dut), args.start_timeout,
+                 "the plant" + ("" if args.dut == "controller" else " and the controller")
+                 + " to appear on the bus")
+    rig.pump(0.5)  # every node's first status (a device under test may send none)
     t0 = time.monotonic()
-    if not args.model:
-        rig.wait_for(lambda: rig.phase == "waiting", 10.0, "the controller to wait")
+    if wants_campaign(rig, args):
         log("rig: start_campaign")
         rig.command(BenchCommand.start_campaign)
         rig.wait_for(lambda: rig.phase not in ("waiting",), 10.0, "the campaign to start")
-    rig.wait_for(lambda: rig.phase in ("closed_loop", "fault", "stopped"), 600.0,
-                 "the controller to reach closed loop")
-    if rig.phase != "closed_loop":
+    if rig.phase is not None:
+        rig.wait_for(lambda: rig.phase in ("closed_loop", "fault", "stopped"), 600.0,
+                     "the controller to reach closed loop")
+    if rig.phase not in (None, "closed_loop"):
+        log_tail = tail(rig.logs["controller"]) if "controller" in rig.logs else "its own log"
         raise BenchError(f"the controller ended in phase {rig.phase} (see controller.log: "
-                         f"{tail(rig.logs['controller'])})")
+                         f"{log_tail})")
     log(f"rig: campaign and design took {time.monotonic() - t0:.1f} s wall")
     ids: dict[str, dict[str, int]] = {}
     for name, speed, duration in roads:
@@ -296,9 +307,11 @@ def run(args: argparse.Namespace) -> int:
     rig = Rig(bus, codec, procs, logs, stop, log)
     error: str | None = None
     rc = 0
+    ids: dict[str, dict[str, int]] = {}
     try:
-        log(f"bench run: {folder} ({args.clock}, {args.rate:g} Hz, {bus_info})")
-        run_tests(rig, args, roads, log)
+        log(f"bench run: {folder} ({args.clock}, {args.rate:g} Hz, {bus_info})"
+            + (f", device under test: the {args.dut}" if args.dut else ""))
+        ids = run_tests(rig, args, roads, log)
     except InterruptedRunError:
         error, rc = "interrupted (Ctrl-C / SIGTERM): both nodes stopped", 130
     except ChildCrashError as exc:
@@ -312,6 +325,10 @@ def run(args: argparse.Namespace) -> int:
         log(f"bench run: {error}")
     summary = build_summary(args, folder, rig.results, codes, bus_info,
                             time.monotonic() - t_start, error)
+    if args.dut == "plant":  # the external plant's PLANT_Result frames are the metrics
+        summary["roads"] = roads_from_rig(ids, rig.results,
+                                          resolve_vehicle(args.vehicle).params)
+    summary["dut"] = args.dut
     write_json(folder / "summary.json", summary)
     write_markdown(folder / "summary.md", summary)
     if args.json:
