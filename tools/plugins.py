@@ -1,11 +1,15 @@
 """Loading a user's class or factory named ``PKG.MODULE:NAME`` (``--controller``, ``--plant``).
 
 Light on purpose (only :mod:`importlib`): ``bench sim`` imports it without the controller stack.
+The module is looked up on ``sys.path`` and in the working directory (as ``python -m`` does), so
+``bench simulate --controller examples.skyhook:Skyhook`` works from a checkout.
 """
 
 from __future__ import annotations
 
 import importlib
+import os
+import sys
 from collections.abc import Callable
 from typing import Any
 
@@ -17,6 +21,8 @@ def load_object(spec: str, option: str = "--controller") -> Callable[..., Any]:
     module_name, _, attr = spec.partition(":")
     if not (module_name and attr):
         raise BenchError(f"{option} {spec!r}: expected PKG.MODULE:NAME")
+    if os.getcwd() not in sys.path and "" not in sys.path:
+        sys.path.append(os.getcwd())
     try:
         module = importlib.import_module(module_name)
     except ImportError as exc:
