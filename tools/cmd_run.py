@@ -245,6 +245,18 @@ def stop_nodes(procs: dict[str, subprocess.Popen[bytes]], timeout: float = 15.0)
 def run_tests(rig: Rig, args: argparse.Namespace, roads: list[tuple[str, float, float]],
               log: Callable[[str], None]) -> dict[str, dict[str, int]]:
     """Campaign (unless --model) then passive and active tests; returns road -> mode -> TestId."""
+    bring_up(rig, args, log)
+    ids: dict[str, dict[str, int]] = {}
+    for name, speed, duration in roads:
+        for mode in ("passive", "active"):
+            ids.setdefault(name, {})[mode] = road_test(rig, name, speed, duration, args.seed,
+                                                       mode, log)
+    rig.command(BenchCommand.stop)
+    return ids
+
+
+def bring_up(rig: Rig, args: argparse.Namespace, log: Callable[[str], None]) -> None:
+    """Wait for the nodes, command the campaign if one is wanted, wait for the closed loop."""
     rig.wait_for(lambda: appeared(rig, args.dut), args.start_timeout,
                  "the plant" + ("" if args.dut == "controller" else " and the controller")
                  + " to appear on the bus")
@@ -262,21 +274,21 @@ def run_tests(rig: Rig, args: argparse.Namespace, roads: list[tuple[str, float, 
         raise BenchError(f"the controller ended in phase {rig.phase} (see controller.log: "
                          f"{log_tail})")
     log(f"rig: campaign and design took {time.monotonic() - t0:.1f} s wall")
-    ids: dict[str, dict[str, int]] = {}
-    for name, speed, duration in roads:
-        for mode in ("passive", "active"):
-            before = set(rig.results)
-            log(f"rig: road test {name} {speed:g} m/s {duration:g} s, {mode}")
-            rig.command(BenchCommand.start_road_test, ROAD_NAMES.index(name), speed, duration,
-                        args.seed, ControllerMode[mode])
 
-            def done(before: set[int] = before) -> bool:
-                return any(len(rig.results[t]) >= 14 for t in set(rig.results) - before)
 
-            rig.wait_for(done, 60.0 + 20.0 * duration, f"the {name} {mode} result")
-            ids.setdefault(name, {})[mode] = max(set(rig.results) - before)
-    rig.command(BenchCommand.stop)
-    return ids
+def road_test(rig: Rig, name: str, speed: float, duration: float, seed: int, mode: str,
+              log: Callable[[str], None]) -> int:
+    """Command one road test and wait for its result; returns its TestId."""
+    before = set(rig.results)
+    log(f"rig: road test {name} {speed:g} m/s {duration:g} s, {mode}")
+    rig.command(BenchCommand.start_road_test, ROAD_NAMES.index(name), speed, duration, seed,
+                ControllerMode[mode])
+
+    def done() -> bool:
+        return any(len(rig.results[t]) >= 14 for t in set(rig.results) - before)
+
+    rig.wait_for(done, 60.0 + 20.0 * duration, f"the {name} {mode} result")
+    return max(set(rig.results) - before)
 
 
 def run(args: argparse.Namespace) -> int:

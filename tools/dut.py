@@ -64,18 +64,23 @@ def roads_from_rig(ids: dict[str, dict[str, int]], results: dict[int, dict[str, 
     ``ids``: road -> mode -> TestId; tyre loads (N) become ``rms_eta`` by the nominal vehicle's
     static wheel loads.
     """
-    static = nominal.static_wheel_loads()
     roads: dict[str, dict[str, dict[str, Any]]] = {}
     for road, modes in ids.items():
         for mode, test_id in modes.items():
-            m: dict[str, Any] = {"peak_mu": [None] * 4, "rms_eta": [None] * 4}
-            for sig, value in results.get(test_id, {}).items():
-                if sig not in _RESULT_METRICS:
-                    continue
-                name, i = _RESULT_METRICS[sig]
-                if i is None:
-                    m[name] = float(value)
-                else:
-                    m[name][i] = float(value) / static[i] if name == "rms_eta" else float(value)
-            roads.setdefault(road, {})[mode] = m
+            roads.setdefault(road, {})[mode] = result_metrics(results.get(test_id, {}), nominal)
     return roads
+
+
+def result_metrics(signals: dict[str, float], nominal: FullCarParams) -> dict[str, Any]:
+    """The metrics of one test's ``PLANT_Result`` signals (tyre loads as ``rms_eta``)."""
+    static = nominal.static_wheel_loads()
+    m: dict[str, Any] = {"peak_mu": [None] * 4, "rms_eta": [None] * 4}
+    for sig, value in signals.items():
+        if sig not in _RESULT_METRICS:
+            continue
+        name, i = _RESULT_METRICS[sig]
+        if i is None:
+            m[name] = float(value)
+        else:
+            m[name][i] = float(value) / static[i] if name == "rms_eta" else float(value)
+    return m

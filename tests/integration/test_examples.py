@@ -59,6 +59,7 @@ def _ratio(summary: dict[str, Any], name: str) -> float:
 
 
 @pytest.mark.bus
+@pytest.mark.timeout(900)  # two node processes starting on a loaded 2-core host
 def test_dut_controller_tests_my_ecu(tmp_path: Path) -> None:
     port = 45100 + os.getpid() % 500
     ecu = subprocess.Popen([sys.executable, "examples/my_ecu.py", "--port", str(port)],
@@ -80,6 +81,7 @@ def test_dut_controller_tests_my_ecu(tmp_path: Path) -> None:
 
 
 @pytest.mark.bus
+@pytest.mark.timeout(900)  # two node processes starting on a loaded 2-core host
 def test_dut_plant_runs_our_controller_against_an_external_plant(tmp_path: Path) -> None:
     port = 45700 + os.getpid() % 500
     plant = subprocess.Popen([sys.executable, "-m", "tools.cli", "sim", "--clock", "lockstep",

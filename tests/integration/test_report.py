@@ -167,3 +167,18 @@ def test_bad_inputs_give_clear_errors(tmp_path: Path) -> None:
     if importlib.util.find_spec("ray") is None:
         with pytest.raises(BenchError, match="ray"):
             run_all(run_study, [{"kind": "nope", "id": "x"}], 1, "ray", quiet=True)
+
+
+def test_skyhook_baseline_beside_passive_and_lqg(report: dict[str, Any]) -> None:
+    """The example skyhook's Table 2 column and routes row are its offline run's numbers."""
+    spec = report["json"]["studies"]["baseline skyhook"]
+    rerun = run_study(spec)
+    for road, r in TABLE2_ROADS.items():
+        table = report["json"]["tables"][f"table2 {road} offline"]
+        entry = rerun["roads"][road_key(r)]
+        want = entry["active"]["rms_thetaddot"] / entry["passive"]["rms_thetaddot"]
+        row = _row(table, "RMS theta'' (rad/s^2)")
+        assert row[_col(table, "skyhook ratio")] == pytest.approx(want, rel=SAME)
+        assert row[_col(table, "skyhook ratio")] < 1.0
+        routes = report["json"]["tables"]["routes"]
+        assert _row(routes, f"{road}: skyhook (examples.skyhook:Skyhook)")[1] < 1.0

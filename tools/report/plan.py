@@ -10,9 +10,12 @@ import dataclasses
 from typing import Any
 
 from controller.session import SessionConfig
+from tools.errors import BenchError
 
 Spec = dict[str, Any]
 
+#: Classic baselines beside the LQG (controller spec of :mod:`tools.controllers`), if loadable.
+BASELINES = {"skyhook": "examples.skyhook:Skyhook"}
 #: The paper's two roads as ``[name, speed m/s, duration s, road seed]``.
 TABLE2_ROADS = {"bumpy": ["bumpy", 20.0, 4.3, 0], "iso-C": ["iso-C", 10.0, 10.0, 0]}
 SHIFTS = [0.0, 0.05, 0.1, 0.15, 0.2]
@@ -29,6 +32,18 @@ ROBUSTNESS: dict[str, dict[str, Any]] = {
 def preview_available() -> bool:
     """Whether the controller has the wheelbase-preview LQG (``SessionConfig.preview_speed``)."""
     return "preview_speed" in {f.name for f in dataclasses.fields(SessionConfig)}
+
+
+def _loadable(spec: str) -> bool:
+    """Whether a baseline's module is found (``examples/`` is not installed with the package)."""
+    from importlib.util import find_spec
+
+    from tools.plugins import load_object
+
+    try:
+        return find_spec(spec.partition(":")[0]) is not None and bool(load_object(spec))
+    except (ImportError, ValueError, BenchError):
+        return False
 
 
 def road_key(road: list[Any]) -> str:
@@ -82,6 +97,8 @@ def study_specs(quick: bool, tiny: bool = False) -> list[Spec]:
               for name in s["robustness"] if name != "nominal"]
     specs += [{**grey, "id": f"grey-box seed {seed}", "seed": seed, "roads": [],
                "oracle": False} for seed in s["mc_seeds"]]
+    specs += [{"kind": "baseline", "id": f"baseline {name}", "controller": spec,
+               "roads": main_roads} for name, spec in BASELINES.items() if _loadable(spec)]
     if preview_available() and not tiny:
         specs += [{**grey, "id": f"preview-lqg {road}", "roads": [r], "preview_speed": r[1],
                    "oracle": False} for road, r in TABLE2_ROADS.items()]

@@ -49,7 +49,7 @@ def run_study(spec: Spec) -> dict[str, Any]:
     """Run one study spec; the result carries the spec back under ``"spec"``."""
     kind = spec.get("kind")
     funcs = {"pipeline": pipeline, "observer": observer, "measurement": measurement,
-             "offline": offline_reference}
+             "offline": offline_reference, "baseline": baseline}
     if kind not in funcs:
         raise ValueError(f"study kind {kind!r}: expected one of {sorted(funcs)}")
     t0 = time.perf_counter()
@@ -286,6 +286,20 @@ def measurement(spec: Spec) -> dict[str, Any]:
     return {"active": trace_metrics(active, plant.params, RATE_HZ),
             "passive": trace_metrics(passive, plant.params, RATE_HZ),
             "noise_std": np.sqrt(cal.variance), "design_peak_mu": report.peak_mu}
+
+
+def baseline(spec: Spec) -> dict[str, Any]:
+    """A controller of :mod:`tools.controllers` (``spec["controller"]``, e.g. the skyhook of
+    ``examples/``) on each road, beside the passive run: ``{"roads": {key: {passive, active}}}``.
+    """
+    vehicle = build_vehicle(spec.get("vehicle"), spec.get("imu_noise"))
+    roads: dict[str, Any] = {}
+    for r in spec["roads"]:
+        road = build_road(r[0], float(r[1]), float(r[2]), vehicle, RATE_HZ, int(r[3]))
+        out = run_controlled(vehicle, road, spec["controller"], rate_hz=RATE_HZ,
+                             seed=int(spec.get("seed", 0)), imu_noise=spec.get("imu_noise"))
+        roads[road_key(r)] = {"passive": out["passive_metrics"], "active": out["metrics"]}
+    return {"roads": roads}
 
 
 def offline_reference(spec: Spec) -> dict[str, Any]:

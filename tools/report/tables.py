@@ -47,10 +47,11 @@ def table2(road: str, ours: dict[str, Any], source: str) -> Table:
     """Table 2 for one road: the paper's passive/active and ours, with active/passive ratios.
 
     ``ours`` holds metrics dicts under ``passive``, ``active`` (grey-box LQG or the run's
-    controller) and optionally ``black-box`` and ``oracle``.
+    controller) and optionally ``black-box``, ``oracle`` and ``skyhook`` (a classic baseline on
+    the same road and seed).
     """
     pp, pa = PAPER_PASSIVE.get(road), PAPER_ACTIVE.get(road)
-    extra = [k for k in ("black-box", "oracle") if ours.get(k) is not None]
+    extra = [k for k in ("black-box", "oracle", "skyhook") if ours.get(k) is not None]
     columns = ["measure", "paper passive", "paper active", "paper ratio", "ours passive",
                "ours active", "ours ratio"]
     for k in extra:
@@ -69,14 +70,16 @@ def table2(road: str, ours: dict[str, Any], source: str) -> Table:
 
 
 def table2_from_studies(results: Results) -> dict[str, dict[str, Any]]:
-    """Per paper road: passive, grey-box active, black-box active and oracle metrics."""
+    """Per paper road: passive, grey-box active, black-box active, oracle and skyhook metrics."""
     grey, black = results["sedan grey-box"], results.get("sedan black-box")
     out = {}
     for road, r in TABLE2_ROADS.items():
         g = grey["roads"][road_key(r)]
         b = None if black is None else black["roads"][road_key(r)]["active"]
+        sky = results.get("baseline skyhook")
         out[road] = {"passive": g["passive"], "active": g["active"], "black-box": b,
-                     "oracle": g.get("oracle")}
+                     "oracle": g.get("oracle"),
+                     "skyhook": None if sky is None else sky["roads"][road_key(r)]["active"]}
     return out
 
 
@@ -103,7 +106,10 @@ def routes(results: Results) -> Table:
         if f"preview-lqg {road}" in results:
             rows.append(ratio_row(f"{road}: grey-box preview-LQG",
                                   results[f"preview-lqg {road}"]["roads"][road_key(r)]))
-    return _ratio_table("Three routes side by side", rows)
+        rows += [ratio_row(f"{road}: {sid.removeprefix('baseline ')} "
+                           f"({res['spec']['controller']})", res["roads"][road_key(r)])
+                 for sid, res in sorted(results.items()) if sid.startswith("baseline ")]
+    return _ratio_table("Three routes side by side, and classic baselines", rows)
 
 
 def speeds(results: Results) -> Table:
