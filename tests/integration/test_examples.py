@@ -105,3 +105,17 @@ def test_dut_plant_runs_our_controller_against_an_external_plant(tmp_path: Path)
     assert passive["rms_zddot_m"] == pytest.approx(truth["rms_zddot_m"], rel=1e-3)
     assert passive["rms_eta"] == pytest.approx(truth["rms_eta"], rel=1e-3)
     assert _ratio(s, "rms_zddot_m") < 0.8 and _ratio(s, "rms_thetaddot") < 0.8
+
+
+@pytest.mark.bus
+@pytest.mark.timeout(900)  # a plant, an ECU and a pytest process starting on a loaded host
+def test_a_users_pytest_file_tests_my_ecu_through_the_plugin() -> None:
+    """examples/test_my_ecu.py with the plugin loaded by name (as the pytest11 entry point
+    does once the package is installed); the plant and the ECU meet on their own udp port."""
+    env = {**os.environ, "PYTEST_DISABLE_PLUGIN_AUTOLOAD": "1"}
+    proc = subprocess.run([sys.executable, "-m", "pytest", "-p", "tools.pytest_plugin", "-q",
+                           "-p", "no:cacheprovider", "examples/test_my_ecu.py",
+                           "--bench-port", str(46800 + os.getpid() % 500)],
+                          cwd=ROOT, env=env, capture_output=True, text=True, timeout=850)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-2000:]
+    assert "1 passed" in proc.stdout

@@ -118,6 +118,11 @@ RUN = ["run", "-i", "virtual", "--start-timeout", "1", "--out", "{d}/run"]
 CASES: list[tuple[list[str], tuple[str, ...]]] = [
     # offline simulation: rates, roads, vehicle files, outputs
     (["simulate", "--rate", "0"], ("--rate", "> 0")),
+    (["simulate", "--controller", "nope"], ("--controller", "expected one of", "PKG.MODULE")),
+    (["simulate", "--controller", "no_such_mod:X"], ("--controller", "cannot import")),
+    (["test", "{d}/none.toml"], ("scenario", "not found")),
+    (["control", "--controller", "nope"], ("--controller", "expected one of")),
+    (["sim", "--plant", "nothing"], ("--plant", "PKG.MODULE:NAME")),
     (["simulate", "--rate", "-5"], ("--rate", "-5")),
     (["simulate", "--rate", "nan"], ("--rate", "nan")),
     (["simulate", "--rate", "1e9"], ("--rate", "<= 100000")),
