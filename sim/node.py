@@ -11,8 +11,15 @@ brings all forces and posts; the mapping is :mod:`sim.frames`.
 
 Safety (each event logged on ``/events``):
 
-- an actuator without a valid frame answering one of the last ``timeout_ticks`` samples falls
-  back to zero force at once and raises its FaultFlags bit (0..3); E2E errors set bit 4;
+- an actuator whose controller is late falls back to zero force at once and raises its
+  FaultFlags bit (0..3); E2E errors set bit 4. Late is judged by :class:`sim.integrity.AnswerWatch`:
+  under the real-time clock, an answer is late when it has not come ``timeout_ticks - 0.5``
+  tick periods of wall time after its sample was sent plus the current tick's own start
+  lateness (so a silent controller on an on-time plant gives zero force within 3 ticks); when
+  the plant itself ran late (a stall, catch-up ticks back to back) its samples are young in
+  wall time and its lateness is its own, so it keeps the last valid forces and counts an
+  overrun, no fallback. Under lockstep the rule is in ticks: no fresh answer in the last
+  ``timeout_ticks``;
 - forces are clipped to ``force_limit`` and rate limited to ``force_rate_limit`` (bit 5);
 - post velocity is clipped to ``post_vel_limit`` and the post travel to ``post_disp_limit``
   (bit 6); posts without a valid frame hold still.
@@ -22,7 +29,11 @@ zero. Under the real-time clock a road test starts at the first tick after its r
 off the loop (:mod:`sim.road_builder`, tens of ms); under lockstep, in the tick of the command.
 A road test ends after its ticks: the true metrics (:func:`sim.metrics.trace_metrics`) go to the
 MCAP (``road_test_result`` event) and out as ``PLANT_Result`` frames; the plant goes idle.
-Truth per tick is logged on ``/plant/truth`` during campaigns and road tests.
+Truth per tick is logged on ``/plant/truth`` during campaigns and road tests (named fields:
+:mod:`sim.truth`). Each road test
+and campaign has an integrity record (:mod:`sim.integrity`): deadline misses, overruns, late and
+missing answers, fallbacks, start jitter, ``valid``; a road test's goes with its result, all of
+them in :meth:`PlantNode.stats`. A campaign's record ends at the next sequence or ``stop``.
 
 Latency: round trip = last IMU frame sent (``time.time``) to the fourth ``ACT_*`` frame answering
 it (its receive timestamp, the receiver's kernel time on udp_multicast).
@@ -48,11 +59,14 @@ from bridge.mcap_proc import ProcessLog
 from bridge.protocol import ACT, ROAD_NAMES, BenchCommand, ControllerMode, PlantMode
 from sim.api import PlantModel
 from sim.frames import PlantFrames, Status
+from sim.integrity import AnswerWatch
 from sim.node_config import BIT_CLIP, BIT_E2E, BIT_POST, PlantNodeConfig
 from sim.plant import Plant
 from sim.results import RoadResults
 from sim.road_builder import RoadBuilder
 from sim.roads import Road, make_road
+from sim.truth import TOPIC as TRUTH_TOPIC
+from sim.truth import declare as declare_truth
 from sim.vehicle import VehicleParams
 
 
@@ -92,9 +106,8 @@ class PlantNode:
         self._pending: list[dict[str, float]] = []
         self.cmd_force = np.zeros(4)
         self.applied = np.zeros(4)
-        self.last_act = np.full(4, -(10**9))  # tick of the last valid ACT per actuator
+        self.watch = AnswerWatch(config.rate_hz, config.timeout_ticks, clock.kind != "lockstep")
         self.post_vel = np.zeros(4)
-        self.last_post = np.full(4, -(10**9))
         self.post_z = np.zeros(4)
         self.faults = 0
         self._fault_seen = 0  # bits raised since the last status
@@ -118,6 +131,8 @@ class PlantNode:
         self.secoc_rejects = 0
         self.frames = PlantFrames(codec.fd)  # the bus profile (classic or CAN FD)
         self._last_y = np.zeros(6)
+        if log is not None and config.log_truth:
+            declare_truth(log)  # /plant/truth's field names (sim/truth.py)
 
     # -- receive -----------------------------------------------------------------------------
     def poll(self, timeout: float) -> None:
@@ -157,31 +172,29 @@ class PlantNode:
         elif name == "BENCH_Command" and d.valid:
             self._pending.append(d.signals)
 
-    def _fresh(self, d: Decoded) -> bool:
-        if self._seq_sent < 0:  # nothing sent in this sequence yet: any answer is old
-            return False
-        age = (self._seq_sent - int(d.signals["ReplySeq"])) & 0xFF
-        return age < self.cfg.timeout_ticks
-
     def _on_command(self, name: str, d: Decoded) -> None:
         if not d.valid:
             self._raise(BIT_E2E, "e2e_error", frame=name, verdict=d.verdict.value)
             return
         cmd = self.frames.command(name, d.signals)
-        if cmd is None or not self._fresh(d):
+        if cmd is None:
+            return
+        watch = self.watch
+        j = watch.answer(cmd.reply_seq, cmd.actuators, cmd.posts, self.k, time.perf_counter())
+        if j is None:  # not fresh
             return
         current = cmd.reply_seq == (self._seq_sent & 0xFF)
         for i, force in zip(cmd.actuators, cmd.forces, strict=True):
-            self.cmd_force[i] = force
-            self.last_act[i] = self.k
+            if watch.applies(i, j):
+                self.cmd_force[i] = force
             if current and not self.answered[i]:
                 self.answered[i] = True
                 if all(self.answered) and self._rt_tick != self._seq_sent:
                     self._rt_tick = self._seq_sent
                     self.round_trip.append(d.timestamp - self._t_sent)
         for i, vel in zip(cmd.posts, cmd.post_vel, strict=True):
-            self.post_vel[i] = vel
-            self.last_post[i] = self.k
+            if watch.applies(4 + i, j):
+                self.post_vel[i] = vel
 
     def _raise(self, bit: int, kind: str, **fields: Any) -> None:
         new = not (self.faults & bit)
@@ -190,11 +203,11 @@ class PlantNode:
         if new and self.log is not None:
             self.log.log_event(kind, tick=self.k, mode=self.mode, **fields)
 
-    def _clear(self, bit: int, kind: str) -> None:
+    def _clear(self, bit: int, kind: str, **fields: Any) -> None:
         if self.faults & bit:
             self.faults &= ~bit
             if self.log is not None:
-                self.log.log_event(kind, tick=self.k, mode=self.mode)
+                self.log.log_event(kind, tick=self.k, mode=self.mode, **fields)
 
     # -- bench commands ----------------------------------------------------------------------
     def _apply_pending(self) -> None:
@@ -239,8 +252,7 @@ class PlantNode:
         self.applied[:] = 0.0
         self.post_vel[:] = 0.0
         self.post_z[:] = 0.0
-        self.last_act[:] = 0  # grace: the first answers are due after tick 0
-        self.last_post[:] = -(10**9)
+        self.watch.new_sequence(mode)
         self._seq_sent = -1
         self.answered = [False] * 4
 
@@ -261,19 +273,19 @@ class PlantNode:
         and rate limits. Plain floats: for 4 values numpy's clip/any cost ~30 us a tick."""
         cfg = self.cfg
         lim, step = cfg.force_limit, cfg.force_rate_limit * self.dt
-        k, timeout = self.k, cfg.timeout_ticks
-        target, last = self.cmd_force.tolist(), self.last_act.tolist()
+        timed_out = self.watch.timed_out(0, self.k, time.perf_counter())
+        target = self.cmd_force.tolist()
         applied = self.applied.tolist()
         res = [0.0] * 4
         clipped = False
         for i in range(4):
-            out = k - last[i] >= timeout
+            out = timed_out[i]
             if out != self._timed_out[i]:
                 self._timed_out[i] = out
                 if out:
                     self._raise(1 << i, "actuator_timeout", actuator=ACT[i][4:])
                 else:
-                    self._clear(1 << i, "actuator_recovered")
+                    self._clear(1 << i, "actuator_recovered", actuator=ACT[i][4:])
             if out:
                 target[i] = 0.0
                 continue  # the safe state comes at once
@@ -294,7 +306,7 @@ class PlantNode:
             return self.road.v[self.k] if self.k < self.road.v.shape[0] else np.zeros(4)
         if self.mode != "campaign":
             return np.zeros(4)
-        live = self.k - self.last_post < cfg.timeout_ticks
+        live = ~np.array(self.watch.timed_out(4, self.k, time.perf_counter()))
         v = np.where(live, self.post_vel, 0.0)
         v = np.clip(v, -cfg.post_vel_limit, cfg.post_vel_limit)
         z_next = np.clip(self.post_z + v * self.dt, -cfg.post_disp_limit, cfg.post_disp_limit)
@@ -327,13 +339,14 @@ class PlantNode:
     def tick(self) -> None:
         """One plant tick (the module docstring)."""
         self._apply_pending()
-        self.road_results.poll()
+        self.watch.start_tick(self.mode, getattr(self.clock, "late_s", 0.0))
+        self.road_results.poll()  # after start_tick: a finished test's record is closed
         k = self.k
         forces = self._forces()
         q = self._road_input()
         status = (self._status_now() if self.frames.fd or k % self.status_every == 0
                   else None)
-        x = self.plant.state if self._truth_on() else None
+        x = self.plant.state.tolist() if self._truth_on() else None
         self.plant.record = self.mode == "road_test"  # the metrics' trace; nothing else grows
         y = self.plant.tick(q, forces)
         seq = k & 0xFF
@@ -343,14 +356,15 @@ class PlantNode:
         for name, signals in self.frames.tick(seq, y, status):
             self._send(name, signals)
         self._t_sent = time.time()
+        self.watch.sent(k, time.perf_counter())
         if x is not None and self.log is not None:
-            self.log.log_record("/plant/truth", {
-                "tick": k, "t": k * self.dt, "x": x.tolist(), "q": q.tolist(),
-                "forces": forces.tolist(), "imu": y.tolist(),
-                "mode": int(PlantMode[self.mode])}, time.time_ns())
+            self.log.log_row(TRUTH_TOPIC, [k, k * self.dt, int(PlantMode[self.mode]), *x,
+                                           *q.tolist(), *forces.tolist(), *y.tolist()],
+                             time.time_ns())
         self.k = k + 1
         if self.mode == "road_test" and self.road is not None and self.k >= self.road.v.shape[0]:
-            self.road_results.finish(self.plant, self.road.v.shape[0], self.test_info)
+            self.road_results.finish(self.plant, self.road.v.shape[0],
+                                     {**self.test_info, "integrity": self.watch.record})
             self.mode, self.road = "idle", None
 
     def _truth_on(self) -> bool:
@@ -372,6 +386,7 @@ class PlantNode:
                 misses, mode, k = self.clock.misses, self.mode, self.k
                 self.tick()
                 self.clock.done()
+                self.watch.end_tick(self.clock.misses != misses)
                 if self.gc is not None:
                     self.gc.poll()
                 if self._throttle:
@@ -381,6 +396,7 @@ class PlantNode:
                     if len(self.miss_ticks) < 1000:
                         self.miss_ticks.append((mode, k))
         finally:
+            self.watch.close()
             with contextlib.suppress(can.CanError, OSError):
                 self.road_results.wait()
             self.applied[:] = 0.0
@@ -403,4 +419,4 @@ class PlantNode:
                 "frames": {"sent": dict(self.sent), "received": received,
                            "e2e_errors": errors, "lost": {n: s.lost for n, s in
                                                           st.messages.items() if s.lost}},
-                "results": self.road_results.results}
+                "integrity": self.watch.records, "results": self.road_results.results}

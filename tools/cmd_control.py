@@ -6,7 +6,8 @@ the campaign when the rig commands it (``bench run`` does), identifies and desig
 thread, saves the model, then answers every IMU sample in closed loop until Ctrl-C / SIGTERM;
 ``--model FILE`` starts it in closed loop from a saved model.
 Exit codes: 0 on a signal, 3 when the plant is gone (no IMU frames), 4 when the bus fails while
-running, 2 on a bad option. ``--faults`` / ``--secoc``: :mod:`tools.nodeguard`.
+running, 5 when the MCAP writer dies or the stats cannot be written (:mod:`tools.nodelog`), 2 on
+a bad option. ``--faults`` / ``--secoc``: :mod:`tools.nodeguard`.
 """
 
 from __future__ import annotations
@@ -41,14 +42,15 @@ from tools.nodeguard import (
     guard_stats,
     secoc_key,
 )
+from tools.nodelog import EXIT_LOG_FAILED, LogWatch, close_log, say, write_stats
+from tools.nodemcap import add_foxglove_argument, node_logger
 from tools.runfiles import (
+    SpaceReserve,
     StopFlag,
     add_node_arguments,
     bus_description,
     check_rate,
-    node_logger,
     open_node_bus,
-    write_json,
 )
 
 EXIT_PLANT_GONE = 3
@@ -60,6 +62,7 @@ def add_subparser(subparsers: Any) -> None:
                               description="Campaign, identification, LQG closed loop over CAN.")
     add_session_arguments(p)
     add_node_arguments(p)
+    add_foxglove_argument(p)
     add_guard_arguments(p)
     p.add_argument("--controller", default="lqg", metavar="NAME|PKG.MODULE:CLASS",
                    help="what answers the samples: lqg (default), passive, a registered name "
@@ -175,9 +178,12 @@ def run(args: argparse.Namespace) -> int:
     signer = None if key is None else ActSigner(key, codec)
     log: ProcessLog | None = None
     node: ControllerNode | None = None
+    watch: LogWatch | None = None
+    reserve = SpaceReserve(args.stats)  # room for the stats on a disk the log fills
     rc = 0
     try:
-        log = node_logger(args)
+        log = node_logger(args, "controller")
+        watch = LogWatch(stop, log)  # a dead MCAP writer stops the controller too
         node = ControllerNode(bus, codec, cfg, log, view, controller=controller)
         node.sign = signer
         recorder.log = log
@@ -196,18 +202,21 @@ def run(args: argparse.Namespace) -> int:
                 log.log_event("config", sched_fifo=rt, bus=bus_description(bus))
             try:
                 with GcPacer() as node.gc:
-                    node.run(stop)
+                    node.run(watch)
             except PlantGoneError as exc:
                 print(f"bench control: {exc}; zero force sent, stopping", file=sys.stderr,
                       flush=True)
                 if log is not None:
-                    log.log_event("plant_gone", message=str(exc))
+                    log.log_event("plant_gone", error=str(exc))
                 rc = EXIT_PLANT_GONE
             except (can.CanError, OSError) as exc:  # the bus went away under the loop
                 print(bus_gone_message("control", exc), file=sys.stderr, flush=True)
                 if log is not None:
-                    log.log_event("bus_error", message=str(exc))
+                    log.log_event("bus_error", error=str(exc))
                 rc = EXIT_BUS_GONE
+            if watch.failure is not None:
+                say("control", f"{watch.failure}; zero force sent, controller stopped")
+                rc = EXIT_LOG_FAILED
     finally:
         view.close()
         stats = node.stats() if node is not None else {}
@@ -216,10 +225,10 @@ def run(args: argparse.Namespace) -> int:
         stats["signal"] = stop.signal
         if node is not None and node.gc is not None:
             stats["gc"] = node.gc.summary()
-        if log is not None:
-            log.close()
-            stats["mcap"] = log.summary()
+        closed = close_log(log, stats)
         bus.shutdown()
-        if args.stats:
-            write_json(args.stats, stats)
+        if not write_stats("control", args.stats, stats, reserve) or (closed and rc == 0):
+            rc = rc or EXIT_LOG_FAILED
+        if closed and (watch is None or watch.failure is None):
+            say("control", closed)
     return rc

@@ -3,12 +3,17 @@
 Offline, no bus, deterministic. Passive by default; ``--controller NAME`` (a name of
 :mod:`tools.controllers`, e.g. ``lqg``, ``preview-lqg``, or a user's ``PKG.MODULE:CLASS``) hands
 over to ``tools.offline.run_controlled`` (the closed-loop runner), which reuses
-:func:`build_road` and :func:`build_vehicle` from here.
+:func:`build_road` and :func:`build_vehicle` from here; the rungs of the ladder of limits that
+need the truth (``full-state-lqr``, ``clairvoyant``, ``clairvoyant-minimax``) to
+``tools.limits.run_limit``. ``--model RUN/model.npz`` runs the road test with a saved controller
+instead of identifying again (``tools.offline.run_with_model``): the same seed gives what the bus
+run of that model should give.
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
 import sys
 from typing import Any
@@ -20,9 +25,12 @@ from sim.metrics import PAPER_ACTIVE, PAPER_PASSIVE, trace_metrics
 from sim.plant import Plant
 from sim.roads import ISO_CLASSES, Road, make_road, road_defaults
 from sim.vehicle import VehicleParams, resolve_vehicle
-from tools.checks import number, output_file
+from tools.checks import input_file, number, output_file
+from tools.errors import BenchError
 
 ROADS = ("bumpy", *(f"iso-{c}" for c in ISO_CLASSES))
+#: The rungs of the ladder of limits that need the truth (``tools.limits.CONTROLLERS``).
+LIMITS = ("full-state-lqr", "clairvoyant", "clairvoyant-minimax")
 MAX_RATE_HZ = 100_000.0  # far past any IMU or actuator; above it the run is a typo
 ISO_NOTE = (
     "paper's ISO road: class C, but its passive values sit ~20% below Gd(n0) = 256e-6 m^3 "
@@ -52,11 +60,15 @@ def add_subparser(subparsers: Any) -> None:
                    help="write the result as one JSON object to FILE (- for stdout)")
     p.add_argument("--controller", default="passive", metavar="NAME|PKG.MODULE:CLASS",
                    help="passive (default), lqg, preview-lqg, a registered name or a user's "
-                   "controller class (tools.controllers)")
+                   "controller class (tools.controllers), or a rung of the ladder of limits "
+                   "that uses the truth (full-state-lqr, clairvoyant, clairvoyant-minimax)")
     p.add_argument("--method", default="grey-box", choices=("grey-box", "black-box"),
                    help="identification method for the controllers (default grey-box)")
     p.add_argument("--cg-shift", type=float, default=0.0, metavar="FRACTION",
                    help="true CG moved FRACTION*a forward and FRACTION*w left (default 0)")
+    p.add_argument("--model", default=None, metavar="FILE",
+                   help="closed loop with this saved controller (bench run's RUN/model.npz, "
+                   "bench control --save-model) instead of a campaign and identification")
     p.add_argument("--force-limit", type=float, default=5000.0, metavar="N",
                    help="actuator force saturation for the controllers (default 5000)")
     p.set_defaults(func=run)
@@ -89,6 +101,13 @@ def run(args: argparse.Namespace) -> int:
     number(args.rate, "--rate", lo=0.0, hi=MAX_RATE_HZ, unit="Hz")
     number(args.force_limit, "--force-limit", lo=0.0, unit="N")
     output_file(args.json, "--json")
+    model = getattr(args, "model", None)
+    if model is not None:
+        input_file(model, "--model")
+        if args.controller in ("preview-lqg", *LIMITS):
+            raise BenchError(f"--model with --controller {args.controller}: expected lqg (the "
+                             "saved controller is an LQG)")
+        args.controller = "lqg"
     vehicle = build_vehicle(args.vehicle, args.imu_noise)
     speed0, duration0 = road_defaults(args.road)
     speed = speed0 if args.speed is None else args.speed
@@ -97,22 +116,26 @@ def run(args: argparse.Namespace) -> int:
     metrics: dict[str, Any] = {}
     if args.controller == "passive":
         metrics = run_passive(args, vehicle, road)
+    elif args.controller in LIMITS:
+        offline = importlib.import_module("tools.limits")
     else:
-        from tools import controllers, offline
-
-        controllers.factory(args.controller)  # an unknown name fails before any run
+        offline = importlib.import_module("tools.offline")
+        importlib.import_module("tools.controllers").factory(args.controller)  # fails early
     result: dict[str, Any] = {
         "road": args.road, "speed_mps": speed, "duration_s": duration,
         "vehicle": vehicle.name, "controller": args.controller,
     }
     if args.controller == "passive":
         result["metrics"] = metrics
+    elif args.controller in LIMITS:
+        result.update(offline.run_limit(args, vehicle, road))
     else:
         # metrics, passive_metrics (the LQG: oracle_metrics, identification, design)
         result.update(offline.run_controlled(
             vehicle, road, args.controller, rate_hz=args.rate, seed=args.seed,
             imu_noise=args.imu_noise, cg_shift=args.cg_shift, method=args.method,
-            force_limit=args.force_limit))
+            force_limit=args.force_limit) if model is None
+            else offline.run_with_model(args, vehicle, road, model))
     if args.json == "-":
         print(json.dumps(result))
         return 0
@@ -186,3 +209,5 @@ def print_table(result: dict[str, Any]) -> None:
     console.print(table)
     if comparable and result["road"] == "iso-C":
         console.print(ISO_NOTE)
+    if result.get("limits"):
+        console.print(importlib.import_module("tools.limits").limits_line(result))

@@ -21,7 +21,9 @@ This module has the truth; ``controller/`` never does.
 
 from __future__ import annotations
 
+import argparse
 import time
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -34,12 +36,13 @@ from controller.design import (
     design_lqg,
     physical_design_model,
 )
-from controller.session import ControllerSession
+from controller.session import ControllerSession, SessionConfig
 from sim.metrics import trace_metrics
 from sim.plant import Plant, PlantTrace
 from sim.roads import Road
 from sim.vehicle import VehicleParams
 from tools.controllers import OfflineSetup, make_controller
+from tools.limits import limits_summary
 
 FloatArray = NDArray[np.float64]
 
@@ -218,6 +221,8 @@ def run_controlled(vehicle: VehicleParams, road: Road, controller: str = "lqg", 
         active_trace = controlled_road_test(ctrl, plant, road)
         out["metrics"] = trace_metrics(active_trace, plant.params, rate)
         out["passive_metrics"] = trace_metrics(passive_trace, plant.params, rate)
+        out["limits"] = limits_summary(active_trace, plant.params, out["metrics"],
+                                       out["passive_metrics"], road.name)
         if campaign_ticks:
             out["campaign_s"] = campaign_ticks / rate
     else:
@@ -251,13 +256,59 @@ def _identified_results(session: ControllerSession, plant: Plant, road: Road,
         identification["jacobian_condition"] = ident.greybox.jacobian_condition
         identification["fit_time_s"] = ident.greybox.fit_time_s
     report = session.report
+    metrics = trace_metrics(active, plant.params, rate)
+    passive_metrics = trace_metrics(passive_trace, plant.params, rate)
     return {
-        "metrics": trace_metrics(active, plant.params, rate),
-        "passive_metrics": trace_metrics(passive_trace, plant.params, rate),
+        "metrics": metrics,
+        "passive_metrics": passive_metrics,
+        "limits": limits_summary(active, plant.params, metrics, passive_metrics, road.name),
         "oracle_metrics": trace_metrics(oracle, plant.params, rate),
         "identification": identification,
         "design": None if report is None else {
             "deflection_weight": report.weights.mu, "force_weight": report.weights.force,
             "design_peak_mu": report.peak_mu, "design_peak_force_n": report.peak_force_n,
         },
+    }
+
+
+def run_with_model(args: argparse.Namespace, vehicle: VehicleParams, road: Road,
+                   model: str | Path) -> dict[str, Any]:
+    """The road test with a saved controller (``bench simulate --model``), no identification.
+
+    The controller is :meth:`ControllerSession.from_model` of ``model`` (what ``bench control
+    --model`` runs), restarted from rest at tick 0 like the bus controller at a road test's
+    first status; the plant, road and seed are those of the run. Returns the same fields as
+    :func:`run_controlled` (the oracle uses the model's noise calibration), ``identification``
+    naming the model.
+    """
+    t0 = time.perf_counter()
+    rate = float(args.rate)
+    seed = int(getattr(args, "seed", 0))
+    noise = getattr(args, "imu_noise", None)
+    cg_shift = float(getattr(args, "cg_shift", 0.0) or 0.0)
+    limit = float(getattr(args, "force_limit", 5000.0) or 5000.0)
+    method = getattr(args, "method", "grey-box") or "grey-box"
+    config = SessionConfig(rate_hz=rate, method=method, nominal=vehicle.params,
+                           force_limit=limit)
+    session = ControllerSession.from_model(model, config)
+    plant = Plant(vehicle, rate_hz=rate, imu_noise=noise, seed=seed, cg_shift=cg_shift)
+    active, est = road_test(session, plant, road)
+    passive_trace = Plant(vehicle, rate_hz=rate, imu_noise=noise, seed=seed,
+                          cg_shift=cg_shift).run(road.v)
+    oracle_session = ControllerSession(config, plan=None)
+    oracle_session.calibration = session.calibration
+    oracle_session.engage(oracle_lqg(plant, session))
+    oracle, _ = road_test(oracle_session, plant, road)
+    metrics = trace_metrics(active, plant.params, rate)
+    passive_metrics = trace_metrics(passive_trace, plant.params, rate)
+    return {
+        "controller": "lqg",
+        "metrics": metrics,
+        "passive_metrics": passive_metrics,
+        "limits": limits_summary(active, plant.params, metrics, passive_metrics, road.name),
+        "oracle_metrics": trace_metrics(oracle, plant.params, rate),
+        "identification": {"model": str(model), "method": method,
+                           "observer_accuracy_percent": nrmse_percent(_truth_outputs(active),
+                                                                      est)},
+        "wall_time_s": {"total": time.perf_counter() - t0},
     }

@@ -182,3 +182,18 @@ def test_skyhook_baseline_beside_passive_and_lqg(report: dict[str, Any]) -> None
         assert row[_col(table, "skyhook ratio")] < 1.0
         routes = report["json"]["tables"]["routes"]
         assert _row(routes, f"{road}: skyhook (examples.skyhook:Skyhook)")[1] < 1.0
+
+
+def test_limits_table_puts_every_design_above_the_clairvoyant_bound(
+        report: dict[str, Any]) -> None:
+    table = report["json"]["tables"]["limits"]
+    cost = _col(table, "cost / QP")
+    bound = _row(table, "paper_sedan bumpy: clairvoyant, LQR cost (QP bound on the cost)")
+    assert bound[cost] == pytest.approx(1.0)
+    causal = [_row(table, f"paper_sedan bumpy: {label}") for label in
+              ("full-state LQR (true state, no preview)", "LQG (identified, the product)",
+               "oracle (the LQG's design on the true model)")]
+    for row in causal:
+        assert row[cost] > 1.0, row[0]
+        assert row[_col(table, "worst/paper")] > bound[_col(table, "worst/paper")], row[0]
+    assert "limits.png" in report["json"]["figures"]
