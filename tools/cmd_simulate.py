@@ -1,12 +1,13 @@
 """``bench simulate``: run the vehicle offline over a road and print the metrics.
 
-Offline, no bus, deterministic. Passive by default; ``--controller lqg|preview-lqg`` hands over to
-``tools.offline.run_controlled`` (the closed-loop runner), which reuses :func:`build_road` and
-:func:`build_vehicle` from here; the rungs of the ladder of limits that need the truth
-(``full-state-lqr``, ``clairvoyant``, ``clairvoyant-minimax``) to ``tools.limits.run_limit``.
-``--model RUN/model.npz`` runs the road test with a saved controller instead of identifying
-again (``tools.offline.run_with_model``): the same seed gives what the bus run of that model
-should give.
+Offline, no bus, deterministic. Passive by default; ``--controller NAME`` (a name of
+:mod:`tools.controllers`, e.g. ``lqg``, ``preview-lqg``, or a user's ``PKG.MODULE:CLASS``) hands
+over to ``tools.offline.run_controlled`` (the closed-loop runner), which reuses
+:func:`build_road` and :func:`build_vehicle` from here; the rungs of the ladder of limits that
+need the truth (``full-state-lqr``, ``clairvoyant``, ``clairvoyant-minimax``) to
+``tools.limits.run_limit``. ``--model RUN/model.npz`` runs the road test with a saved controller
+instead of identifying again (``tools.offline.run_with_model``): the same seed gives what the bus
+run of that model should give.
 """
 
 from __future__ import annotations
@@ -31,7 +32,6 @@ from tools.units import metric_label
 ROADS = ("bumpy", *(f"iso-{c}" for c in ISO_CLASSES))
 #: The rungs of the ladder of limits that need the truth (``tools.limits.CONTROLLERS``).
 LIMITS = ("full-state-lqr", "clairvoyant", "clairvoyant-minimax")
-CONTROLLERS = ("passive", "lqg", "preview-lqg", *LIMITS)
 MAX_RATE_HZ = 100_000.0  # far past any IMU or actuator; above it the run is a typo
 ISO_NOTE = (
     "paper's ISO road: class C, but its passive values sit ~20% below Gd(n0) = 256e-6 m^3 "
@@ -59,10 +59,10 @@ def add_subparser(subparsers: Any) -> None:
                    help="plant rate (default 500)")
     p.add_argument("--json", default=None, metavar="FILE|-",
                    help="write the result as one JSON object to FILE (- for stdout)")
-    p.add_argument("--controller", default="passive", choices=CONTROLLERS,
-                   help="passive (default), a closed-loop controller (lqg, preview-lqg) or a "
-                        "rung of the ladder of limits that uses the truth (full-state-lqr, "
-                        "clairvoyant, clairvoyant-minimax)")
+    p.add_argument("--controller", default="passive", metavar="NAME|PKG.MODULE:CLASS",
+                   help="passive (default), lqg, preview-lqg, a registered name or a user's "
+                   "controller class (tools.controllers), or a rung of the ladder of limits "
+                   "that uses the truth (full-state-lqr, clairvoyant, clairvoyant-minimax)")
     p.add_argument("--method", default="grey-box", choices=("grey-box", "black-box"),
                    help="identification method for the controllers (default grey-box)")
     p.add_argument("--cg-shift", type=float, default=0.0, metavar="FRACTION",
@@ -120,12 +120,8 @@ def run(args: argparse.Namespace) -> int:
     elif args.controller in LIMITS:
         offline = importlib.import_module("tools.limits")
     else:
-        try:
-            offline = importlib.import_module("tools.offline")
-        except ModuleNotFoundError as exc:
-            if exc.name not in ("tools.offline",):
-                raise
-            raise BenchError(f"controller {args.controller} is not available yet") from None
+        offline = importlib.import_module("tools.offline")
+        importlib.import_module("tools.controllers").factory(args.controller)  # fails early
     result: dict[str, Any] = {
         "road": args.road, "speed_mps": speed, "duration_s": duration,
         "vehicle": vehicle.name, "controller": args.controller,
@@ -135,9 +131,12 @@ def run(args: argparse.Namespace) -> int:
     elif args.controller in LIMITS:
         result.update(offline.run_limit(args, vehicle, road))
     else:
-        # metrics, passive_metrics, oracle_metrics, identification (and design details)
-        result.update(offline.run_controlled(args, vehicle, road) if model is None
-                      else offline.run_with_model(args, vehicle, road, model))
+        # metrics, passive_metrics (the LQG: oracle_metrics, identification, design)
+        result.update(offline.run_controlled(
+            vehicle, road, args.controller, rate_hz=args.rate, seed=args.seed,
+            imu_noise=args.imu_noise, cg_shift=args.cg_shift, method=args.method,
+            force_limit=args.force_limit) if model is None
+            else offline.run_with_model(args, vehicle, road, model))
     if args.json == "-":
         print(json.dumps(result))
         return 0

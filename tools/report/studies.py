@@ -16,7 +16,6 @@ side only (the controller never learns them). Only glue is written here.
 
 from __future__ import annotations
 
-import argparse
 import time
 from collections import deque
 from typing import Any
@@ -52,7 +51,7 @@ def run_study(spec: Spec) -> dict[str, Any]:
     """Run one study spec; the result carries the spec back under ``"spec"``."""
     kind = spec.get("kind")
     funcs = {"pipeline": pipeline, "observer": observer, "measurement": measurement,
-             "offline": offline_reference, "limits": limits_study}
+             "offline": offline_reference, "baseline": baseline, "limits": limits_study}
     if kind not in funcs:
         raise ValueError(f"study kind {kind!r}: expected one of {sorted(funcs)}")
     t0 = time.perf_counter()
@@ -295,13 +294,27 @@ def measurement(spec: Spec) -> dict[str, Any]:
             "noise_std": np.sqrt(cal.variance), "design_peak_mu": report.peak_mu}
 
 
+def baseline(spec: Spec) -> dict[str, Any]:
+    """A controller of :mod:`tools.controllers` (``spec["controller"]``, e.g. the skyhook of
+    ``examples/``) on each road, beside the passive run: ``{"roads": {key: {passive, active}}}``.
+    """
+    vehicle = build_vehicle(spec.get("vehicle"), spec.get("imu_noise"))
+    roads: dict[str, Any] = {}
+    for r in spec["roads"]:
+        road = build_road(r[0], float(r[1]), float(r[2]), vehicle, RATE_HZ, int(r[3]))
+        out = run_controlled(vehicle, road, spec["controller"], rate_hz=RATE_HZ,
+                             seed=int(spec.get("seed", 0)), imu_noise=spec.get("imu_noise"))
+        roads[road_key(r)] = {"passive": out["passive_metrics"], "active": out["metrics"]}
+    return {"roads": roads}
+
+
 def offline_reference(spec: Spec) -> dict[str, Any]:
     """:func:`tools.offline.run_controlled` on one road (what ``bench simulate`` prints)."""
     vehicle = build_vehicle(spec.get("vehicle"), spec.get("imu_noise"))
     r = spec["road"]
     road = build_road(r[0], float(r[1]), float(r[2]), vehicle, RATE_HZ, int(spec.get("seed", 0)))
-    args = argparse.Namespace(rate=RATE_HZ, seed=int(spec.get("seed", 0)),
-                              method=spec.get("method", "grey-box"),
-                              imu_noise=spec.get("imu_noise"), cg_shift=0.0, controller="lqg",
-                              campaign_periods=spec.get("campaign_periods"))
-    return dict(run_controlled(args, vehicle, road))
+    return dict(run_controlled(vehicle, road, "lqg", rate_hz=RATE_HZ,
+                               seed=int(spec.get("seed", 0)),
+                               method=spec.get("method", "grey-box"),
+                               imu_noise=spec.get("imu_noise"),
+                               campaign_periods=spec.get("campaign_periods")))
