@@ -8,8 +8,8 @@ a node read were its own, and the receive stage was the largest of both loops (d
 
 :class:`UdpReceiver` reads the socket python-can opened, the way python-can does (the same
 datagram format through ``msgpack``, the kernel's ``SO_TIMESTAMPNS`` receive time, the same
-filter rule), but reads the rest of a burst without a ``select`` for each frame, and looks at
-the ID before it builds a message: a frame of one of ``drop_ids`` (the node's own) or
+filter rule), but tries the read first and waits in ``select`` only when nothing is queued, and
+looks at the ID before it builds a message: a frame of one of ``drop_ids`` (the node's own) or
 one the bus's filters reject costs one unpack. Frames it keeps are built as python-can builds
 them (``check=True``). Written by hand because python-can has no hook between the datagram and
 the message; it is used only on a plain ``UdpMulticastBus`` that gives nanosecond timestamps.
@@ -84,34 +84,32 @@ class UdpReceiver:
 
     def recv(self, timeout: float | None = None) -> can.Message | None:
         """The next frame not dropped, or None after ``timeout`` s (None: wait for ever)."""
-        sock = self._sock
-        deadline = None if timeout is None else time.monotonic() + timeout
-        wait = timeout != 0.0  # with time to wait, wait first: a read that finds nothing raises
+        sock, deadline = self._sock, None
         while True:
-            if wait:
-                remaining = None if deadline is None else max(0.0, deadline - time.monotonic())
+            try:
+                raw, anc, _, _ = sock.recvmsg(self._size, self._anc, socket.MSG_DONTWAIT)
+            except (BlockingIOError, InterruptedError, TimeoutError):
+                remaining = None
+                if timeout is not None:
+                    now = time.monotonic()
+                    if deadline is None:
+                        deadline = now + timeout
+                    remaining = deadline - now
+                    if remaining <= 0:
+                        return None
                 try:
                     ready, _, _ = select.select([sock], [], [], remaining)
                 except OSError as exc:
                     raise can.CanOperationError(
                         f"Failed to wait for IP/UDP socket: {exc}") from exc
-                if not ready:
-                    if deadline is not None and time.monotonic() >= deadline:
-                        return None
-                    continue
-            try:
-                raw, anc, _, _ = sock.recvmsg(self._size, self._anc, socket.MSG_DONTWAIT)
-            except (BlockingIOError, InterruptedError, TimeoutError):
-                if deadline is not None and time.monotonic() >= deadline:
+                if not ready and deadline is not None and time.monotonic() >= deadline:
                     return None
-                wait = True
                 continue
             except OSError as exc:
                 raise can.CanOperationError(f"failed to read the udp socket: {exc}") from exc
             msg = self._message(raw, anc)
             if msg is not None:
                 return msg
-            wait = False  # a dropped frame: the next one of a burst is likely queued already
 
     def _message(self, raw: bytes, anc: list[tuple[int, int, bytes]]) -> can.Message | None:
         try:
