@@ -140,10 +140,7 @@ def _wrap_common(sp: Spans) -> None:
     class _Select:  # the udp bus's ``select`` module, with select() timed as idle
         select = staticmethod(select_module.select)
 
-    import bridge.udprecv as fast_udp
-
     udp.select = _Select  # type: ignore[assignment]
-    fast_udp.select = _Select  # type: ignore[assignment]
     sp.wrap(_Select, "select", "wait")
     sp.wrap(NodeBus, "recv", "receive")
     sp.wrap(NodeBus, "send", "send")

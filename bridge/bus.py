@@ -28,8 +28,6 @@ from typing import Any
 import can
 
 from bridge.errors import BusOpenError
-from bridge.udprecv import UdpReceiver
-from bridge.udprecv import usable as udp_usable
 
 UDP_GROUP_IPV4 = "239.74.163.2"
 UDP_PORT = 43113
@@ -274,14 +272,7 @@ class NodeBus:
         self.echoes = bus_echoes_own_frames(bus) if echoes is None else echoes
         self.echo_ttl = echo_ttl
         self._sent: deque[tuple[float, int, bytes]] = deque(maxlen=echo_window)
-        self._dropped = 0
-        # udp_multicast: own IDs dropped before a message is built (bridge/udprecv.py)
-        self._fast = UdpReceiver(bus, self.own_ids) if udp_usable(bus) else None
-
-    @property
-    def dropped_own(self) -> int:
-        """Own frames received back and dropped."""
-        return self._dropped + (0 if self._fast is None else self._fast.dropped)
+        self.dropped_own = 0
 
     @classmethod
     def for_node(cls, bus: can.BusABC, codec: Any, **kwargs: Any) -> NodeBus:
@@ -321,14 +312,13 @@ class NodeBus:
         """Next frame not sent by this node, or None after ``timeout`` seconds."""
         deadline = None if timeout is None else time.monotonic() + timeout
         remaining = timeout
-        recv = self.bus.recv if self._fast is None else self._fast.recv
         while True:
-            msg = recv(remaining)
+            msg = self.bus.recv(remaining)
             if msg is None:
                 return None
             if not self._is_own(msg):
                 return msg
-            self._dropped += 1
+            self.dropped_own += 1
             if deadline is not None:
                 remaining = max(0.0, deadline - time.monotonic())
 
