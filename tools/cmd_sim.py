@@ -2,7 +2,8 @@
 
 Road tests and campaigns are commanded over the bus (``BENCH_Command`` from the rig, e.g.
 ``bench run``). On exit: forces to zero, a last status, the MCAP closed, ``--stats`` written.
-``--faults`` / ``--secoc``: :mod:`tools.nodeguard`. Exit code 4 when the bus fails while running.
+``--faults`` / ``--secoc``: :mod:`tools.nodeguard`. Exit code 4 when the bus fails while running,
+5 when the MCAP writer dies or the stats cannot be written (:mod:`tools.nodelog`).
 """
 
 from __future__ import annotations
@@ -31,14 +32,15 @@ from tools.nodeguard import (
     guard_stats,
     secoc_key,
 )
+from tools.nodelog import EXIT_LOG_FAILED, LogWatch, close_log, say, write_stats
+from tools.nodemcap import add_foxglove_argument, node_logger
 from tools.runfiles import (
+    SpaceReserve,
     StopFlag,
     add_node_arguments,
     bus_description,
     check_rate,
-    node_logger,
     open_node_bus,
-    write_json,
 )
 
 
@@ -46,6 +48,7 @@ def add_subparser(subparsers: Any) -> None:
     p = subparsers.add_parser("sim", help="run the plant node (real-time simulator) on a CAN bus",
                               description="The plant: IMU frames out, actuator forces in.")
     add_node_arguments(p)
+    add_foxglove_argument(p)
     add_guard_arguments(p)
     p.add_argument("--vehicle", default=None, metavar="FILE",
                    help="vehicle TOML file or built-in name (default paper_sedan)")
@@ -83,16 +86,19 @@ def run(args: argparse.Namespace) -> int:
     bus = open_node_bus(args, codec, recorder)
     clock = (LockstepClock(rate, args.lockstep_timeout) if args.clock == "lockstep"
              else RealTimeClock(rate))
-    log = node_logger(args)
+    log = node_logger(args, "plant")
     node = PlantNode(bus, codec, clock, vehicle, cfg, log)
     recorder.log = log
     if key is not None:
         node.secoc = ActVerifier(key, codec)
     t_end = None if args.duration is None else time.monotonic() + args.duration
 
-    def should_stop() -> bool:
+    def stop_asked() -> bool:
         return stop() or (t_end is not None and time.monotonic() >= t_end)
 
+    should_stop = LogWatch(stop_asked, log)  # a dead MCAP writer stops the plant too
+
+    reserve = SpaceReserve(args.stats)  # room for the stats on a disk the log fills
     rc = 0
     try:
         if log is not None:
@@ -114,8 +120,11 @@ def run(args: argparse.Namespace) -> int:
             except (can.CanError, OSError) as exc:  # the bus went away under the loop
                 print(bus_gone_message("sim", exc), file=sys.stderr, flush=True)
                 if log is not None:
-                    log.log_event("bus_error", tick=node.k, message=str(exc))
+                    log.log_event("bus_error", tick=node.k, error=str(exc))
                 rc = EXIT_BUS_GONE
+            if should_stop.failure is not None:
+                say("sim", f"{should_stop.failure}; forces zero, plant stopped")
+                rc = EXIT_LOG_FAILED
     finally:
         stats = node.stats()
         stats.update(guard_stats(bus, codec, node.secoc))
@@ -123,12 +132,12 @@ def run(args: argparse.Namespace) -> int:
         stats["signal"] = stop.signal
         if node is not None and node.gc is not None:
             stats["gc"] = node.gc.summary()
-        if log is not None:
-            log.close()
-            stats["mcap"] = log.summary()
+        closed = close_log(log, stats)
         bus.shutdown()
-        if args.stats:
-            write_json(args.stats, stats)
+        if not write_stats("sim", args.stats, stats, reserve) or (closed and rc == 0):
+            rc = rc or EXIT_LOG_FAILED
+        if closed and should_stop.failure is None:
+            say("sim", closed)
     print(f"bench sim: stopped after {clock.ticks} ticks, {clock.misses} deadline misses",
           file=sys.stderr, flush=True)
     return rc

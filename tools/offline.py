@@ -37,6 +37,7 @@ from sim.metrics import trace_metrics
 from sim.plant import Plant, PlantTrace
 from sim.roads import Road
 from sim.vehicle import VehicleParams
+from tools.limits import limits_summary
 
 FloatArray = NDArray[np.float64]
 
@@ -178,10 +179,13 @@ def run_controlled(args: argparse.Namespace, vehicle: VehicleParams, road: Road)
         identification["jacobian_condition"] = ident.greybox.jacobian_condition
         identification["fit_time_s"] = ident.greybox.fit_time_s
     report = session.report
+    metrics = trace_metrics(active, plant.params, rate)
+    passive_metrics = trace_metrics(passive_trace, plant.params, rate)
     return {
         "controller": controller,
-        "metrics": trace_metrics(active, plant.params, rate),
-        "passive_metrics": trace_metrics(passive_trace, plant.params, rate),
+        "metrics": metrics,
+        "passive_metrics": passive_metrics,
+        "limits": limits_summary(active, plant.params, metrics, passive_metrics, road.name),
         "oracle_metrics": trace_metrics(oracle, plant.params, rate),
         "identification": identification,
         "design": None if report is None else {
@@ -221,10 +225,13 @@ def run_with_model(args: argparse.Namespace, vehicle: VehicleParams, road: Road,
     oracle_session.calibration = session.calibration
     oracle_session.engage(oracle_lqg(plant, session))
     oracle, _ = road_test(oracle_session, plant, road)
+    metrics = trace_metrics(active, plant.params, rate)
+    passive_metrics = trace_metrics(passive_trace, plant.params, rate)
     return {
         "controller": "lqg",
-        "metrics": trace_metrics(active, plant.params, rate),
-        "passive_metrics": trace_metrics(passive_trace, plant.params, rate),
+        "metrics": metrics,
+        "passive_metrics": passive_metrics,
+        "limits": limits_summary(active, plant.params, metrics, passive_metrics, road.name),
         "oracle_metrics": trace_metrics(oracle, plant.params, rate),
         "identification": {"model": str(model), "method": method,
                            "observer_accuracy_percent": nrmse_percent(_truth_outputs(active),

@@ -2,7 +2,8 @@
 
 - :class:`StopFlag`: SIGINT/SIGTERM set a flag the node loops poll (no exception in the middle of
   an MCAP write); a second signal while stopping is ignored.
-- :func:`add_node_arguments` / :func:`open_node_bus`: the bus options plus ``--port``.
+- :func:`add_node_arguments` / :func:`open_node_bus`: the bus options and the node's bus;
+  :func:`bus_description`: the bus as JSON and as one line.
 - :func:`run_folder`, :func:`write_json`: the run folder and its JSON files.
 """
 
@@ -11,9 +12,11 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import signal
 import sys
 import time
+import zipfile
 from collections.abc import Callable, Iterable
 from pathlib import Path
 from types import FrameType
@@ -22,15 +25,14 @@ from typing import Any
 from bridge.bus import (
     UDP_GROUP_IPV4,
     NodeBus,
-    add_bus_arguments,
     bus_echoes_own_frames,
-    bus_from_args,
     node_receive_ids,
     subscribe,
 )
+from bridge.bus_args import add_bus_arguments, bus_from_args
 from bridge.codec import Codec
 from bridge.faults import wrap_bus
-from bridge.mcap_proc import ProcessLog
+from tools.checks import bus_reaches_peers
 from tools.errors import BenchError
 from tools.nodeguard import check_faults
 from tools.run_integrity import (
@@ -41,6 +43,7 @@ from tools.run_integrity import (
     road_entry,
     run_valid,
 )
+from tools.units import metric_label
 
 
 class StopFlag:
@@ -66,10 +69,9 @@ class StopFlag:
 
 
 def add_node_arguments(p: argparse.ArgumentParser) -> None:
-    """Bus options (bridge.bus) plus ``--port``, ``--rate``, ``--clock``, ``--realtime``."""
+    """Bus options (:func:`bridge.bus_args.add_bus_arguments`) plus ``--rate``, ``--clock``,
+    ``--realtime``, ``--mcap-decoded``."""
     add_bus_arguments(p)
-    p.add_argument("--port", type=int, default=None,
-                   help="udp_multicast port (default python-can's/bridge.bus's)")
     p.add_argument("--rate", type=float, default=500.0, metavar="HZ",
                    help="tick rate (default 500, up to 2000)")
     p.add_argument("--clock", default="realtime", choices=("realtime", "lockstep"),
@@ -80,15 +82,6 @@ def add_node_arguments(p: argparse.ArgumentParser) -> None:
                    help="MCAP: also log each frame's decoded signals (/can/decoded/<Message>, "
                    "decoded by the writer process, not the loop; default on; "
                    "--no-mcap-decoded: frames raw with their E2E verdict only)")
-
-
-def node_logger(args: argparse.Namespace) -> ProcessLog | None:
-    """The node's MCAP log for ``--mcap`` (decoded topics unless ``--no-mcap-decoded``), or None.
-
-    Written by a child process (:mod:`bridge.mcap_proc`), off the node's loop and GIL."""
-    if not args.mcap:
-        return None
-    return ProcessLog(args.mcap, decoded=getattr(args, "mcap_decoded", True))
 
 
 def check_rate(rate: float) -> float:
@@ -108,13 +101,9 @@ def open_node_bus(args: argparse.Namespace, codec: Codec,
     in software elsewhere. Injected faults act after the filter (they are the node's view).
     """
     spec = check_faults(getattr(args, "faults", None))
-    extra: dict[str, Any] = {}
-    if getattr(args, "port", None) is not None:
-        if getattr(args, "interface", None) not in (None, "udp_multicast"):
-            raise BenchError(f"--port {args.port}: only for -i udp_multicast")
-        extra["port"] = args.port
+    bus_reaches_peers(args)
     try:
-        bus = bus_from_args(args, **extra)
+        bus = bus_from_args(args)
     except Exception as exc:  # BusOpenError and friends: one line
         raise BenchError(str(exc)) from None
     enlarge_receive_buffer(bus)
@@ -152,17 +141,47 @@ def enlarge_receive_buffer(bus: Any, size: int = 8 << 20) -> int | None:
     return int(sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF))
 
 
-def bus_description(bus: NodeBus) -> dict[str, Any]:
-    """``{"interface": .., "channel": ..}`` of an open bus (udp_multicast: group and port)."""
-    inner = bus.bus
+class BusInfo(dict[str, Any]):
+    """An open bus's ``{"interface", "channel"[, "port"]}`` (plain JSON), printed on one line
+    the way python-can users write it: ``udp_multicast 239.74.163.2:43113``, ``socketcan vcan0``.
+    """
+
+    def __str__(self) -> str:
+        port = self.get("port")
+        return f"{self['interface']} {self['channel']}" + ("" if port is None else f":{port}")
+
+    def __reduce__(self) -> tuple[Any, ...]:  # pickled (to a log writer process) as a dict
+        return (dict, (dict(self),))
+
+
+def bus_description(bus: Any) -> BusInfo:
+    """:class:`BusInfo` of an open bus (a python-can bus, or one wrapped in a
+    :class:`~bridge.bus.NodeBus` and/or a :class:`~bridge.faults.FaultyBus`)."""
+    inner = getattr(bus, "bus", bus)  # under a NodeBus
     inner = getattr(inner, "inner", inner)  # under a FaultyBus
     if type(inner).__name__ == "UdpMulticastBus":
         mc = getattr(inner, "_multicast", None)
         port, group = getattr(mc, "port", None), getattr(mc, "group", None)
-        return {"interface": "udp_multicast", "channel": str(group or UDP_GROUP_IPV4),
-                "port": port}
-    return {"interface": getattr(inner, "interface", None) or type(inner).__name__,
-            "channel": str(getattr(inner, "channel", None) or getattr(inner, "channel_info", ""))}
+        return BusInfo(interface="udp_multicast", channel=str(group or UDP_GROUP_IPV4),
+                       port=port)
+    if type(inner).__name__ == "VirtualBus":  # its .channel is the list of receive queues
+        return BusInfo(interface="virtual", channel=str(getattr(inner, "channel_id", "")))
+    iface = getattr(inner, "interface", None) or _interface_name(inner)
+    channel = getattr(inner, "channel", None)
+    if not isinstance(channel, str | int):
+        channel = getattr(inner, "channel_info", "") or ""
+    return BusInfo(interface=str(iface), channel=str(channel))
+
+
+def _interface_name(bus: Any) -> str:
+    """python-can's interface name of a bus class (``SocketcanBus`` -> ``socketcan``)."""
+    import can
+
+    cls = type(bus)
+    for name, (module, cls_name) in can.interfaces.BACKENDS.items():
+        if cls_name == cls.__name__ and cls.__module__.startswith(module):
+            return name
+    return cls.__name__
 
 
 def run_folder(out: str | None, root: str | Path = "runs") -> Path:
@@ -183,13 +202,72 @@ def _clean(obj: Any) -> Any:
 
 
 def write_json(path: str | Path, data: dict[str, Any]) -> None:
-    """Write ``data`` as indented JSON (NaN/inf as null); ``-`` for stdout."""
+    """Write ``data`` as indented JSON (NaN/inf as null); ``-`` for stdout.
+
+    Atomic: written beside ``path`` and renamed over it, so a full disk leaves the old file or
+    none, never a truncated one (the ``OSError`` is raised after the partial file is removed).
+    """
     text = json.dumps(_clean(data), indent=2, default=float)
     if str(path) == "-":
         sys.stdout.write(text + "\n")
         sys.stdout.flush()
         return
-    Path(path).write_text(text + "\n", encoding="utf-8")
+    write_atomic(Path(path), (text + "\n").encode("utf-8"))
+
+
+class SpaceReserve:
+    """Disk space held for a file written at the end (a full disk still gets its summary).
+
+    ``nbytes`` allocated at once (``posix_fallocate``) in a hidden file beside ``path``;
+    :meth:`release` frees it just before the file is written. Where the file system cannot
+    allocate (or ``path`` is ``-``/None) nothing is held.
+    """
+
+    def __init__(self, path: str | Path | None, nbytes: int = 256 << 10) -> None:
+        self.file: Path | None = None
+        if path is None or str(path) == "-":
+            return
+        target = Path(path)
+        spare = target.with_name(f".{target.name[:200]}.reserve")
+        try:
+            fd = os.open(spare, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+        except OSError:
+            return
+        try:
+            os.posix_fallocate(fd, 0, nbytes)
+            self.file = spare
+        except OSError:
+            spare.unlink(missing_ok=True)
+        finally:
+            os.close(fd)
+
+    def release(self) -> None:
+        if self.file is not None:
+            self.file.unlink(missing_ok=True)
+            self.file = None
+
+    @staticmethod
+    def clean(folder: Path) -> None:
+        """Remove what killed processes held in ``folder``."""
+        for spare in folder.glob(".*.reserve"):
+            spare.unlink(missing_ok=True)
+
+
+def write_atomic(path: Path, data: bytes) -> None:
+    """``data`` into ``path`` through a temporary file in the same folder and a rename."""
+    import tempfile
+
+    fd, tmp = tempfile.mkstemp(prefix=".", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
 
 
 # -- the run summary ------------------------------------------------------------------------------
@@ -246,7 +324,10 @@ def build_summary(args: argparse.Namespace, folder: Path, rig_results: dict[int,
     ident: dict[str, Any] = {"fit_percent": None}
     model = folder / "model.npz"
     if model.is_file():
-        ident["fit_percent"] = validation_fit(model, args.vehicle, args.rate, args.seed)
+        try:
+            ident["fit_percent"] = validation_fit(model, args.vehicle, args.rate, args.seed)
+        except (ValueError, KeyError, OSError, EOFError, zipfile.BadZipFile) as exc:
+            ident["fit_error"] = f"{model}: {exc}"  # a model file cut short (disk full)
         ident["model"] = str(model)
     by_phase = ctrl.get("latency_us_by_phase", {})
     clock = plant.get("clock", {})
@@ -298,7 +379,7 @@ def table2_rows(summary: dict[str, Any], road: str) -> list[list[str]]:
     paper = summary["paper"]
     rows = []
     for name, i in TABLE2_ROWS:
-        label = name if i is None else f"{name}[{i + 1}]"
+        label = metric_label(name, i)
         rows.append([label, _fmt(_row_value(paper["passive"].get(road), name, i)),
                      _fmt(_row_value(ours.get("passive"), name, i)),
                      _fmt(_row_value(paper["active"].get(road), name, i)),
@@ -367,4 +448,4 @@ def write_markdown(path: Path, summary: dict[str, Any]) -> None:
             "their deadline (docs/bench.md).", "",
             "| " + " | ".join(head) + " |", "|---|" + "---:|" * (len(head) - 1)]
     out += ["| " + " | ".join(row) + " |" for row in integrity_rows(summary)]
-    path.write_text("\n".join(out) + "\n", encoding="utf-8")
+    write_atomic(path, ("\n".join(out) + "\n").encode("utf-8"))

@@ -161,6 +161,7 @@ CASES: list[tuple[list[str], tuple[str, ...]]] = [
     (["sim", "-i", "nosuch", "--duration", "1"], ("nosuch", "python-can's interfaces")),
     (["sim", "-i", "socketcan", "-c", "nosuch0", "--duration", "1"], ("socketcan", "nosuch0")),
     ([*SIM, "-b", "0"], ("bitrate 0",)),
+    ([*SIM, "--foxglove", "70000"], ("--foxglove", "0..65535")),
     # the controller node
     ([*CTRL, "--rate", "0"], ("--rate", "10 .. 2000")),
     ([*CTRL, "--rate", "1e9"], ("--rate",)),
@@ -173,6 +174,7 @@ CASES: list[tuple[list[str], tuple[str, ...]]] = [
     ([*CTRL, "--save-model", "{d}/no/such/dir/m.npz"], ("--save-model", "does not exist")),
     ([*CTRL, "--mcap", "{d}/folder.log"], ("--mcap", "directory")),
     ([*CTRL, "--faults", "delay=-2ms"], ("--faults",)),
+    ([*CTRL, "--foxglove", "-1"], ("--foxglove", "0..65535")),
     (["control", "-i", "nosuch", "--plant-timeout", "1"], ("nosuch",)),
     # the whole bench
     ([*RUN, "--rate", "0"], ("--rate",)),
@@ -184,13 +186,21 @@ CASES: list[tuple[list[str], tuple[str, ...]]] = [
     (["run", "-i", "virtual", "--start-timeout", "-1"], ("--start-timeout",)),
     (["run", "-i", "virtual", "--out", "{d}/good.log"], ("--out", "is a file")),
     (["run", "-i", "nosuch", "--out", "{d}/run"], ("nosuch",)),
+    ([*RUN, "--foxglove", "65535"], ("--foxglove", "65534")),
+    (["run", "-i", "virtual", "--out", "{d}/run"], ("-i virtual", "does not cross processes")),
+    ([*SIM, "--timing", "f_clock=8000000"], ("--timing", "missing", "tseg1")),
+    ([*SIM, "--timing", "f_clock=8M", "brp=1", "tseg1=5", "tseg2=2", "sjw=1"], ("--timing",)),
+    ([*SIM, "--bus-kwargs", "novalue"], ("--bus-kwargs", "'novalue'", "NAME=VALUE")),
+    ([*SIM, "--data-bitrate", "0"], ("data bitrate 0",)),
     # live monitor
     (["monitor", "-i", "virtual", "--once", "--dbc", "{d}/garbled.dbc"], ("garbled.dbc",)),
     (["monitor", "-i", "virtual", "--once", "--dbc", "{d}/none.dbc"], ("none.dbc", "not found")),
     (["monitor", "-i", "virtual", "--once", "--dbc", "{d}/other.dbc"], ("Foo", "CRC")),
     (["monitor", "-i", "virtual", "--duration", "nan"], ("--duration",)),
+    (["monitor", "-i", "virtual", "--once", "--foxglove", "99999"], ("--foxglove", "0..65535")),
     (["monitor", "-i", "virtual", "--once", "--data-bitrate", "-1"], ("data_bitrate",)),
     (["monitor", "-i", "nosuch", "--once"], ("nosuch",)),
+    (["monitor", "-i", "virtual", "--once", "--port", "5000"], ("--port", "udp_multicast")),
     # replay
     (["replay", "{d}/none.log", "-i", "virtual"], ("none.log", "no such file")),
     (["replay", "{d}/folder.log", "-i", "virtual"], ("folder.log", "directory")),
@@ -200,6 +210,7 @@ CASES: list[tuple[list[str], tuple[str, ...]]] = [
     (["replay", "{d}/good.log", "-i", "virtual", "--ids", "zz"], ("--ids", "zz")),
     (["replay", "{d}/good.log", "-i", "virtual", "--ids", "0x1FFFFFFFF"], ("--ids",)),
     (["replay", "{d}/good.log", "-i", "nosuch"], ("nosuch",)),
+    (["replay", "{d}/good.log", "-i", "socketcan", "--port", "1"], ("--port", "udp_multicast")),
     (["replay", "{d}/empty.mcap", "-i", "virtual"], ("empty file",)),
     # decode
     (["decode", "{d}/none.log"], ("none.log", "no such file")),
@@ -211,6 +222,13 @@ CASES: list[tuple[list[str], tuple[str, ...]]] = [
     (["decode", "{d}/good.log", "--dbc", "{d}/none.dbc"], ("--dbc", "no such file")),
     (["decode", "{d}/good.log", "--dbc", "{d}/other.dbc"], ("none of the 400 frames", "DBC")),
     (["decode", "{d}/good.log", "--csv", "{d}/no/such/dir/x.csv"], ("--csv", "not exist")),
+    # plot
+    (["plot", "{d}/none.log", "IMU_Z.AccelZ", "-o", "{d}/p.png"], ("none.log", "no such file")),
+    (["plot", "{d}/good.log", "NoSuch.Sig", "-o", "{d}/p.png"], ("NoSuch.Sig", "matches no")),
+    (["plot", "{d}/good.log", "IMU_Z.AccelZ", "-o", "{d}/p.txt"], ("p.txt", ".png")),
+    (["plot", "{d}/good.log", "IMU_Z.AccelZ", "-o", "{d}/p.png"], ("none of its 400 frames",)),
+    (["plot", "{d}/good.log", "IMU_Z.AccelZ", "-o", "{d}/no/such/dir/p.png"], ("not exist",)),
+    (["plot", "{d}/good.log", "-", "-o", "{d}/p.png"], ("SIGNAL", "at least one")),
     # convert
     (["convert", "{d}/none.log", "{d}/o.asc"], ("none.log", "no such file")),
     (["convert", "{d}/folder.log", "{d}/o.asc"], ("folder.log", "directory")),

@@ -16,6 +16,7 @@ import numpy as np
 
 from tools.report import figures as fg
 from tools.report import tables as tb
+from tools.report.limits import fig_limits, limits_table
 from tools.report.page import Page
 from tools.report.plan import ROBUSTNESS, TABLE2_ROADS, road_key, settings
 
@@ -138,6 +139,7 @@ def build_report(results: dict[str, dict[str, Any]], out: Path, *, mode: str, jo
     tables["iso classes"] = tb.iso_classes(results)
     tables["vehicles"] = tb.vehicles(results)
     tables["robustness"] = tb.robustness(results, ran)
+    tables["limits"] = limits_table(results)
     not_run = list(NOT_RUN)
     if not any(k.startswith("preview-lqg") for k in results):
         not_run.append(f"preview-LQG: not run in --{mode} (or not available in controller/)")
@@ -154,12 +156,16 @@ def build_report(results: dict[str, dict[str, Any]], out: Path, *, mode: str, jo
     for key in [k for k in tables if k.startswith("table2")]:
         page.table(tables[key])
     page.h(1, "Identification")
-    f4, f5, f6m, f6p, f6c, f7, f8, f11, f14, f15 = ident_figs
+    f4, f5, f6q, f6f, f6c, f7, f8, f11, f14, f15 = ident_figs
     page.fig(f4, "Fig. 4: excitation signals (one multisine period)")
-    page.fig(f5, "Fig. 5: IMU responses during the campaign, with the noise at rest")
-    for path in (f6m, f6p, f6c):
-        page.fig(path, "Fig. 6: estimated FRFs (grey dots), grey-box fit, black-box full fit "
-                       f"and reduced model, true model ({path.stem.split('_')[-1]})")
+    page.fig(f5, "Fig. 5: IMU responses during the campaign and their amplitude spectra, with "
+                 "the noise at rest")
+    for path, what in ((f6q, "from the wheel-post velocities"),
+                       (f6f, "from the actuator forces")):
+        page.fig(path, f"Fig. 6: Bode plots of the FRFs {what} (magnitude in dB, phase wrapped): "
+                       "estimated (grey dots), grey-box fit, black-box full fit and reduced "
+                       "model, true model")
+    page.fig(f6c, "Fig. 6: coherence of the 24 estimated FRFs")
     page.fig(f7, "Fig. 7: poles in the z-plane")
     page.fig(f8, "Fig. 8: Hankel singular values of the black-box fit and the cut")
     page.table(tables["fit"])
@@ -186,6 +192,13 @@ def build_report(results: dict[str, dict[str, Any]], out: Path, *, mode: str, jo
         if key in ("iso classes", "vehicles", "robustness"):
             name = "bars_" + key.replace(" ", "_")
             page.fig(fg.fig_bars(tables[key], name, figs), tables[key]["title"])
+    page.h(1, "The ladder of limits")
+    page.p("From the clairvoyant bounds (the whole road and the true model known in advance) "
+           "through the full-state LQR (true state, no observer) to the product's LQG and "
+           "preview LQG; bus-free, offline lockstep, 5 kN, rattle space a hard bound.")
+    page.table(tables["limits"])
+    page.fig(fig_limits(tables["limits"], figs), "The ladder of limits: worst / paper per "
+             "design (dashed: the paper's LQG)")
     page.h(1, "Not run or left out")
     for line in not_run:
         page.p(line)
