@@ -309,7 +309,8 @@ def _road_test(ctx: Context, case: Case, rig: Rig, procs: dict[str, subprocess.P
             if not seen_road:
                 t_road = time.monotonic()
             seen_road = True
-        elif seen_road and rig.plant_mode == PlantMode.idle:
+        elif seen_road and rig.plant_mode == PlantMode.idle and case.writer != "plant":
+            # (a plant stopping on its dead writer says idle too: wait for it to exit)
             if idle_since is None:
                 idle_since = time.monotonic()
             elif time.monotonic() - idle_since > 2.0:
@@ -318,9 +319,11 @@ def _road_test(ctx: Context, case: Case, rig: Rig, procs: dict[str, subprocess.P
         if case.kill and not killed and time.monotonic() - t_start >= ctx.duration / 2:
             procs[case.kill].send_signal(signal.SIGKILL)
             killed = True
-        # the writer dies half-way through the road test as the plant reports it
-        if case.writer and seen_road and not killed and time.monotonic() - t_road >= \
-                ctx.duration / 2:
+        # the writer dies half-way through the road test as the plant reports it (a rig that
+        # missed those statuses: a road test's length after the command)
+        now = time.monotonic()
+        if case.writer and not killed and (now - t_start >= ctx.duration or (
+                seen_road and now - t_road >= ctx.duration / 2)):
             killed = kill_writer(procs[case.writer])
             if killed:
                 run.timeline["writer_killed"] = round(time.monotonic() - t_start, 2)
