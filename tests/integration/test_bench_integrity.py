@@ -25,6 +25,7 @@ from mcap.reader import make_reader
 from controller.excitation import multisine_plan
 from controller.session import ControllerSession, SessionConfig
 from sim.plant import Plant
+from sim.truth import FORCE_FIELDS
 from sim.vehicle import resolve_vehicle
 from tools.offline import run_campaign
 from tools.run_integrity import EXIT_INVALID, final_exit_code
@@ -126,7 +127,7 @@ def test_a_stalled_controller_falls_back_within_3_ticks(stall_run: StallRun) -> 
     # the active test: the last road-test sequence in the log
     starts = [i for i, r in enumerate(rows) if r["mode"] == 2 and r["tick"] == 0]
     active = [r for r in rows[starts[-1]:] if r["mode"] == 2]
-    forces = np.array([r["forces"] for r in active])
+    forces = np.array([[r[f] for f in FORCE_FIELDS] for r in active])
     zero = np.all(forces == 0.0, axis=1)
     first = int(np.argmax(zero[100:])) + 100  # the fallback (the first ticks may start at 0)
     assert zero[first:first + 50].all() and np.abs(forces[first - 1]).max() > 1.0
