@@ -34,7 +34,14 @@ from bridge.protocol import ROAD_NAMES, BenchCommand, ControllerMode, FrameId, P
 from sim.vehicle import resolve_vehicle
 from tools.benchlock import lock_bus, lock_folder, probe_bus, probe_ids, release_locks
 from tools.checks import node_options
-from tools.dut import add_dut_arguments, appeared, roads_from_rig, started, wants_campaign
+from tools.dut import (
+    add_dut_arguments,
+    appeared,
+    dut_frames,
+    roads_from_rig,
+    started,
+    wants_campaign,
+)
 from tools.errors import BenchError
 from tools.nodeguard import check_faults, secoc_key
 from tools.nodemcap import add_foxglove_argument, foxglove_node_args
@@ -311,7 +318,8 @@ def road_test(rig: Rig, name: str, speed: float, duration: float, seed: int, mod
 def check_alone(args: argparse.Namespace) -> None:
     """Refuse to start beside another bench on the same bus (:mod:`tools.benchlock`)."""
     codec = Codec(node="RIG", fd=args.fd)
-    probe = open_node_bus(args, codec, receive_ids=probe_ids().values())
+    probe = open_node_bus(args, codec, receive_ids=[  # the device under test is expected there
+        i for n, i in probe_ids().items() if n not in dut_frames(args.dut)])
     try:
         info = bus_description(probe)
         lock_bus(info, Path(args.out) if args.out else None)

@@ -39,6 +39,12 @@ def add_dut_arguments(p: argparse.ArgumentParser) -> None:
                    help="bench control --controller (default lqg)")
 
 
+def dut_frames(dut: str | None) -> frozenset[str]:
+    """Frames the device under test sends (expected on the bus before the run starts)."""
+    return {"controller": frozenset({"ACT_FL", "CTRL_FD", "CTRL_Status", "POST_FL"}),
+            "plant": frozenset({"IMU_X", "PLANT_FD", "PLANT_Status"})}.get(dut or "", frozenset())
+
+
 def started(dut: str | None) -> tuple[str, ...]:
     """The node processes ``bench run`` starts."""
     return tuple(n for n in ("plant", "controller") if n != dut)
