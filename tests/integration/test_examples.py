@@ -66,7 +66,8 @@ def test_dut_controller_tests_my_ecu(tmp_path: Path) -> None:
                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
         s = _bench("run", "--dut", "controller", "--clock", "lockstep", "--roads", "bumpy",
-                   "--port", str(port), "--out", str(tmp_path / "run"), "--start-timeout", "200")
+                   "--port", str(port), "--out", str(tmp_path / "run"), "--start-timeout", "200",
+                   "--allow-invalid")
     finally:
         ecu.send_signal(signal.SIGINT)
         ecu_out = ecu.communicate(timeout=60)[0]
@@ -90,11 +91,13 @@ def test_dut_plant_runs_our_controller_against_an_external_plant(tmp_path: Path)
     try:
         s = _bench("run", "--dut", "plant", "--controller", SKYHOOK, "--clock", "lockstep",
                    "--roads", "bumpy", "--port", str(port), "--out", str(tmp_path / "run"),
-                   "--start-timeout", "200")
+                   "--start-timeout", "200", "--allow-invalid")
     finally:
         plant.send_signal(signal.SIGINT)
         plant.wait(60)
     assert s["dut"] == "plant" and set(s["exit_codes"]) == {"controller"}
+    # an external plant sends no integrity record: the bench cannot vouch for its results
+    assert s["valid"] is False
     assert not (tmp_path / "run" / "plant.mcap").exists()
     # the metrics are the external plant's PLANT_Result frames: its passive run, offline
     vehicle = build_vehicle(None)
