@@ -1,4 +1,4 @@
-"""LQG goals of issue 3: ``python -m bench_suite.control_bench`` -> bench/results/control.json.
+"""The LQG goals: ``python -m bench_suite.control_bench`` -> bench/results/control.json.
 
 For each case, ``tools.offline.run_controlled`` (campaign, identification, design, road test,
 passive and oracle runs). Reported per case: the 7 RMS rows of Table 2 (heave, pitch, roll

@@ -1,4 +1,4 @@
-"""``bench faults``: the closed loop under each fault of issue 8, a table of figures.
+"""``bench faults``: the closed loop under each fault case, a table of figures.
 
 Runs :func:`tools.faults_campaign.cases` (baseline first, then the others ``--jobs`` at a time on
 their own udp ports), computes the figures (:mod:`tools.faults_figures`) and writes

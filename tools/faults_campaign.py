@@ -69,7 +69,7 @@ def imu_case(name: str, rate: str, spec: str, detect: tuple[str, ...], exact: bo
 
 
 def cases(seed: int = 0) -> list[Case]:
-    """Every case of issue 8, baseline first."""
+    """Every fault case, baseline first."""
     lost = ("lost",)
     return [
         Case("baseline", "-", passive_too=True),

@@ -1,5 +1,5 @@
 """Bad input to every ``bench`` subcommand: one line on stderr naming the problem, exit code 2,
-no traceback, and no existing output file touched (issue 8).
+no traceback, and no existing output file touched.
 
 Runs ``tools.cli.main`` in-process. Commands that would open a bus get ``-i virtual`` (python-can's
 in-process bus) or a bad interface name, plus a short ``--duration``/``--plant-timeout``, so that
@@ -259,7 +259,7 @@ CASES: list[tuple[list[str], tuple[str, ...]]] = [
     (["report", "--from", "{d}/folder.log"], ("--from", "summary.json")),
     (["report", "--from", "{d}"], ("summary.json", "not valid JSON")),
     (["report", "--out", "{d}/good.log"], ("--out", "is a file")),
-    # fault campaign (issue 8)
+    # fault campaign
     (["faults", "--duration", "0"], ("--duration",)),
     (["faults", "--jobs", "0"], ("--jobs",)),
     (["faults", "--cases", "no_such_case"], ("--cases", "no_such_case")),

@@ -1,5 +1,5 @@
 """Damaged logs through every reader of ``bridge.logs``: what is readable is read, exactly, and
-the report says where it stopped and why (issue 8). Also: empty files, directories, the real
+the report says where it stopped and why. Also: empty files, directories, the real
 vendor logs damaged, DBC/codec lookups by a wrong name.
 
 The CLI side (convert/decode/replay keeping the good frames, exit 2) is in
