@@ -26,12 +26,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import cantools
-
 from bridge.codec import Codec
 from bridge.dbc import E2E_SIGNALS
 from bridge.logs import LogReadReport, iter_frames, log_format
 from tools.checks import input_file, output_file
+from tools.cmd_decode import load_dbc
 from tools.errors import BenchError
 
 DEFAULT_DBC = Path(__file__).resolve().parents[1] / "dbc" / "suspension.dbc"
@@ -100,18 +99,6 @@ def parse_signals(items: list[str]) -> list[list[tuple[str, str]]]:
     if not groups:
         raise ValueError("SIGNAL: expected at least one signal, e.g. IMU_Z.AccelZ")
     return groups
-
-
-def load_dbc(dbc: str) -> Any:
-    """The cantools database of ``dbc`` (one-line errors)."""
-    path = input_file(dbc, "--dbc")
-    try:
-        db = cantools.database.load_file(str(path))
-    except Exception as exc:  # cantools raises its own parse errors
-        raise ValueError(f"--dbc {dbc!r}: not a readable DBC: {str(exc).strip()}") from None
-    if not isinstance(db, cantools.database.can.Database) or not db.messages:
-        raise ValueError(f"--dbc {dbc!r}: no CAN messages in it: expected a DBC with BO_ lines")
-    return db
 
 
 def match_series(db: Any, groups: list[list[tuple[str, str]]]) -> list[list[Series]]:
