@@ -427,6 +427,6 @@ def missing_results(folder: Path, codes: dict[str, int]) -> str | None:
     if bad:
         return "node exit codes " + ", ".join(f"{n} {c}" for n, c in bad.items()) + (
             " after the tests: the record is incomplete (see the node logs)")
-    if not (folder / "plant.json").is_file():
+    if "plant" in codes and not (folder / "plant.json").is_file():  # our plant ran
         return f"the plant wrote no {folder / 'plant.json'}: no road results on record"
     return None
