@@ -213,7 +213,9 @@ class AnswerWatch:
             ch = first + n
             if self.wall:
                 m = self.newest[ch] + 1  # oldest sample not answered
-                out = m <= self.k_sent and now - self._t_sent[m & 0xFF] > allow
+                # a sample older than the ring's 256 slots: its slot holds a newer send time
+                out = m <= self.k_sent and (self.k_sent - m >= 256
+                                            or now - self._t_sent[m & 0xFF] > allow)
                 if not out and k - m >= self.timeout and m <= self.k_sent:
                     held = True  # ticks-behind, not late in wall time: the plant's lateness
             else:

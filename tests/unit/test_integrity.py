@@ -50,6 +50,20 @@ def test_a_silent_controller_falls_back_within_three_ticks() -> None:
     assert not rec["valid"]
 
 
+def test_a_dead_controller_stays_out_when_the_sample_ring_wraps() -> None:
+    # 256 ticks after its last answer the ring slot of the oldest unanswered sample holds a new
+    # send time: the watch must not take the dead controller for a fresh one then
+    w = AnswerWatch(500.0, 3, wall=True)
+    w.new_sequence("road_test")
+    for k in range(10):
+        _tick(w, k, k * DT)
+        w.answer(k, ALL, (), k + 1, k * DT + 5e-4)
+    outs = [_tick(w, k, k * DT) for k in range(10, 800)]
+    assert all(o == [True] * 4 for o in outs[3:])
+    rec = w.close()
+    assert rec is not None and rec["fallbacks"] == 4
+
+
 def test_a_stalled_plant_keeps_the_forces_and_counts_overruns() -> None:
     w = AnswerWatch(500.0, 3, wall=True)
     w.new_sequence("road_test")
