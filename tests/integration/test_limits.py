@@ -34,8 +34,12 @@ def ladder(request: pytest.FixtureRequest) -> tuple[str, dict[str, dict[str, Any
     road = build_road("bumpy", None, 3.0, vehicle, 500.0, 0)
     runs = {c: run_limit(_args(c), vehicle, road) for c in ("clairvoyant", "clairvoyant-minimax")}
     for c in CAUSAL[request.param]:
-        run = run_controlled if c in ("lqg", "preview-lqg") else run_limit
-        runs[c] = run(_args(c), vehicle, road)
+        if c in ("lqg", "preview-lqg"):
+            runs[c] = run_controlled(vehicle, road, c, rate_hz=500.0, seed=0, imu_noise=None,
+                                     cg_shift=0.0, method="grey-box", force_limit=5000.0,
+                                     campaign_periods=2)
+        else:
+            runs[c] = run_limit(_args(c), vehicle, road)
     return request.param, runs
 
 
