@@ -68,6 +68,8 @@ def test_fd_profile_gives_the_classic_metrics(fd_run: LockstepRun,
     assert fd_run.summary["campaign_s"] == lockstep_run.summary["campaign_s"]
     for mode in ("passive", "active"):
         for k, v in classic[mode].items():
+            if k == "integrity":  # the run's timing record, not a metric
+                continue
             assert fd[mode][k] == pytest.approx(v, rel=1e-9, abs=1e-12), (mode, k)
 
 
