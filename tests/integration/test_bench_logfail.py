@@ -19,27 +19,10 @@ from pathlib import Path
 
 import pytest
 
-from controller.excitation import multisine_plan
-from controller.session import ControllerSession, SessionConfig
-from sim.plant import Plant
-from sim.vehicle import resolve_vehicle
 from tools.nodelog import EXIT_LOG_FAILED
-from tools.offline import run_campaign
 
 ROOT = Path(__file__).resolve().parents[2]
 BASE_PORT = 46100 + os.getpid() % 300
-
-
-@pytest.fixture(scope="module")
-def model(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """A saved controller model from a short offline campaign."""
-    vehicle = resolve_vehicle(None)
-    session = ControllerSession(SessionConfig(nominal=vehicle.params),
-                                multisine_plan(500.0, n_periods=2))
-    run_campaign(session, Plant(vehicle, seed=1))
-    path = tmp_path_factory.mktemp("model") / "model.npz"
-    session.save_model(path)
-    return path
 
 
 def _children(pid: int) -> list[int]:
