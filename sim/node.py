@@ -13,7 +13,7 @@ Safety (each event logged on ``/events``):
 
 - an actuator whose controller is late falls back to zero force at once and raises its
   FaultFlags bit (0..3); E2E errors set bit 4. Late is judged by :class:`sim.integrity.AnswerWatch`:
-  under the real-time clock, an answer is late when it has not come ``timeout_ticks - 0.5``
+  under the real-time clock, an answer is late when it has not come ``timeout_ticks - 1``
   tick periods of wall time after its sample was sent plus the current tick's own start
   lateness (so a silent controller on an on-time plant gives zero force within 3 ticks); when
   the plant itself ran late (a stall, catch-up ticks back to back) its samples are young in

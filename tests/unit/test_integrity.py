@@ -50,6 +50,23 @@ def test_a_silent_controller_falls_back_within_three_ticks() -> None:
     assert not rec["valid"]
 
 
+def test_a_sample_sent_late_still_falls_back_at_the_third_tick() -> None:
+    # sample 10 left 0.7 periods after its due time (a busy tick): the controller still had
+    # more than 2 periods of wall time to answer it by tick 13's start
+    w = AnswerWatch(500.0, 3, wall=True)
+    w.new_sequence("road_test")
+    for k in range(10):
+        _tick(w, k, k * DT)
+        w.answer(k, ALL, (), k + 1, k * DT + 5e-4)
+    outs = []
+    for k in range(10, 16):
+        w.start_tick("road_test", 0.0)
+        outs.append(w.timed_out(0, k, k * DT)[0])
+        w.sent(k, k * DT + (0.7 * DT if k == 10 else 1e-4))
+        w.end_tick(False)
+    assert outs == [False, False, False, True, True, True]
+
+
 def test_a_dead_controller_stays_out_when_the_sample_ring_wraps() -> None:
     # 256 ticks after its last answer the ring slot of the oldest unanswered sample holds a new
     # send time: the watch must not take the dead controller for a fresh one then
