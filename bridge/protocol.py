@@ -71,3 +71,17 @@ CORNERS: tuple[str, ...] = tuple(n.removeprefix("ACT_") for n in ACT)
 ROAD_NAMES: tuple[str, ...] = tuple(r.name.replace("_", "-") for r in RoadId)
 if [r.value for r in RoadId] != list(range(len(ROAD_NAMES))):
     raise ValueError("DBC signal BENCH_Command.RoadId: expected codes 0, 1, 2, ... in order")
+
+
+def _invalid_raw_minimum(message: str, signal: str) -> float:
+    sig = _DB.get_message_by_name(message).get_signal_by_name(signal)
+    return float(sig.scale * -(1 << (sig.length - 1)) + sig.offset)
+
+
+#: ``LOOKAHEAD.HeightL/HeightR`` at the raw minimum: no valid height (a dropout), m.
+LOOKAHEAD_HEIGHT_INVALID: float = _invalid_raw_minimum("LOOKAHEAD", "HeightL")
+#: The resolution of those heights, m.
+LOOKAHEAD_HEIGHT_STEP: float = float(_DB.get_message_by_name("LOOKAHEAD")
+                                     .get_signal_by_name("HeightL").scale)
+if _invalid_raw_minimum("LOOKAHEAD", "HeightR") != LOOKAHEAD_HEIGHT_INVALID:
+    raise ValueError("DBC signals LOOKAHEAD.HeightL/HeightR: expected the same layout")

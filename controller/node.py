@@ -30,6 +30,10 @@ tick and raises CTRL FaultFlags bit 0; after ``plant_timeout_s`` without IMU it 
 :class:`PlantGoneError`. A controller that raises ``ValueError`` is answered with zero force for
 that sample and told a new road test (logged ``closed_loop_restart``).
 
+Look-ahead: a valid ``LOOKAHEAD`` frame in an active road test goes to the controller's
+optional ``on_lookahead(k, sample)`` (:mod:`controller.lookahead`), ``k`` unwrapped from its
+``Seq`` against the last sample's tick.
+
 Latency: IMU frame completing the sample received (``time.perf_counter`` when ``recv`` returned)
 to the last force frame sent.
 """
@@ -55,6 +59,7 @@ from bridge.mcap_proc import ProcessLog
 from bridge.protocol import BenchCommand, ControllerMode, Phase, PlantMode
 from controller.api import Command, Controller, ControllerSetup, as_command
 from controller.frames import ControllerFrames
+from controller.lookahead import sample_from_frame, sample_tick
 from controller.lqg_controller import LqgController
 from controller.session import ControllerSession, SessionConfig
 
@@ -224,6 +229,8 @@ class ControllerNode:
                 self._flag(BIT_E2E, "imu_e2e_error", True, frame=name, verdict=d.verdict.value)
             else:
                 sent = self._on_imu(name, d.signals, t_rx)
+        elif name == "LOOKAHEAD" and d.valid:
+            self._on_lookahead(d.signals)
         elif name == "BENCH_Command" and d.valid:
             self._on_bench(d.signals)
         if self.log is not None:
@@ -289,6 +296,12 @@ class ControllerNode:
                 self.controller.new_sequence("road_test")
             if self.log is not None:
                 self.log.log_event("road_test", mode=self.road_mode)
+
+    def _on_lookahead(self, sig: dict[str, float]) -> None:
+        """A look-ahead sample goes to a controller with ``on_lookahead`` (active road test)."""
+        feed = getattr(self.controller, "on_lookahead", None)
+        if feed is not None and self.last_k is not None and self.road_mode == "active":
+            feed(sample_tick(self.last_k, int(sig["Seq"])), sample_from_frame(sig))
 
     def _on_bench(self, sig: dict[str, float]) -> None:
         cmd = int(sig["Command"])

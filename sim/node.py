@@ -35,6 +35,9 @@ and campaign has an integrity record (:mod:`sim.integrity`): deadline misses, ov
 missing answers, fallbacks, start jitter, ``valid``; a road test's goes with its result, all of
 them in :meth:`PlantNode.stats`. A campaign's record ends at the next sequence or ``stop``.
 
+A plant with a look-ahead sensor (``config.lookahead``) sends ``LOOKAHEAD`` after the IMU
+frames in each road-test tick (:mod:`sim.lookahead`); its settings go with ``road_test_start``.
+
 Latency: round trip = last IMU frame sent (``time.time``) to the fourth ``ACT_*`` frame answering
 it (its receive timestamp, the receiver's kernel time on udp_multicast).
 """
@@ -60,6 +63,7 @@ from bridge.protocol import ACT, ROAD_NAMES, BenchCommand, ControllerMode, Plant
 from sim.api import PlantModel
 from sim.frames import PlantFrames, Status
 from sim.integrity import AnswerWatch
+from sim.lookahead import LookaheadSensor, lookahead_sensor
 from sim.node_config import BIT_CLIP, BIT_E2E, BIT_POST, PlantNodeConfig
 from sim.plant import Plant
 from sim.results import RoadResults
@@ -131,6 +135,7 @@ class PlantNode:
         self.secoc_rejects = 0
         self.frames = PlantFrames(codec.fd)  # the bus profile (classic or CAN FD)
         self._last_y = np.zeros(6)
+        self.lookahead: LookaheadSensor | None = None  # this road test's (sim/lookahead.py)
         if log is not None and config.log_truth:
             declare_truth(log)  # /plant/truth's field names (sim/truth.py)
 
@@ -239,7 +244,9 @@ class PlantNode:
             self.test_id = self.test_info["test_id"]
             self._new_sequence("road_test")
             self.plant.reserve(self.road.v.shape[0])  # the trace never grows in a tick
-            self._event("road_test_start", **self.test_info, build_s=round(build_s, 4))
+            self.lookahead = lookahead_sensor(self.cfg.lookahead, self.road, self.test_info)
+            self._event("road_test_start", **self.test_info, build_s=round(build_s, 4),
+                        **({} if self.lookahead is None else {"lookahead": self.lookahead.info()}))
 
     def _event(self, kind: str, **fields: Any) -> None:
         if self.log is not None:
@@ -355,6 +362,8 @@ class PlantNode:
         self._last_y = y
         for name, signals in self.frames.tick(seq, y, status):
             self._send(name, signals)
+        if self.lookahead is not None and self.mode == "road_test":
+            self._send(*self.lookahead.frame(k))
         self._t_sent = time.time()
         self.watch.sent(k, time.perf_counter())
         if x is not None and self.log is not None:

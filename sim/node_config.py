@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from sim.lookahead import LookaheadConfig
+
 BIT_E2E, BIT_CLIP, BIT_POST = 1 << 4, 1 << 5, 1 << 6
 
 
@@ -22,3 +24,4 @@ class PlantNodeConfig:
     timeout_ticks: int = 3
     status_hz: float = 10.0
     log_truth: bool = True
+    lookahead: LookaheadConfig | None = None  # the look-ahead sensor (None: none fitted)

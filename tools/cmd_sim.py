@@ -20,6 +20,7 @@ from bridge.codec import Codec
 from bridge.gcwatch import GcPacer
 from bridge.replay import realtime
 from sim.api import PlantModel
+from sim.lookahead import LookaheadConfig
 from sim.node import PlantNode, PlantNodeConfig
 from sim.vehicle import VehicleParams
 from tools.checks import node_options
@@ -74,7 +75,32 @@ def add_subparser(subparsers: Any) -> None:
     p.add_argument("--stats", default=None, metavar="FILE|-", help="write the run stats JSON")
     p.add_argument("--duration", type=float, default=None, metavar="S",
                    help="stop after this many wall seconds (default: until Ctrl-C)")
+    add_lookahead_options(p)
     p.set_defaults(func=run)
+
+
+def add_lookahead_options(p: argparse.ArgumentParser) -> None:
+    """``--lookahead`` and the sensor's settings (``bench sim`` and ``bench simulate``)."""
+    d = LookaheadConfig()
+    p.add_argument("--lookahead", action="store_true",
+                   help="fit the look-ahead road sensor (LOOKAHEAD frames in road tests)")
+    p.add_argument("--lookahead-distance", type=float, default=d.distance_m, metavar="M",
+                   help=f"look-ahead distance ahead of the front wheels (default {d.distance_m:g})")
+    p.add_argument("--lookahead-sigma", type=float, default=d.sigma_m, metavar="M",
+                   help=f"look-ahead height noise std (default {d.sigma_m:g})")
+    p.add_argument("--lookahead-dropout", type=float, default=d.dropout, metavar="P",
+                   help=f"look-ahead dropout probability per sample (default {d.dropout:g})")
+    p.add_argument("--lookahead-latency", type=float, default=d.latency_s, metavar="S",
+                   help=f"look-ahead latency (default {d.latency_s:g})")
+
+
+def lookahead_config(args: argparse.Namespace) -> LookaheadConfig:
+    """The sensor's settings from the options, checked (BenchError names a bad one)."""
+    try:
+        return LookaheadConfig(args.lookahead_distance, args.lookahead_sigma,
+                               args.lookahead_dropout, args.lookahead_latency).check()
+    except ValueError as exc:
+        raise BenchError(f"--lookahead-*: {exc}") from None
 
 
 def load_plant(spec: str, vehicle: VehicleParams, cfg: PlantNodeConfig) -> PlantModel:
@@ -95,7 +121,8 @@ def run(args: argparse.Namespace) -> int:
     vehicle = build_vehicle(args.vehicle, args.imu_noise)
     cfg = PlantNodeConfig(rate_hz=rate, imu_noise=args.imu_noise, seed=args.seed,
                           cg_shift=args.cg_shift, force_limit=args.force_limit,
-                          log_truth=not args.no_truth)
+                          log_truth=not args.no_truth,
+                          lookahead=lookahead_config(args) if args.lookahead else None)
     check_faults(args.faults)  # bad options fail before any signal handler or bus
     plant = None if args.plant is None else load_plant(args.plant, vehicle, cfg)
     key = secoc_key(args)

@@ -25,6 +25,7 @@ from importlib.metadata import entry_points
 from typing import Any
 
 from controller.api import Controller, ControllerSetup, Passive
+from controller.lookahead import lookahead
 from controller.lqg_controller import lqg, preview_lqg
 from tools.errors import BenchError
 from tools.plugins import load_object
@@ -37,6 +38,7 @@ CONTROLLERS: dict[str, Factory] = {
     "passive": Passive,
     "lqg": lqg,
     "preview-lqg": preview_lqg,
+    "lookahead": lookahead,
 }
 
 

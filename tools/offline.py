@@ -29,6 +29,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from bridge.codec import Codec
 from controller.api import Controller, as_command
 from controller.design import (
     Lqg,
@@ -36,7 +37,9 @@ from controller.design import (
     design_lqg,
     physical_design_model,
 )
+from controller.lookahead import sample_from_frame
 from controller.session import ControllerSession, SessionConfig
+from sim.lookahead import LookaheadConfig, LookaheadSensor
 from sim.metrics import trace_metrics
 from sim.plant import Plant, PlantTrace
 from sim.roads import Road
@@ -128,15 +131,28 @@ def _validation_fit(session: ControllerSession, trace: PlantTrace) -> list[float
     return nrmse_percent(_truth_outputs(trace), yhat)
 
 
-def controlled_road_test(ctrl: Controller, plant: Plant, road: Road) -> PlantTrace:
+def controlled_road_test(ctrl: Controller, plant: Plant, road: Road,
+                         lookahead: LookaheadConfig | None = None, seed: int = 0) -> PlantTrace:
     """Lockstep closed loop of any controller over ``road`` from rest: the controller answers
-    sample ``k`` with the forces for tick ``k+1``; returns the plant's trace."""
+    sample ``k`` with the forces for tick ``k+1``; returns the plant's trace.
+
+    A controller with ``on_lookahead`` gets the look-ahead sensor's sample of tick ``k`` after
+    it answered sample ``k`` (as the ``LOOKAHEAD`` frame comes after the IMU frames on a bus),
+    through an encoded and decoded ``LOOKAHEAD`` frame (E2E included), as on a bus."""
     plant.reset()
     ctrl.new_sequence("road_test")
+    feed = getattr(ctrl, "on_lookahead", None)
+    sensor = (LookaheadSensor(lookahead or LookaheadConfig(), road, seed)
+              if callable(feed) else None)
+    tx, rx = Codec(node="PLANT"), Codec(node="CONTROLLER")
     forces = np.zeros(4)
     for k in range(road.v.shape[0]):
         y = plant.tick(road.v[k], forces)
         forces = as_command(ctrl.on_sample(k, y)).forces
+        if sensor is not None:
+            d = rx.decode(tx.encode(*sensor.frame(k), clip=True))
+            if d.valid:
+                feed(k, sample_from_frame(d.signals))  # type: ignore[misc]
     return plant.trace()
 
 
@@ -169,7 +185,8 @@ def controller_campaign(ctrl: Controller, plant: Plant, max_s: float = 600.0) ->
 def run_controlled(vehicle: VehicleParams, road: Road, controller: str = "lqg", *,
                    rate_hz: float = 500.0, seed: int = 0, imu_noise: str | None = None,
                    cg_shift: float = 0.0, method: str = "grey-box", force_limit: float = 5000.0,
-                   campaign_periods: int | None = None) -> dict[str, Any]:
+                   campaign_periods: int | None = None,
+                   lookahead: LookaheadConfig | None = None) -> dict[str, Any]:
     """The whole offline pipeline for one controller on one road; returns the JSON fields.
 
     Parameters
@@ -193,6 +210,8 @@ def run_controlled(vehicle: VehicleParams, road: Road, controller: str = "lqg", 
         Actuator saturation, N.
     campaign_periods : int or None
         Multisine periods of a campaign (None: the plan's default).
+    lookahead : LookaheadConfig or None
+        The look-ahead sensor for a controller that takes it (None: the sensor's defaults).
 
     Returns
     -------
@@ -217,8 +236,10 @@ def run_controlled(vehicle: VehicleParams, road: Road, controller: str = "lqg", 
     passive_trace = passive.run(road.v)
     session = getattr(ctrl, "session", None)
     out: dict[str, Any] = {"controller": controller}
-    if not (isinstance(session, ControllerSession) and session.identified is not None):
-        active_trace = controlled_road_test(ctrl, plant, road)
+    uses_lookahead = callable(getattr(ctrl, "on_lookahead", None))
+    if uses_lookahead or not (isinstance(session, ControllerSession)
+                              and session.identified is not None):
+        active_trace = controlled_road_test(ctrl, plant, road, lookahead, seed)
         out["metrics"] = trace_metrics(active_trace, plant.params, rate)
         out["passive_metrics"] = trace_metrics(passive_trace, plant.params, rate)
         out["limits"] = limits_summary(active_trace, plant.params, out["metrics"],

@@ -1,0 +1,329 @@
+"""The look-ahead controller: preview LQG fed by the road sensor ahead of the front wheels.
+
+A :class:`controller.api.Controller` (``--controller lookahead``). It identifies the vehicle like
+the LQG (:class:`controller.lqg_controller.LqgController`: campaign, grey-box fit; or a saved
+model), designs the look-ahead law on the identified model
+(:func:`controller.lookahead_design.design_lookahead`) and, in closed loop, takes the sensor's
+samples through the optional :meth:`LookaheadController.on_lookahead` (``LOOKAHEAD`` frames on a
+bus): the road height ahead of the front-left and front-right wheel, the speed and the distance
+ahead that height is for. :class:`RoadPreview` files each height at the tick the front wheel
+will be over it (``k + distance / (speed dt)``), holds the last height over a dropout, and turns
+the heights into road velocities by a Gaussian-smoothed difference (the sensor's noise, a few
+mm, would otherwise be amplified by ``1 / dt``); the rear wheels get the front tracks one
+wheelbase / speed later. A sequence with no look-ahead sample by tick 1 runs the plain LQG.
+
+Per tick: a 14-state Kalman update with the road velocity as a known input, the feedback, and
+the feed-forward over the horizon (``4 x 4J`` products, J = 500 at 500 Hz).
+Written by hand: the buffer and the glue.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from bridge.protocol import LOOKAHEAD_HEIGHT_INVALID, LOOKAHEAD_HEIGHT_STEP
+from controller.api import Command, ControllerSetup, FloatArray
+from controller.design import box_project
+from controller.design_model import DesignModel, physical_design_model
+from controller.lookahead_design import LookaheadDesign, LookaheadWeights, design_lookahead
+from controller.lqg_controller import LqgController
+from controller.model_file import load_model_file
+
+_ZERO4 = np.zeros(4)
+
+
+@dataclass(frozen=True)
+class LookaheadSample:
+    """One look-ahead sensor sample (what a ``LOOKAHEAD`` frame says).
+
+    Attributes
+    ----------
+    heights : ndarray, shape (2,)
+        Road height ahead of the front-left and front-right wheel, m (NaN: no valid height).
+    speed_mps : float
+        Vehicle speed, m/s.
+    distance_m : float
+        How far ahead of the front wheels these heights are now, m (latency accounted).
+    """
+
+    heights: FloatArray
+    speed_mps: float
+    distance_m: float
+
+
+def sample_from_frame(sig: dict[str, float]) -> LookaheadSample:
+    """The sample a decoded ``LOOKAHEAD`` frame carries (a height at the raw minimum: NaN)."""
+    h = np.array([sig["HeightL"], sig["HeightR"]], dtype=float)
+    h[h <= LOOKAHEAD_HEIGHT_INVALID + 0.5 * LOOKAHEAD_HEIGHT_STEP] = np.nan
+    return LookaheadSample(h, float(sig["Speed"]), float(sig["Distance"]))
+
+
+def sample_tick(last_k: int, seq: int) -> int:
+    """The tick of a frame with ``Seq = seq`` (mod 256) at or before the tick ``last_k``."""
+    return last_k - ((last_k - seq) & 0xFF)
+
+
+class RoadPreview:
+    """Front-track heights by the tick the front wheels reach them; smoothed road velocities.
+
+    Parameters
+    ----------
+    dt : float
+        Tick, s.
+    wheelbase : float
+        a + b, m (the rear wheels' delay).
+    smooth_s : float
+        Standard deviation of the Gaussian smoothing of the heights, s.
+    """
+
+    def __init__(self, dt: float, wheelbase: float, smooth_s: float = 0.02) -> None:
+        self.dt, self.wheelbase = dt, wheelbase
+        s = max(smooth_s / dt, 0.5)
+        m = math.ceil(3 * s)
+        g = np.exp(-0.5 * (np.arange(-m, m + 1) / s) ** 2)
+        g /= g.sum()
+        gp = np.concatenate([[0.0], g])
+        gm = np.concatenate([g, [0.0]])
+        self._m = m
+        self._dker = (gp - gm) / dt  # V[t] = dker . Z[t-m : t+m+2]
+        self.reset()
+
+    def reset(self) -> None:
+        """A new sequence: the road ahead unknown (flat at rest height)."""
+        self._pad = self._m + 2
+        self.Z = np.zeros((4096, 2))
+        self.V = np.zeros((4096, 2))
+        self.known = -1  # last tick with a height
+        self.final = -1  # last tick with a final velocity
+        self.speed = 0.0
+        self._last = np.zeros(2)
+        self.samples = 0
+
+    def _grow(self, need: int) -> None:
+        while need >= self.Z.shape[0]:
+            self.Z = np.vstack([self.Z, np.zeros_like(self.Z)])
+            self.V = np.vstack([self.V, np.zeros_like(self.V)])
+
+    def add(self, k: int, sample: LookaheadSample) -> None:
+        """File the sample that came with tick ``k``."""
+        if not (sample.speed_mps > 0 and sample.distance_m >= 0):
+            return
+        self.speed = float(sample.speed_mps)
+        h = np.where(np.isfinite(sample.heights), sample.heights, self._last)
+        t = k + round(sample.distance_m / (self.speed * self.dt))
+        if t <= self.known:
+            return
+        p = self._pad
+        self._grow(t + p + 2)
+        lo = self.known + 1
+        if lo < t:  # a gap (dropped frames): interpolate from the last height
+            f = (np.arange(lo, t) - self.known)[:, None] / (t - self.known)
+            self.Z[lo + p:t + p] = self._last + f * (h - self._last)
+        self.Z[t + p] = h
+        self.Z[t + p + 1:] = h  # held beyond the last sample
+        self._last = h
+        self.known = t
+        self.samples += 1
+        m, d = self._m, self._dker
+        for tt in range(self.final + 1, t - m):
+            self.V[tt + p] = d @ self.Z[tt + p - m:tt + p + m + 2]
+        self.final = max(self.final, t - m - 1)
+
+    def velocities(self, k: int, J: int) -> FloatArray:
+        """Road velocities FL FR RL RR over ticks ``k .. k+J-1``, (J, 4) m/s (0 where unknown)."""
+        p = self._pad
+        self._grow(k + J + p + 2)
+        out = np.zeros((J, 4))
+        n_front = max(0, min(J, self.final - k + 1))
+        if n_front:
+            out[:n_front, :2] = self.V[k + p:k + p + n_front]
+        if self.speed > 0:
+            lag = self.wheelbase / (self.speed * self.dt)
+            N = int(lag)
+            f = lag - N
+            start = k - N
+            n_rear = max(0, min(J, self.final - start + 1))
+            if n_rear and start - 1 + p >= 0:
+                a = self.V[start + p:start + p + n_rear]
+                b = self.V[start - 1 + p:start - 1 + p + n_rear]
+                out[:n_rear, 2:] = (1.0 - f) * a + f * b
+        return out
+
+
+class LookaheadLqg:
+    """Runtime of one :class:`LookaheadDesign`: observer, feedback, feed-forward, saturation.
+
+    Parameters
+    ----------
+    design : LookaheadDesign
+    force_limit : float
+        N.
+    preview : RoadPreview
+    """
+
+    def __init__(self, design: LookaheadDesign, force_limit: float, preview: RoadPreview) -> None:
+        self.d, self.force_limit, self.preview = design, force_limit, preview
+        self.J = design.Kff.shape[0]
+        self._Kff = np.ascontiguousarray(design.Kff.transpose(1, 0, 2).reshape(4, -1))
+        kf = design.kf
+        self._I_MC = np.eye(kf.n_states) - kf.M @ kf.C
+        self._MDf = kf.M @ kf.Df
+        self.reset()
+
+    def reset(self) -> None:
+        self.x_prior = np.zeros(self.d.kf.n_states)
+
+    def _predict(self, k: int, x_post: FloatArray, F: FloatArray) -> None:
+        kf = self.d.kf
+        w = self.preview.velocities(k, 1)[0]
+        self.x_prior = kf.A @ x_post + kf.Bf @ F + self.d.Bq @ w
+
+    def on_measurement(self, k: int, y: FloatArray, F: FloatArray) -> FloatArray:
+        """Sample ``y_k`` (bias removed, (3,)) with ``F_k`` acting; returns ``F_k+1``, N."""
+        kf = self.d.kf
+        x_post = self._I_MC @ self.x_prior + kf.M @ y - self._MDf @ F
+        self._predict(k, x_post, F)
+        return self.command(k + 1)
+
+    def on_missing(self, k: int, F: FloatArray) -> None:
+        """No sample at tick ``k``: time update only."""
+        self._predict(k, self.x_prior, F)
+
+    def command(self, k: int) -> FloatArray:
+        """The force for tick ``k`` from the predicted state and the road ahead, N (4,)."""
+        W = self.preview.velocities(k, self.J)
+        F = -self.d.K @ self.x_prior - self._Kff @ W.ravel()
+        lim = self.force_limit
+        if float(np.max(np.abs(F))) <= lim:
+            return F
+        return box_project(F, self.d.H, lim)
+
+
+def _saved_design_model(path: str, setup: ControllerSetup) -> DesignModel:
+    z = load_model_file(path)
+    if "model_Cz" not in z or "model_z_names" not in z:
+        raise ValueError(f"controller model {path!r}: expected the identified model's arrays "
+                         "(model_*), saved by bench run or bench control --save-model")
+    names = tuple(str(n) for n in z["model_z_names"])
+    if "mu1" not in names:
+        raise ValueError(f"controller model {path!r}: expected a grey-box model for lookahead")
+    return DesignModel(A=z["model_A"], Bq=z["model_Bq"], Bf=z["model_Bf"], C=z["model_C"],
+                       Dq=z["model_Dq"], Df=z["model_Df"], Cz=z["model_Cz"], Dz=z["model_Dz"],
+                       z_names=names, dt=1.0 / setup.rate_hz,
+                       wheelbase=setup.nominal.wheelbase)
+
+
+class LookaheadController(LqgController):
+    """The look-ahead preview LQG as a :class:`controller.api.Controller` (module docstring).
+
+    Options (``setup.options``): ``smooth_s`` (height smoothing, s, default 0.02),
+    ``road_std`` (observer residual, m/s), ``design_speed`` (m/s, default the setup's speed or
+    20), ``force_margin``.
+    """
+
+    def __init__(self, setup: ControllerSetup, weights: LookaheadWeights | None = None,
+                 **kwargs: object) -> None:
+        super().__init__(setup, **kwargs)  # type: ignore[arg-type]
+        opts = setup.options
+        base = weights or LookaheadWeights()
+        self.weights = LookaheadWeights(**{
+            **base.__dict__,
+            **{k: float(opts[k]) for k in ("road_std", "force_margin") if k in opts}})
+        self.design_speed = float(opts.get("design_speed", setup.speed_mps or 20.0))
+        self.preview = RoadPreview(setup.dt, setup.nominal.wheelbase,
+                                   float(opts.get("smooth_s", 0.02)))
+        self.law: LookaheadLqg | None = None
+        self.design: LookaheadDesign | None = None
+        self._live = False
+        self._sent = _ZERO4.copy()
+        self._misses = 0
+        self._last_k: int | None = None
+        if setup.model is not None:
+            self._design(_saved_design_model(str(setup.model), setup))
+
+    def _design(self, model: DesignModel) -> None:
+        s = self.session
+        assert s.calibration is not None
+        self.design = design_lookahead(model, s.calibration.variance, self.weights,
+                                       self.setup.force_limit, self.design_speed)
+        self.law = LookaheadLqg(self.design, self.setup.force_limit, self.preview)
+
+    def _fit_and_design(self) -> None:  # the background worker on a bus
+        super()._fit_and_design()
+        if self.session.identified is not None and self._worker_error is None:
+            try:
+                self._design(self.session.identified.model)
+            except (ValueError, np.linalg.LinAlgError) as exc:
+                self._worker_error = f"look-ahead design failed: {exc}"
+
+    def _ready(self) -> bool:
+        if self.law is None and self.phase == "closed_loop" and self._worker is None:
+            ident = self.session.identified
+            if ident is None:
+                return False
+            self._design(physical_design_model(self.setup.nominal, self.setup.dt)
+                         if not ident.model.index("mu") else ident.model)
+        return self.law is not None and self.phase == "closed_loop"
+
+    # -- the Controller protocol ------------------------------------------------------------
+    def new_sequence(self, kind: str) -> None:
+        """As the LQG; a road test also empties the road buffer and restarts the observer."""
+        super().new_sequence(kind)
+        self.preview.reset()
+        self._live, self._misses, self._last_k = False, 0, None
+        self._sent = _ZERO4.copy()
+        if self.law is not None:
+            self.law.reset()
+
+    def on_lookahead(self, k: int, sample: LookaheadSample) -> None:
+        """The look-ahead sample that came with tick ``k`` (after that tick's IMU sample)."""
+        self.preview.add(k, sample)
+
+    def on_sample(self, k: int, imu: FloatArray) -> Command:
+        """The look-ahead law's forces for tick ``k+1`` (the LQG's before it is live)."""
+        if not self._ready():
+            return super().on_sample(k, imu)
+        if not self._live and self.preview.samples and (self._last_k is None or k <= 2):
+            self._live = True
+        assert self.law is not None
+        s = self.session
+        y = np.asarray(imu, dtype=float)[[2, 4, 3]]  # az, pitch rate q, roll rate p
+        if not np.isfinite(y).all():
+            return self.on_missing(k)
+        assert s.calibration is not None
+        if self._last_k is not None:
+            for j in range(self._last_k + 1, k):
+                self.law.on_missing(j, self._sent)
+        self._last_k, self._misses = k, 0
+        F = self.law.on_measurement(k, y - s.calibration.bias, self._sent)
+        if not self._live:
+            cmd = super().on_sample(k, imu)
+            self._sent = cmd.forces.copy()
+            return cmd
+        self._sent = F.copy()
+        return Command(F, _ZERO4, _ZERO4, "active")
+
+    def on_missing(self, k: int) -> Command:
+        """Hold the last force for the session's ``hold_ticks``, then zero."""
+        if not self._ready() or not self._live:
+            cmd = super().on_missing(k)
+            if self.law is not None and self._ready():
+                self.law.on_missing(k, self._sent)
+                self._sent = cmd.forces.copy()
+            return cmd
+        assert self.law is not None
+        self.law.on_missing(k, self._sent)
+        self._last_k = k
+        self._misses += 1
+        if self._misses > self.session.config.hold_ticks:
+            self._sent = _ZERO4.copy()
+            return Command(_ZERO4, _ZERO4, _ZERO4, "zero")
+        return Command(self._sent.copy(), _ZERO4, _ZERO4, "hold")
+
+
+def lookahead(setup: ControllerSetup) -> LookaheadController:
+    """The look-ahead preview LQG (campaign first, unless ``setup.model``)."""
+    return LookaheadController(setup)
