@@ -37,7 +37,8 @@ def test_data_ids_and_frame_ids_are_unique() -> None:
 
 def test_safety_frames_have_the_highest_priority() -> None:
     specs = {s.name: s for s in all_specs()}
-    fast = [s for s in specs.values() if s.name.startswith(("ACT_", "IMU_", "CTRL_FD", "PLANT_FD"))]
+    fast = [s for s in specs.values()
+            if s.name.startswith(("ACT_", "IMU_", "CTRL_FD", "PLANT_FD", "LOOKAHEAD"))]
     others = [s for s in specs.values() if s not in fast]
     assert max(s.frame_id for s in fast) < min(s.frame_id for s in others)
 
@@ -47,7 +48,8 @@ def test_profiles() -> None:
     fd = dbc.load_specs(fd=True)
     assert {"IMU_X", "IMU_Y", "IMU_Z", "ACT_FL", "POST_RR", "PLANT_Status"} <= set(classic)
     assert "PLANT_FD" not in classic and "IMU_X" not in fd
-    assert {"PLANT_FD", "CTRL_FD", "CTRL_Status", "BENCH_Command", "PLANT_Result"} == set(fd)
+    assert {"PLANT_FD", "CTRL_FD", "CTRL_Status", "BENCH_Command", "PLANT_Result",
+            "LOOKAHEAD"} == set(fd)
     assert all(s.length == 8 and not s.is_fd for s in classic.values())
     assert fd["PLANT_FD"].length == 64 and fd["PLANT_FD"].is_fd
 
