@@ -10,7 +10,9 @@ ahead that height is for. :class:`RoadPreview` files each height at the tick the
 will be over it (``k + distance / (speed dt)``), holds the last height over a dropout, and turns
 the heights into road velocities by a Gaussian-smoothed difference (the sensor's noise, a few
 mm, would otherwise be amplified by ``1 / dt``); the rear wheels get the front tracks one
-wheelbase / speed later. A sequence with no look-ahead sample by tick 1 runs the plain LQG.
+wheelbase / speed later. From the heights it also tells a smooth road from a rough one
+(:class:`RoadPreview`) and runs the design's smooth-road or rough-road regulator and observer.
+A sequence with no look-ahead sample by tick 1 runs the plain LQG.
 
 Per tick: a 14-state Kalman update with the road velocity as a known input, the feedback, and
 the feed-forward over the horizon (``4 x 4J`` products, J = 500 at 500 Hz).
@@ -66,8 +68,31 @@ def sample_tick(last_k: int, seq: int) -> int:
     return last_k - ((last_k - seq) & 0xFF)
 
 
+#: Road-class threshold, m^2: the height variance between the two smoothing scales above which
+#: the road ahead is rough (white sensor noise adds about as much to both residuals).
+ROUGH_VARIANCE = 1e-6
+#: The two smoothing scales of that test, s (well above the bumpy road's 1 Hz, below ISO C's
+#: short waves).
+CLASSIFY_S = (0.01, 0.03)
+
+
+def _gauss(s: float, m: int) -> FloatArray:
+    g = np.exp(-0.5 * (np.arange(-m, m + 1) / max(s, 0.5)) ** 2)
+    return np.asarray(g / g.sum(), dtype=float)
+
+
 class RoadPreview:
     """Front-track heights by the tick the front wheels reach them; smoothed road velocities.
+
+    Two smoothings of the heights (Gaussian, standard deviations ``smooth_s`` and
+    ``rough_smooth_s``); which one gives the velocities depends on the road ahead: *rough*
+    when the heights' variance between two scales :data:`CLASSIFY_S` (the residual after the
+    wider smoothing less the residual after the narrower one, over the last 1 s of samples,
+    less the white sensor noise's share, estimated from the residual of a one-sample
+    smoothing) exceeds :data:`ROUGH_VARIANCE`; the coarse approach profile of tick 0 is left
+    out, so a road test starts smooth. A smooth road (the bumpy road's 20 m waves) keeps the wide
+    smoothing, which removes most of the sensor's noise; a rough one (ISO C) needs the narrow
+    one, or the filter is fed a road without its short waves.
 
     Parameters
     ----------
@@ -75,32 +100,36 @@ class RoadPreview:
         Tick, s.
     wheelbase : float
         a + b, m (the rear wheels' delay).
-    smooth_s : float
-        Standard deviation of the Gaussian smoothing of the heights, s.
+    smooth_s, rough_smooth_s : float
+        Standard deviations of the two Gaussian smoothings of the heights, s.
     """
 
-    def __init__(self, dt: float, wheelbase: float, smooth_s: float = 0.02) -> None:
+    def __init__(self, dt: float, wheelbase: float, smooth_s: float = 0.06,
+                 rough_smooth_s: float = 0.02) -> None:
         self.dt, self.wheelbase = dt, wheelbase
-        s = max(smooth_s / dt, 0.5)
-        m = math.ceil(3 * s)
-        g = np.exp(-0.5 * (np.arange(-m, m + 1) / s) ** 2)
-        g /= g.sum()
-        gp = np.concatenate([[0.0], g])
-        gm = np.concatenate([g, [0.0]])
+        self._s = (smooth_s / dt, rough_smooth_s / dt)
+        m = math.ceil(3 * max(max(self._s), 0.5))
         self._m = m
-        self._dker = (gp - gm) / dt  # V[t] = dker . Z[t-m : t+m+2]
+        kers = []
+        for sc in self._s:
+            g = _gauss(sc, m)
+            kers.append((np.concatenate([[0.0], g]) - np.concatenate([g, [0.0]])) / dt)
+        self._dker = np.array(kers)  # V[t, c] = dker[c] . Z[t-m : t+m+2]
         self.reset()
 
     def reset(self) -> None:
-        """A new sequence: the road ahead unknown (flat at rest height)."""
+        """A new sequence: the road ahead unknown (flat at rest height), smooth."""
         self._pad = self._m + 2
         self.Z = np.zeros((4096, 2))
-        self.V = np.zeros((4096, 2))
+        self.V = np.zeros((4096, 2, 2))  # tick, smoothing (0 wide, 1 narrow), side
         self.known = -1  # last tick with a height
         self.final = -1  # last tick with a final velocity
         self.speed = 0.0
         self._last = np.zeros(2)
         self.samples = 0
+        self.rough = False
+        self._classified = -1
+        self._dense_from: int | None = None  # first tick of the per-tick samples
 
     def _grow(self, need: int) -> None:
         while need >= self.Z.shape[0]:
@@ -127,19 +156,44 @@ class RoadPreview:
         self._last = h
         self.known = t
         self.samples += 1
+        if k > 0 and self._dense_from is None:  # the approach profile (tick 0) is coarse
+            self._dense_from = t
         m, d = self._m, self._dker
         for tt in range(self.final + 1, t - m):
             self.V[tt + p] = d @ self.Z[tt + p - m:tt + p + m + 2]
         self.final = max(self.final, t - m - 1)
+        if self.known - self._classified >= 50:
+            self._classify()
+
+    def _classify(self) -> None:
+        p = self._pad
+        n = round(1.0 / self.dt)
+        if self._dense_from is None:
+            return
+        z = self.Z[max(self._dense_from, self.known - n) + p:self.known + p + 1]
+        scales = (0.7, CLASSIFY_S[0] / self.dt, CLASSIFY_S[1] / self.dt)
+        m = math.ceil(3 * scales[2])
+        if z.shape[0] < 4 * m:
+            return
+        res, white = [], []
+        for sc in scales:
+            g = _gauss(sc, m)
+            sm = np.column_stack([np.convolve(z[:, i], g, mode="valid") for i in (0, 1)])
+            res.append(float(np.mean((z[m:-m] - sm) ** 2)))
+            white.append(1.0 - 2.0 * g[m] + float(g @ g))  # white noise's share in that residual
+        noise = res[0] / white[0]  # the sensor's noise variance, from the finest residual
+        self.rough = res[2] - res[1] - (white[2] - white[1]) * noise > ROUGH_VARIANCE
+        self._classified = self.known
 
     def velocities(self, k: int, J: int) -> FloatArray:
         """Road velocities FL FR RL RR over ticks ``k .. k+J-1``, (J, 4) m/s (0 where unknown)."""
         p = self._pad
+        c = int(self.rough)
         self._grow(k + J + p + 2)
         out = np.zeros((J, 4))
         n_front = max(0, min(J, self.final - k + 1))
         if n_front:
-            out[:n_front, :2] = self.V[k + p:k + p + n_front]
+            out[:n_front, :2] = self.V[k + p:k + p + n_front, c]
         if self.speed > 0:
             lag = self.wheelbase / (self.speed * self.dt)
             N = int(lag)
@@ -147,8 +201,8 @@ class RoadPreview:
             start = k - N
             n_rear = max(0, min(J, self.final - start + 1))
             if n_rear and start - 1 + p >= 0:
-                a = self.V[start + p:start + p + n_rear]
-                b = self.V[start - 1 + p:start - 1 + p + n_rear]
+                a = self.V[start + p:start + p + n_rear, c]
+                b = self.V[start - 1 + p:start - 1 + p + n_rear, c]
                 out[:n_rear, 2:] = (1.0 - f) * a + f * b
         return out
 
@@ -167,10 +221,10 @@ class LookaheadLqg:
     def __init__(self, design: LookaheadDesign, force_limit: float, preview: RoadPreview) -> None:
         self.d, self.force_limit, self.preview = design, force_limit, preview
         self.J = design.Kff.shape[0]
-        self._Kff = np.ascontiguousarray(design.Kff.transpose(1, 0, 2).reshape(4, -1))
-        kf = design.kf
-        self._I_MC = np.eye(kf.n_states) - kf.M @ kf.C
-        self._MDf = kf.M @ kf.Df
+        self._laws = [(K, np.ascontiguousarray(Kff.transpose(1, 0, 2).reshape(4, -1)), H)
+                      for K, Kff, H in ((design.K, design.Kff, design.H), design.rough)]
+        self._gains = [(np.eye(kf.n_states) - kf.M @ kf.C, kf.M, kf.M @ kf.Df)
+                       for kf in (design.kf, design.kf_rough)]
         self.reset()
 
     def reset(self) -> None:
@@ -183,8 +237,8 @@ class LookaheadLqg:
 
     def on_measurement(self, k: int, y: FloatArray, F: FloatArray) -> FloatArray:
         """Sample ``y_k`` (bias removed, (3,)) with ``F_k`` acting; returns ``F_k+1``, N."""
-        kf = self.d.kf
-        x_post = self._I_MC @ self.x_prior + kf.M @ y - self._MDf @ F
+        I_MC, M, MDf = self._gains[int(self.preview.rough)]
+        x_post = I_MC @ self.x_prior + M @ y - MDf @ F
         self._predict(k, x_post, F)
         return self.command(k + 1)
 
@@ -195,11 +249,12 @@ class LookaheadLqg:
     def command(self, k: int) -> FloatArray:
         """The force for tick ``k`` from the predicted state and the road ahead, N (4,)."""
         W = self.preview.velocities(k, self.J)
-        F = -self.d.K @ self.x_prior - self._Kff @ W.ravel()
+        K, Kff, H = self._laws[int(self.preview.rough)]
+        F = -K @ self.x_prior - Kff @ W.ravel()
         lim = self.force_limit
         if float(np.max(np.abs(F))) <= lim:
             return F
-        return box_project(F, self.d.H, lim)
+        return box_project(F, H, lim)
 
 
 def _saved_design_model(path: str, setup: ControllerSetup) -> DesignModel:
@@ -219,9 +274,9 @@ def _saved_design_model(path: str, setup: ControllerSetup) -> DesignModel:
 class LookaheadController(LqgController):
     """The look-ahead preview LQG as a :class:`controller.api.Controller` (module docstring).
 
-    Options (``setup.options``): ``smooth_s`` (height smoothing, s, default 0.02),
-    ``road_std`` (observer residual, m/s), ``design_speed`` (m/s, default the setup's speed or
-    20), ``force_margin``.
+    Options (``setup.options``): ``smooth_s``, ``rough_smooth_s`` (height smoothings, s,
+    defaults 0.06 and 0.02), ``road_std``, ``rough_road_std`` (observer residuals, m/s),
+    ``design_speed`` (m/s, default the setup's speed or 20), ``force_margin``.
     """
 
     def __init__(self, setup: ControllerSetup, weights: LookaheadWeights | None = None,
@@ -231,10 +286,12 @@ class LookaheadController(LqgController):
         base = weights or LookaheadWeights()
         self.weights = LookaheadWeights(**{
             **base.__dict__,
-            **{k: float(opts[k]) for k in ("road_std", "force_margin") if k in opts}})
+            **{k: float(opts[k]) for k in ("road_std", "rough_road_std", "force_margin")
+               if k in opts}})
         self.design_speed = float(opts.get("design_speed", setup.speed_mps or 20.0))
         self.preview = RoadPreview(setup.dt, setup.nominal.wheelbase,
-                                   float(opts.get("smooth_s", 0.02)))
+                                   float(opts.get("smooth_s", 0.06)),
+                                   float(opts.get("rough_smooth_s", 0.02)))
         self.law: LookaheadLqg | None = None
         self.design: LookaheadDesign | None = None
         self._live = False

@@ -11,18 +11,23 @@ the exact optimum of the infinite-horizon cost for a disturbance known ``J`` tic
 zero beyond. The gains are per tick ahead, so one design serves every speed and look-ahead
 distance; the runtime (:mod:`controller.lookahead`) maps the sensor's samples to ticks.
 
-Force limit by design, not by clipping: the force weight (and the deflection weight, for the
-rattle space) is raised until the design road (the paper's bumpy road at the design speed,
-simulated on the design model with the full preview and the full state) needs at most
-``force_margin * force_limit`` and gives ``peak_mu <= target_peak_mu``; at run time the
-H-metric projection of :func:`controller.design.box_project` only catches what the design road
-did not foresee. The observer is the LQG's Kalman filter with the road velocity as a *known*
-input (from the look-ahead) and a small white residual (``road_std``). Written by hand: the
-recursion, the search and the glue; Riccati solutions are python-control's.
+The 5 kN limit: each tick's force is the admissible force that minimises this law's own
+one-step cost-to-go (the LQR's ``Q``-function with the preview term, a quadratic in ``F``
+with Hessian ``H``): the projection of the linear law onto the box ``|F_i| <= limit`` in the
+``H`` metric (:func:`controller.design.box_project`), not per-actuator clipping, which turns
+the force vector and spends the roll and pitch moments. Optionally (``force_margin`` < inf)
+the force weight is raised until the design road needs at most that share of the limit. The
+deflection weight is raised until the design road (the bumpy road at the design speed, on the
+design model, full state and preview) gives ``peak_mu <= target_peak_mu``. Two regulators
+(smooth and rough road: ``eta_corner``, ``rough_eta_corner``) and two observers (the Kalman
+filter with the road velocity a *known* input and a white residual, ``road_std``,
+``rough_road_std``). Written by hand: the recursion, the search and the glue; Riccati
+solutions are python-control's.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -46,8 +51,9 @@ class LookaheadWeights:
         Heave (m/s^2), pitch and roll (rad/s^2) acceleration weights.
     eta, eta_rear_ratio : float
         Relative tyre-load weight (front) and the rear's relative to it.
-    eta_corner : (float, float, float, float)
-        Further factors on the tyre-load weight of FL, FR, RL, RR.
+    eta_corner, rough_eta_corner : (float, float, float, float)
+        Further factors on the tyre-load weight of FL, FR, RL, RR, on a smooth and on a rough
+        road (two regulators; :class:`controller.lookahead.RoadPreview` tells which road).
     mu, mu_rear_ratio : float
         Relative deflection weight (front; the search's start) and the rear's ratio.
     force : float
@@ -55,23 +61,27 @@ class LookaheadWeights:
     target_peak_mu : float
         Design-road peak relative deflection to reach.
     force_margin : float
-        Design-road peak force as a fraction of the force limit.
-    road_std : float
-        Observer: residual road-velocity error std per sample, m/s (the look-ahead estimate's).
+        Raise the force weight until the design-road peak force is at most this fraction of
+        the force limit (default inf: never; the saturation handles the limit).
+    road_std, rough_road_std : float
+        Observer: residual road-velocity error std per sample, m/s (the look-ahead estimate's),
+        on a smooth and on a rough road (:class:`controller.lookahead.RoadPreview`).
     horizon_s : float
         Longest preview the feed-forward uses, s.
     """
 
-    acc: tuple[float, float, float] = (2.0, 1.0, 4.0)
-    eta: float = 4.0
-    eta_rear_ratio: float = 2.0
-    eta_corner: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 1.0)
+    acc: tuple[float, float, float] = (2.0, 2.0, 16.0)
+    eta: float = 2.0
+    eta_rear_ratio: float = 1.0
+    eta_corner: tuple[float, float, float, float] = (0.5, 2.0, 2.0, 1.0)
+    rough_eta_corner: tuple[float, float, float, float] = (1.0, 2.0, 2.0, 1.0)
     mu: float = 0.05
     mu_rear_ratio: float = 1.0
-    force: float = 1e-2
+    force: float = 2.5e-3
     target_peak_mu: float = 0.9
-    force_margin: float = 0.95
-    road_std: float = 0.15
+    force_margin: float = math.inf
+    road_std: float = 0.02
+    rough_road_std: float = 0.08
     horizon_s: float = 1.0
 
 
@@ -87,8 +97,10 @@ class LookaheadDesign:
         ``Kff[j]`` multiplies the road velocities (FL FR RL RR) ``j`` ticks after the force's.
     H : ndarray, shape (4, 4)
         The LQR's Hessian in the force (the saturation metric).
-    kf : SteadyStateKalman
-        Observer, road velocity a known input.
+    rough : tuple of ndarray
+        ``(K, Kff, H)`` of the rough-road regulator (``rough_eta_corner``).
+    kf, kf_rough : SteadyStateKalman
+        Observers, road velocity a known input (``road_std``, ``rough_road_std``).
     Bq : ndarray, shape (n, 4)
         Where the road velocity enters the state.
     weights : LookaheadWeights
@@ -102,7 +114,9 @@ class LookaheadDesign:
     K: FloatArray
     Kff: FloatArray
     H: FloatArray
+    rough: tuple[FloatArray, FloatArray, FloatArray]
     kf: SteadyStateKalman
+    kf_rough: SteadyStateKalman
     Bq: FloatArray
     weights: LookaheadWeights
     peak_force_n: float
@@ -201,8 +215,10 @@ def design_lookahead(model: DesignModel, noise_var: FloatArray,
         if not (f_bad or mu_bad) or it >= max_iter:
             break
         w = replace(w, force=w.force * (2.0 if f_bad else 1.0), mu=w.mu * (2.0 if mu_bad else 1.0))
-    std = np.full(4, w.road_std)
-    kf = design_kalman(model.A, model.Bf, model.Bq, model.C, model.Df, np.diag(std**2),
-                       np.asarray(noise_var, dtype=float))
-    return LookaheadDesign(K=K, Kff=Kff, H=H, kf=kf, Bq=model.Bq, weights=w,
-                           peak_force_n=peak_f, peak_mu=peak_mu, iterations=it)
+    kf, kf_rough = (design_kalman(model.A, model.Bf, model.Bq, model.C, model.Df,
+                                  np.eye(4) * std**2, np.asarray(noise_var, dtype=float))
+                    for std in (w.road_std, w.rough_road_std))
+    rough = preview_gains(model, replace(w, eta_corner=w.rough_eta_corner))
+    return LookaheadDesign(K=K, Kff=Kff, H=H, rough=rough, kf=kf, kf_rough=kf_rough,
+                           Bq=model.Bq, weights=w, peak_force_n=peak_f, peak_mu=peak_mu,
+                           iterations=it)

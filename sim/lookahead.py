@@ -4,7 +4,10 @@ At tick ``k`` the sensor reports what it measured ``latency_s`` earlier at ``dis
 each front wheel: the road height at the point the front wheel (FL, FR) reaches
 ``D / V`` after tick ``k``, ``D = distance_m - V latency_s`` (the frame says ``D``, so the
 controller need not know the latency), with white Gaussian noise ``sigma_m`` and, per sample,
-a dropout of probability ``dropout`` (no valid height: the frame's invalid value). Heights come
+a dropout of probability ``dropout`` (no valid height: the frame's invalid value). The car
+reaches a road test's start at speed, so the sensor has already seen the road between the
+wheels and ``D``: at tick 0 that profile goes first, one frame per 0.25 m, nearest first
+(``Distance`` says where each height is; 40 frames for 10 m, ~5 ms of a 1 Mbit/s bus). Heights come
 from the road's front tracks (linear interpolation between ticks; beyond the road's end the last
 height). The defaults are a camera-class sensor: 10 m ahead, 3 mm noise, 20 ms latency, 1 %
 dropout. Noise and dropouts are seeded per road test (``seed`` and the test's seed).
@@ -23,6 +26,8 @@ import numpy as np
 from bridge.protocol import LOOKAHEAD_HEIGHT_INVALID, LOOKAHEAD_HEIGHT_STEP
 from sim.roads import Road
 
+#: Spacing of the approach profile sent at a road test's tick 0, m.
+APPROACH_STEP_M = 0.25
 _H_MAX = -LOOKAHEAD_HEIGHT_INVALID - LOOKAHEAD_HEIGHT_STEP
 _H_MIN = LOOKAHEAD_HEIGHT_INVALID + LOOKAHEAD_HEIGHT_STEP  # the minimum means "no height"
 
@@ -61,6 +66,14 @@ class LookaheadConfig:
         return self
 
 
+def _frame(k: int, hl: float, hr: float, speed: float,
+           distance: float) -> tuple[str, dict[str, float]]:
+    hl, hr = (LOOKAHEAD_HEIGHT_INVALID if h != h else min(max(h, _H_MIN), _H_MAX)
+              for h in (hl, hr))
+    return ("LOOKAHEAD", {"Seq": k & 0xFF, "HeightL": hl, "HeightR": hr, "Speed": speed,
+                          "Distance": distance})
+
+
 class LookaheadSensor:
     """One road test's look-ahead samples (see the module docstring).
 
@@ -84,19 +97,27 @@ class LookaheadSensor:
         self.heights += config.sigma_m * rng.standard_normal((n, 2))
         lost = rng.random((n, 2)) < config.dropout
         self.heights[lost] = np.nan
+        # what it saw on the approach: the road between the wheels and D at tick 0
+        self.approach_m = np.arange(APPROACH_STEP_M, self.effective_m - 1e-9, APPROACH_STEP_M)
+        m = self.approach_m.shape[0]
+        self.approach = np.column_stack([np.interp(self.approach_m / self.speed, t,
+                                                   road.z[:, i]) for i in (0, 1)])
+        self.approach += config.sigma_m * rng.standard_normal((m, 2))
+        self.approach[rng.random((m, 2)) < config.dropout] = np.nan
 
     def sample(self, k: int) -> tuple[float, float]:
         """Heights ahead of FL and FR sent with tick ``k``, m (NaN: no valid height)."""
         i = min(k, self.heights.shape[0] - 1)
         return float(self.heights[i, 0]), float(self.heights[i, 1])
 
-    def frame(self, k: int) -> tuple[str, dict[str, float]]:
-        """The ``LOOKAHEAD`` frame of tick ``k`` (``Seq = k mod 256``)."""
-        hl, hr = (LOOKAHEAD_HEIGHT_INVALID if h != h else min(max(h, _H_MIN), _H_MAX)
-                  for h in self.sample(k))
-        return ("LOOKAHEAD", {
-            "Seq": k & 0xFF, "HeightL": hl, "HeightR": hr,
-            "Speed": self.speed, "Distance": self.effective_m})
+    def frames(self, k: int) -> list[tuple[str, dict[str, float]]]:
+        """The ``LOOKAHEAD`` frames of tick ``k`` (``Seq = k mod 256``): one, and at tick 0
+        first the approach profile (nearest first, every :data:`APPROACH_STEP_M`)."""
+        out = ([_frame(0, hl, hr, self.speed, d)
+                for (hl, hr), d in zip(self.approach.tolist(), self.approach_m.tolist(),
+                                       strict=True)] if k == 0 else [])
+        out.append(_frame(k, *self.sample(k), self.speed, self.effective_m))
+        return out
 
     def info(self) -> dict[str, Any]:
         """The settings, for the road test's start event."""

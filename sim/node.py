@@ -363,7 +363,8 @@ class PlantNode:
         for name, signals in self.frames.tick(seq, y, status):
             self._send(name, signals)
         if self.lookahead is not None and self.mode == "road_test":
-            self._send(*self.lookahead.frame(k))
+            for name, signals in self.lookahead.frames(k):
+                self._send(name, signals)
         self._t_sent = time.time()
         self.watch.sent(k, time.perf_counter())
         if x is not None and self.log is not None:

@@ -150,9 +150,10 @@ def controlled_road_test(ctrl: Controller, plant: Plant, road: Road,
         y = plant.tick(road.v[k], forces)
         forces = as_command(ctrl.on_sample(k, y)).forces
         if sensor is not None:
-            d = rx.decode(tx.encode(*sensor.frame(k), clip=True))
-            if d.valid:
-                feed(k, sample_from_frame(d.signals))  # type: ignore[misc]
+            for name, signals in sensor.frames(k):
+                d = rx.decode(tx.encode(name, signals, clip=True))
+                if d.valid:
+                    feed(k, sample_from_frame(d.signals))  # type: ignore[misc]
     return plant.trace()
 
 

@@ -1,0 +1,59 @@
+"""The look-ahead controller: offline against the LQG on both roads, and over a lockstep bus."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from _lockstep import ROOT
+
+from controller.api import ControllerSetup
+from controller.lookahead import LookaheadController
+from controller.lqg_controller import LqgController
+from sim.lookahead import LookaheadConfig
+from sim.metrics import trace_metrics
+from sim.plant import Plant
+from sim.roads import make_road
+from sim.vehicle import resolve_vehicle
+from tools.limits import metric_rows
+from tools.offline import controlled_road_test
+
+#: The look-ahead controller may lose at most this fraction of any RMS row to the LQG.
+MARGIN = 0.05
+
+
+@pytest.mark.parametrize("road_name", ["bumpy", "iso-C"])
+def test_lookahead_never_loses_to_lqg_by_more_than_the_margin(model: Path,
+                                                              road_name: str) -> None:
+    vehicle = resolve_vehicle(None).with_noise("realistic")
+    road = make_road(road_name, wheelbase=vehicle.params.wheelbase, seed=2)
+    setup = ControllerSetup(nominal=vehicle.params, offline=True, model=model,
+                            speed_mps=road.speed_mps)
+    rows = {}
+    for name, ctrl in (("lookahead", LookaheadController(setup)), ("lqg", LqgController(setup))):
+        plant = Plant(vehicle, imu_noise="realistic", seed=2)
+        trace = controlled_road_test(ctrl, plant, road, LookaheadConfig(), seed=2)
+        m = trace_metrics(trace, plant.params, plant.rate_hz)
+        rows[name] = metric_rows(m)
+        assert max(m["peak_mu"]) < 1.0, name
+    assert (rows["lookahead"] <= (1 + MARGIN) * rows["lqg"]).all(), rows
+    assert rows["lookahead"].max() / rows["lqg"].max() < 0.95  # and it gains on the worst row
+
+
+def test_lookahead_over_a_lockstep_bus(model: Path, tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    proc = subprocess.run(
+        [sys.executable, "-m", "tools.cli", "run", "--model", str(model), "--controller",
+         "lookahead", "--clock", "lockstep", "--roads", "bumpy", "--port",
+         str(45100 + os.getpid() % 400), "--out", str(out), "--json", "-"],
+        cwd=ROOT, capture_output=True, text=True, timeout=300)  # a hang guard only
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    summary = json.loads(proc.stdout)
+    plant = json.loads((out / "plant.json").read_text())
+    assert plant["frames"]["sent"].get("LOOKAHEAD", 0) > 2000  # one a tick, both road tests
+    text = json.dumps(summary)
+    assert "bumpy" in text
