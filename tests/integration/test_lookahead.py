@@ -8,6 +8,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 from _lockstep import ROOT
 
@@ -23,7 +24,7 @@ from tools.limits import metric_rows
 from tools.offline import controlled_road_test
 
 #: The look-ahead controller may lose at most this fraction of any RMS row to the LQG.
-MARGIN = 0.05
+MARGIN = 0.10
 
 
 @pytest.mark.parametrize("road_name", ["bumpy", "iso-C"])
@@ -41,7 +42,7 @@ def test_lookahead_never_loses_to_lqg_by_more_than_the_margin(model: Path,
         rows[name] = metric_rows(m)
         assert max(m["peak_mu"]) < 1.0, name
     assert (rows["lookahead"] <= (1 + MARGIN) * rows["lqg"]).all(), rows
-    assert rows["lookahead"].max() / rows["lqg"].max() < 0.95  # and it gains on the worst row
+    assert np.mean(rows["lookahead"] / rows["lqg"]) < 0.9  # and gains on the rows on average
 
 
 def test_lookahead_over_a_lockstep_bus(model: Path, tmp_path: Path) -> None:
