@@ -5,7 +5,8 @@ case then runs ``--controller lookahead`` and the plain LQG from that model in l
 (:func:`tools.offline.controlled_road_test`, the sensor's frames encoded and decoded). Reported:
 
 * ``tick_us``: the controller's work per tick (``on_sample`` plus ``on_lookahead``), p50 / p99
-  / max in microseconds against the 2000 us tick at 500 Hz, and the LQG's for reference;
+  / max in microseconds of wall and of thread CPU time against the 2000 us tick at 500 Hz,
+  and the LQG's for reference (the tick 0 with its approach profile left out);
 * ``cases``: the 7 RMS ratios to passive and worst / paper of both controllers on the bumpy
   road and ISO C, at the sensor's defaults and with one setting changed: the distance L
   (2.5-15 m), the noise sigma (0-10 mm), the speed (10-30 m/s bumpy, 5-20 m/s ISO C), the
@@ -51,8 +52,9 @@ class _Timed:
     """Wraps a controller and times each call the loop makes."""
 
     def __init__(self, ctrl: Any) -> None:
-        self.ctrl, self.t = ctrl, [0.0]
+        self.ctrl, self.t = ctrl, [0.0, 0.0]
         self.samples: list[float] = []
+        self.cpu: list[float] = []
         if hasattr(ctrl, "on_lookahead"):
             self.on_lookahead = self._lookahead
 
@@ -62,15 +64,17 @@ class _Timed:
     def on_sample(self, k: int, imu: np.ndarray) -> Any:
         if k:
             self.samples.append(self.t[0])
-        t0 = time.perf_counter()
+            self.cpu.append(self.t[1])
+        t0, c0 = time.perf_counter(), time.thread_time()
         out = self.ctrl.on_sample(k, imu)
-        self.t[0] = time.perf_counter() - t0
+        self.t = [time.perf_counter() - t0, time.thread_time() - c0]
         return out
 
     def _lookahead(self, k: int, sample: Any) -> None:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         self.ctrl.on_lookahead(k, sample)
         self.t[0] += time.perf_counter() - t0
+        self.t[1] += time.thread_time() - c0
 
     def on_missing(self, k: int) -> Any:
         return self.ctrl.on_missing(k)
@@ -103,10 +107,13 @@ def run_case(vehicle: Any, model: Path, road_name: str, speed: float,
                      "peak_mu": round(max(m["peak_mu"]), 4),
                      "peak_force_n": round(float(np.max(np.abs(trace.forces))), 1)}
         if timed:
-            us = 1e6 * np.asarray(wrapped.samples)
-            out[name]["tick_us"] = {"p50": round(float(np.percentile(us, 50)), 1),
-                                    "p99": round(float(np.percentile(us, 99)), 1),
-                                    "max": round(float(us.max()), 1)}
+            us, cpu = 1e6 * np.asarray(wrapped.samples), 1e6 * np.asarray(wrapped.cpu)
+            out[name]["tick_us"] = {
+                "p50": round(float(np.percentile(us, 50)), 1),
+                "p99": round(float(np.percentile(us, 99)), 1), "max": round(float(us.max()), 1),
+                "cpu_p50": round(float(np.percentile(cpu, 50)), 1),
+                "cpu_p99": round(float(np.percentile(cpu, 99)), 1),
+                "cpu_max": round(float(cpu.max()), 1)}
     return out
 
 

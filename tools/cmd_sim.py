@@ -20,12 +20,12 @@ from bridge.codec import Codec
 from bridge.gcwatch import GcPacer
 from bridge.replay import realtime
 from sim.api import PlantModel
-from sim.lookahead import LookaheadConfig
 from sim.node import PlantNode, PlantNodeConfig
 from sim.vehicle import VehicleParams
 from tools.checks import node_options
 from tools.cmd_simulate import build_vehicle
 from tools.errors import BenchError
+from tools.lookahead_args import add_lookahead_options, lookahead_config
 from tools.nodeguard import (
     EXIT_BUS_GONE,
     ActVerifier,
@@ -77,30 +77,6 @@ def add_subparser(subparsers: Any) -> None:
                    help="stop after this many wall seconds (default: until Ctrl-C)")
     add_lookahead_options(p)
     p.set_defaults(func=run)
-
-
-def add_lookahead_options(p: argparse.ArgumentParser) -> None:
-    """``--lookahead`` and the sensor's settings (``bench sim`` and ``bench simulate``)."""
-    d = LookaheadConfig()
-    p.add_argument("--lookahead", action="store_true",
-                   help="fit the look-ahead road sensor (LOOKAHEAD frames in road tests)")
-    p.add_argument("--lookahead-distance", type=float, default=d.distance_m, metavar="M",
-                   help=f"look-ahead distance ahead of the front wheels (default {d.distance_m:g})")
-    p.add_argument("--lookahead-sigma", type=float, default=d.sigma_m, metavar="M",
-                   help=f"look-ahead height noise std (default {d.sigma_m:g})")
-    p.add_argument("--lookahead-dropout", type=float, default=d.dropout, metavar="P",
-                   help=f"look-ahead dropout probability per sample (default {d.dropout:g})")
-    p.add_argument("--lookahead-latency", type=float, default=d.latency_s, metavar="S",
-                   help=f"look-ahead latency (default {d.latency_s:g})")
-
-
-def lookahead_config(args: argparse.Namespace) -> LookaheadConfig:
-    """The sensor's settings from the options, checked (BenchError names a bad one)."""
-    try:
-        return LookaheadConfig(args.lookahead_distance, args.lookahead_sigma,
-                               args.lookahead_dropout, args.lookahead_latency).check()
-    except ValueError as exc:
-        raise BenchError(f"--lookahead-*: {exc}") from None
 
 
 def load_plant(spec: str, vehicle: VehicleParams, cfg: PlantNodeConfig) -> PlantModel:

@@ -27,6 +27,7 @@ from sim.roads import ISO_CLASSES, Road, make_road, road_defaults
 from sim.vehicle import VehicleParams, resolve_vehicle
 from tools.checks import input_file, number, output_file
 from tools.errors import BenchError
+from tools.lookahead_args import add_lookahead_options, lookahead_config
 from tools.units import metric_label
 
 ROADS = ("bumpy", *(f"iso-{c}" for c in ISO_CLASSES))
@@ -60,8 +61,8 @@ def add_subparser(subparsers: Any) -> None:
     p.add_argument("--json", default=None, metavar="FILE|-",
                    help="write the result as one JSON object to FILE (- for stdout)")
     p.add_argument("--controller", default="passive", metavar="NAME|PKG.MODULE:CLASS",
-                   help="passive (default), lqg, preview-lqg, a registered name or a user's "
-                   "controller class (tools.controllers), or a rung of the ladder of limits "
+                   help="passive (default), lqg, preview-lqg, lookahead, a registered name or a "
+                   "user's controller class (tools.controllers), or a rung of the ladder of limits "
                    "that uses the truth (full-state-lqr, clairvoyant, clairvoyant-minimax)")
     p.add_argument("--method", default="grey-box", choices=("grey-box", "black-box"),
                    help="identification method for the controllers (default grey-box)")
@@ -72,6 +73,7 @@ def add_subparser(subparsers: Any) -> None:
                    "bench control --save-model) instead of a campaign and identification")
     p.add_argument("--force-limit", type=float, default=5000.0, metavar="N",
                    help="actuator force saturation for the controllers (default 5000)")
+    add_lookahead_options(p, sim=False)
     p.set_defaults(func=run)
 
 
@@ -135,7 +137,7 @@ def run(args: argparse.Namespace) -> int:
         result.update(offline.run_controlled(
             vehicle, road, args.controller, rate_hz=args.rate, seed=args.seed,
             imu_noise=args.imu_noise, cg_shift=args.cg_shift, method=args.method,
-            force_limit=args.force_limit) if model is None
+            force_limit=args.force_limit, lookahead=lookahead_config(args)) if model is None
             else offline.run_with_model(args, vehicle, road, model))
     if args.json == "-":
         print(json.dumps(result))
