@@ -252,8 +252,13 @@ def start_nodes(args: argparse.Namespace, folder: Path) -> tuple[dict[str, subpr
     return procs, logs
 
 
-def stop_nodes(procs: dict[str, subprocess.Popen[bytes]], timeout: float = 15.0) -> dict[str, int]:
-    """SIGINT each live child, wait, SIGKILL what is left; return the exit codes."""
+STOP_TIMEOUT_S = 60.0  # a node's MCAP writer drains its queue first: tens of s on a busy host
+
+
+def stop_nodes(procs: dict[str, subprocess.Popen[bytes]],
+               timeout: float = STOP_TIMEOUT_S) -> dict[str, int]:
+    """SIGINT each live child, wait up to ``timeout`` s, SIGKILL what is left; return the exit
+    codes."""
     for proc in procs.values():
         if proc.poll() is None:
             proc.send_signal(signal.SIGINT)

@@ -255,7 +255,7 @@ def run_case(ctx: Context, case: Case, port: int) -> CaseRun:
                 rogue.bus.shutdown()
             run.rogue_sent = rogue.sent
         bus.shutdown()  # nobody reads it any more: do not let it fill up meanwhile
-        run.codes = stop_nodes(procs, timeout=40.0)  # a loaded host drains MCAP slowly
+        run.codes = stop_nodes(procs)
         run.timeline["stopped"] = round(time.monotonic() - t0, 2)
     run.wall_s = time.monotonic() - t0
     return run
