@@ -58,21 +58,37 @@ def check_foxglove_log(rec: dict[str, Any]) -> None:
         file=rec["file"], line=rec["line"]).encode()
 
 
-def read_mcap(path: Path) -> dict[str, Any]:
-    """Topics -> (schema name, schema dict, [message dicts]) and the attachments by name."""
-    topics: dict[str, Any] = {}
+def read_mcap(path: Path, topics: list[str] | None = None,
+              per_topic: int | None = None) -> dict[str, Any]:
+    """Topics -> (schema name, schema dict, [message dicts]) and the attachments by name.
+
+    ``topics``: only these (all by default). ``per_topic``: keep about this many messages of
+    each topic, evenly spread over it, first and last included (the file's statistics give
+    the counts); all by default. Messages come in file order (the reader's log-time merge
+    costs as much as the read itself), so per topic in the order written."""
+    out: dict[str, Any] = {}
     with path.open("rb") as fh:
         reader = make_reader(fh)
-        for schema, channel, message in reader.iter_messages():
-            entry = topics.setdefault(channel.topic, (schema.name, json.loads(schema.data), []))
-            entry[2].append(json.loads(message.data))
+        stride, last = {}, {}
+        if per_topic is not None:
+            summary = reader.get_summary()
+            assert summary is not None and summary.statistics is not None, path
+            for cid, n in summary.statistics.channel_message_counts.items():
+                stride[cid], last[cid] = max(1, -(-n // per_topic)), n - 1
+        seen: dict[int, int] = {}
+        for schema, channel, message in reader.iter_messages(topics=topics,
+                                                             log_time_order=False):
+            i = seen[channel.id] = seen.get(channel.id, -1) + 1
+            entry = out.setdefault(channel.topic, (schema.name, json.loads(schema.data), []))
+            if per_topic is None or i % stride[channel.id] == 0 or i == last[channel.id]:
+                entry[2].append(json.loads(message.data))
         fh.seek(0)
         attachments = {a.name: a for a in make_reader(fh).iter_attachments()}
-    return {"topics": topics, "attachments": attachments}
+    return {"topics": out, "attachments": attachments}
 
 
 def check_file_schemas(topics: dict[str, Any]) -> None:
-    """Every message validates against its channel's JSON schema; ``/events`` is
+    """Every message given validates against its channel's JSON schema; ``/events`` is
     ``foxglove.Log``."""
     for topic, (_, schema, messages) in topics.items():
         validator = jsonschema.Draft202012Validator(schema)

@@ -1,9 +1,9 @@
-"""A second bench on the same bus, or in the same run folder, is refused at start.
+"""A bus with another bench's plant on it is refused at start (a second ``bench run`` on the
+bus or in the folder of a running one: tests/integration/test_bench_run.py).
 
-Two runs at once on one bus missed 10,968 of 77,839 ticks and wrote a corrupt plant.mcap with
-exit 0. Now ``bench run`` listens for another bench's frames and holds a lock per bus and per
-run folder before it starts its nodes (:mod:`tools.benchlock`): one line, exit code 2, and no
-folder made for the refused run.
+``bench run`` listens for another bench's frames and holds a lock per bus and per run folder
+before it starts its nodes (:mod:`tools.benchlock`): one line, exit code 2, and no folder made
+for the refused run.
 """
 
 from __future__ import annotations
@@ -59,20 +59,3 @@ def test_a_bus_with_a_plant_on_it_is_refused(tmp_path: Path) -> None:
         sim.wait(30)
     assert "another bench is running on it" in line and "PLANT_Status" in line
     assert not (tmp_path / "run").exists()
-
-
-@pytest.mark.bus
-def test_a_second_run_on_the_bus_or_in_the_folder_is_refused(tmp_path: Path) -> None:
-    out = tmp_path / "run"
-    first = _bench("run", "--port", str(BASE_PORT + 1), "--out", str(out),
-                   "--campaign-periods", "2", "--start-timeout", "300")
-    try:
-        _wait_for(out / "plant.log", "", first)  # its nodes are starting: past every check
-        same_bus = _refused(["run", "--port", str(BASE_PORT + 1), "--out",
-                             str(tmp_path / "other")])
-        same_folder = _refused(["run", "--port", str(BASE_PORT + 2), "--out", str(out)])
-    finally:
-        first.send_signal(signal.SIGINT)
-        first.communicate(timeout=60)
-    assert "another bench" in same_bus and not (tmp_path / "other").exists()
-    assert "--out" in same_folder and "another bench run is writing there" in same_folder

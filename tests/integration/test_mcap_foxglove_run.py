@@ -1,7 +1,8 @@
 """The two MCAP files of the session's ``bench run`` as Foxglove users read them: the DBC and the
 run configuration attached on both sides (and the model on the controller's), ``/events`` as
 ``foxglove.Log`` (checked against the schema the foxglove-sdk package publishes), every message
-valid against its channel's schema, ``/plant/truth`` by name."""
+valid against its channel's schema (a spread sample of each large topic: jsonschema takes
+~0.4 ms a message, the plant's file has ~400,000), ``/plant/truth`` by name."""
 
 from __future__ import annotations
 
@@ -17,12 +18,14 @@ from _foxglove_checks import check_file_schemas, read_mcap
 from bridge.dbc import DEFAULT_DBC
 from sim.truth import TOPIC, TRUTH_FIELDS
 
+SCHEMA_SAMPLE = 400  # messages of each topic validated, spread over the whole run
+
 
 @pytest.mark.bus
 @pytest.mark.parametrize("node", ["plant", "controller"])
 def test_both_nodes_attach_dbc_and_config_and_log_foxglove_events(lockstep_run: LockstepRun,
                                                                   node: str) -> None:
-    f = read_mcap(lockstep_run.folder / f"{node}.mcap")
+    f = read_mcap(lockstep_run.folder / f"{node}.mcap", per_topic=SCHEMA_SAMPLE)
     att = f["attachments"]
     assert att["suspension.dbc"].data == DEFAULT_DBC.read_bytes()
     assert att["suspension.dbc"].media_type == "text/x-dbc"
@@ -41,7 +44,7 @@ def test_both_nodes_attach_dbc_and_config_and_log_foxglove_events(lockstep_run: 
 @pytest.mark.bus
 def test_plant_truth_has_named_fields_and_events_name_their_actuator(
         lockstep_run: LockstepRun) -> None:
-    f = read_mcap(lockstep_run.folder / "plant.mcap")
+    f = read_mcap(lockstep_run.folder / "plant.mcap", topics=[TOPIC, "/events"])
     _, schema, rows = f["topics"][TOPIC]
     assert list(schema["properties"]) == list(TRUTH_FIELDS)
     assert rows and all(list(r) == list(TRUTH_FIELDS) for r in rows)
