@@ -13,6 +13,8 @@ from typing import Any
 import jsonschema
 from mcap.reader import make_reader
 
+from bridge.logs import read_mcap_tolerant
+
 _JSON_OF_PROTO = {9: str, 7: int, 13: int, 5: int, 3: int, 1: float, 2: float, 8: bool}
 
 
@@ -64,26 +66,29 @@ def read_mcap(path: Path, topics: list[str] | None = None,
 
     ``topics``: only these (all by default). ``per_topic``: keep about this many messages of
     each topic, evenly spread over it, first and last included (the file's statistics give
-    the counts); all by default. Messages come in file order (the reader's log-time merge
-    costs as much as the read itself), so per topic in the order written."""
-    out: dict[str, Any] = {}
+    the counts); all by default. Messages come in file order, per topic in the order written
+    (the project's streaming scan: the mcap reader's indexed, log-time-merged read takes twice
+    as long)."""
     with path.open("rb") as fh:
         reader = make_reader(fh)
-        stride, last = {}, {}
-        if per_topic is not None:
-            summary = reader.get_summary()
-            assert summary is not None and summary.statistics is not None, path
-            for cid, n in summary.statistics.channel_message_counts.items():
-                stride[cid], last[cid] = max(1, -(-n // per_topic)), n - 1
-        seen: dict[int, int] = {}
-        for schema, channel, message in reader.iter_messages(topics=topics,
-                                                             log_time_order=False):
-            i = seen[channel.id] = seen.get(channel.id, -1) + 1
-            entry = out.setdefault(channel.topic, (schema.name, json.loads(schema.data), []))
-            if per_topic is None or i % stride[channel.id] == 0 or i == last[channel.id]:
-                entry[2].append(json.loads(message.data))
+        summary = reader.get_summary()
+        assert summary is not None and summary.statistics is not None, path
         fh.seek(0)
         attachments = {a.name: a for a in make_reader(fh).iter_attachments()}
+    counts = {summary.channels[cid].topic: n
+              for cid, n in summary.statistics.channel_message_counts.items()}
+    out: dict[str, Any] = {}
+    for ch in summary.channels.values():
+        if topics is None or ch.topic in topics:
+            sch = summary.schemas[ch.schema_id]
+            out[ch.topic] = (sch.name, json.loads(sch.data), [])
+    stride = {t: 1 if per_topic is None else max(1, -(-counts[t] // per_topic)) for t in out}
+    seen = dict.fromkeys(out, -1)
+    for topic, _, data in read_mcap_tolerant(path):
+        if topic in out:
+            i = seen[topic] = seen[topic] + 1
+            if i % stride[topic] == 0 or i == counts[topic] - 1:
+                out[topic][2].append(json.loads(data))
     return {"topics": out, "attachments": attachments}
 
 
