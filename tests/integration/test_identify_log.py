@@ -22,13 +22,19 @@ from bridge.logs import iter_frames
 ROOT = Path(__file__).resolve().parents[2]
 
 
-def _identify(log: Path, model: Path, out: Path) -> dict:
-    proc = subprocess.run([sys.executable, "-m", "tools.cli", "identify", str(log), "--out",
-                           str(out), "--compare", str(model), "--campaign-periods", "2",
-                           "--plan-seed", str(LOCKSTEP_SEED), "--json", "-"], cwd=ROOT,
-                          capture_output=True, text=True, timeout=120)
-    assert proc.returncode == 0, proc.stderr[-2000:]
-    return json.loads(proc.stdout)
+def _identify(logs: dict[str, Path], model: Path, out: Path) -> dict[str, dict]:
+    """``bench identify`` of each log, all at once (separate processes: offline work)."""
+    procs = {name: subprocess.Popen(
+        [sys.executable, "-m", "tools.cli", "identify", str(log), "--out", str(out / f"{name}.npz"),
+         "--compare", str(model), "--campaign-periods", "2", "--plan-seed", str(LOCKSTEP_SEED),
+         "--json", "-"], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        for name, log in logs.items()}
+    res = {}
+    for name, proc in procs.items():
+        stdout, stderr = proc.communicate(timeout=300)
+        assert proc.returncode == 0, (name, stderr[-2000:])
+        res[name] = json.loads(stdout)
+    return res
 
 
 @pytest.mark.bus
@@ -37,20 +43,19 @@ def test_identify_from_logs_reproduces_the_live_model(lockstep_run: LockstepRun,
     run = lockstep_run.folder
     model = run / "model.npz"
     assert model.is_file()
-    res = _identify(run / "controller.mcap", model, tmp_path / "c.npz")
-    assert res["compare"]["max_abs_diff"] == 0.0
-    with np.load(model) as a, np.load(tmp_path / "c.npz") as b:
-        np.testing.assert_array_equal(a["K"], b["K"])
-        np.testing.assert_array_equal(a["model_A"], b["model_A"])
-    # the plant's log: the same frames unless the bus lost some (none expected on lo)
-    res = _identify(run / "plant.mcap", model, tmp_path / "p.npz")
-    with np.load(model) as a, np.load(tmp_path / "p.npz") as b:
-        np.testing.assert_allclose(b["K"], a["K"], rtol=1e-6, atol=1e-9)
     # a candump log of the controller's received frames
     dump = tmp_path / "campaign.log"
     with can.Logger(str(dump)) as writer:
         for msg in iter_frames(run / "controller.mcap"):
             if msg.is_rx:
                 writer.on_message_received(msg)
-    res = _identify(dump, model, tmp_path / "d.npz")
-    assert res["compare"]["max_abs_diff"] < 1e-9
+    res = _identify({"c": run / "controller.mcap", "p": run / "plant.mcap", "d": dump}, model,
+                    tmp_path)
+    assert res["c"]["compare"]["max_abs_diff"] == 0.0
+    with np.load(model) as a, np.load(tmp_path / "c.npz") as b:
+        np.testing.assert_array_equal(a["K"], b["K"])
+        np.testing.assert_array_equal(a["model_A"], b["model_A"])
+    # the plant's log: the same frames unless the bus lost some (none expected on lo)
+    with np.load(model) as a, np.load(tmp_path / "p.npz") as b:
+        np.testing.assert_allclose(b["K"], a["K"], rtol=1e-6, atol=1e-9)
+    assert res["d"]["compare"]["max_abs_diff"] < 1e-9
