@@ -6,7 +6,7 @@ STAMP := $(VENV)/.installed
 HOSTLOCAL := scripts/hostlocal
 PYTEST_ARGS ?=
 
-.PHONY: run test lint bench test-vcan fuzz soak clean venv
+.PHONY: run test lint docs bench test-vcan fuzz soak clean venv
 
 $(STAMP): pyproject.toml
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -31,6 +31,10 @@ lint: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/mypy
 
+# The docs site (mkdocs, API reference from the docstrings) into site/; any warning fails.
+docs: $(STAMP)
+	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict
+
 bench: $(STAMP)
 	$(HOSTLOCAL) $(BIN)/python -m bench_suite
 
@@ -49,4 +53,4 @@ soak: $(STAMP)
 	SOAK_SECONDS=$(SOAK_SECONDS) $(HOSTLOCAL) $(BIN)/python -m bench_suite soak
 
 clean:
-	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache
+	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache site

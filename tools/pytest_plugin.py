@@ -49,7 +49,19 @@ def pytest_addoption(parser: pytest.Parser) -> None:
 
 @dataclass(frozen=True)
 class BenchBus:
-    """Where the bench's plant runs."""
+    """Where the bench's plant runs (the ``--bench-*`` options).
+
+    Attributes
+    ----------
+    interface : str
+        python-can interface (``udp_multicast``, ``socketcan``, ...).
+    channel : str or None
+        Channel (``vcan0``; None: the interface's default, the bench's group for udp).
+    port : int or None
+        udp_multicast port.
+    clock : str
+        The plant's clock: ``lockstep`` (waits for every answer) or ``realtime``.
+    """
 
     interface: str
     channel: str | None
@@ -105,7 +117,28 @@ class BenchPlant:
 
     def road_test(self, road: str, mode: str = "active", speed: float | None = None,
                   duration: float | None = None, seed: int = 0) -> dict[str, Any]:
-        """One road test; returns its metrics (``rms_zddot_m``, ``peak_mu`` [4], ...)."""
+        """Command one road test and wait for its result.
+
+        Parameters
+        ----------
+        road : str
+            ``bumpy`` or ``iso-A`` .. ``iso-H``.
+        mode : str
+            ``active`` (the device under test drives the actuators) or ``passive`` (zero force).
+        speed : float, optional
+            Vehicle speed, m/s (default: the road's, 20 m/s bumpy, 10 m/s ISO).
+        duration : float, optional
+            Length of the test, s (default: the road's, 4.3 s bumpy, 10 s ISO).
+        seed : int
+            Road seed of the test (sent with the command; 0-65535).
+
+        Returns
+        -------
+        dict
+            The metrics the plant sent in ``PLANT_Result``: ``rms_zddot_m``, ``peak_zddot_m``
+            (m/s^2), ``rms_thetaddot``, ``peak_thetaddot``, ``rms_phiddot``, ``peak_phiddot``
+            (rad/s^2), ``rms_eta`` and ``peak_mu`` (lists of 4, FL FR RL RR).
+        """
         from sim.roads import road_defaults
         from sim.vehicle import resolve_vehicle
         from tools.cmd_run import road_test
@@ -122,6 +155,7 @@ class BenchPlant:
         return result_metrics(self.rig.results[tid], resolve_vehicle(None).params)
 
     def close(self) -> None:
+        """Stop the plant process and close the rig's bus."""
         from tools.cmd_run import stop_nodes
 
         stop_nodes({"plant": self.proc})
