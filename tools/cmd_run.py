@@ -128,6 +128,7 @@ class Rig:
         self.plant_flags = 0
         self.results: dict[int, dict[str, float]] = {}
         self.sent = 0
+        self.campaigns = 0  # start_campaign commands sent
         self.watch = WATCH_FD if codec.fd else WATCH
 
     def pump(self, timeout: float) -> None:
@@ -185,6 +186,8 @@ class Rig:
             "Command": command, "RoadId": road, "Speed": speed, "Duration": duration,
             "Seed": seed & 0xFFFF, "ControllerMode": active}))
         self.sent += 1
+        if command == BenchCommand.start_campaign:
+            self.campaigns += 1
 
 
 def tail(path: Path, n: int = 3) -> str:
@@ -395,7 +398,7 @@ def run_alone(args: argparse.Namespace) -> int:
     if error:
         log(f"bench run: {error}")
     summary = build_summary(args, folder, rig.results, codes, bus_info,
-                            time.monotonic() - t_start, error)
+                            time.monotonic() - t_start, error, campaign_ran=rig.campaigns > 0)
     if args.dut == "plant":  # the external plant's PLANT_Result frames are the metrics
         summary["roads"] = roads_from_rig(ids, rig.results,
                                           resolve_vehicle(args.vehicle).params)

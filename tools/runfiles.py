@@ -313,8 +313,12 @@ def validation_fit(model: Path, vehicle_spec: str | None, rate: float, seed: int
 
 def build_summary(args: argparse.Namespace, folder: Path, rig_results: dict[int, Any],
                   codes: dict[str, int], bus: dict[str, Any], wall_s: float,
-                  error: str | None) -> dict[str, Any]:
-    """``summary.json`` from the nodes' stats files, the model and the rig's view."""
+                  error: str | None, *, campaign_ran: bool | None = None) -> dict[str, Any]:
+    """``summary.json`` from the nodes' stats files, the model and the rig's view.
+
+    ``campaign_ran``: whether the rig commanded a campaign (None: unless ``args.model``); a
+    campaign that ran must have left a valid integrity record for the run to be valid.
+    """
     from sim.metrics import PAPER_ACTIVE, PAPER_PASSIVE
 
     plant, ctrl = _read_json(folder / "plant.json"), _read_json(folder / "controller.json")
@@ -334,7 +338,8 @@ def build_summary(args: argparse.Namespace, folder: Path, rig_results: dict[int,
     summary = {
         "bus": bus, "rate_hz": args.rate, "clock": args.clock, "seed": args.seed,
         "campaign_s": ctrl.get("campaign_s"), "identification": ident, "roads": roads,
-        "campaign": {"ran": not getattr(args, "model", None),
+        "campaign": {"ran": (not getattr(args, "model", None)) if campaign_ran is None
+                     else campaign_ran,
                      "integrity": campaign_integrity(plant)},
         "paper": {"passive": PAPER_PASSIVE, "active": PAPER_ACTIVE},
         "latency_us": {

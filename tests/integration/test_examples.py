@@ -66,12 +66,12 @@ def test_dut_controller_tests_my_ecu(tmp_path: Path) -> None:
                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
         s = _bench("run", "--dut", "controller", "--clock", "lockstep", "--roads", "bumpy",
-                   "--port", str(port), "--out", str(tmp_path / "run"), "--start-timeout", "200",
-                   "--allow-invalid")
+                   "--port", str(port), "--out", str(tmp_path / "run"), "--start-timeout", "200")
     finally:
         ecu.send_signal(signal.SIGINT)
         ecu_out = ecu.communicate(timeout=60)[0]
     assert s["dut"] == "controller" and set(s["exit_codes"]) == {"plant"}
+    assert s["valid"] is True and s["campaign"]["ran"] is False  # no campaign, none judged
     assert not (tmp_path / "run" / "controller.mcap").exists()
     assert s["campaign_s"] is None  # no campaign unless asked
     # every road-test tick waited for the ECU's answer, and the ECU's damper acted

@@ -4,8 +4,13 @@ Times are given explicitly (the watch takes them as arguments), so these are exa
 
 from __future__ import annotations
 
+import argparse
+import json
+from pathlib import Path
+
 from sim.integrity import AnswerWatch, integrity_valid
 from tools.run_integrity import EXIT_INVALID, final_exit_code, integrity_rows, run_valid
+from tools.runfiles import build_summary
 
 DT = 1.0 / 500.0
 ALL = (0, 1, 2, 3)
@@ -169,3 +174,26 @@ def test_a_host_stall_of_both_nodes_is_the_plants_lateness_not_the_controllers()
     assert _tick(w, 12, 12 * DT) == [False] * 4
     rec = w.close()
     assert rec is not None and rec["fallbacks"] == 0 and rec["late_answers"] == 1
+
+
+def test_a_run_without_a_campaign_is_judged_by_its_road_tests_alone(tmp_path: Path) -> None:
+    """``bench run --dut controller`` (no campaign commanded) or a controller that never asks
+    for one: no campaign record is expected, so the valid road tests make a valid run."""
+    w = AnswerWatch(500.0, 3, wall=True)
+    w.new_sequence("road_test")
+    for k in range(50):
+        _tick(w, k, k * DT)
+        w.answer(k, ALL, (), k + 1, k * DT + 5e-4)
+    rec = w.close()
+    assert rec is not None and integrity_valid(rec)
+    results = [{"road": "bumpy", "controller": mode, "metrics": {"rms_zddot_m": 1.0},
+                "integrity": rec} for mode in ("passive", "active")]
+    (tmp_path / "plant.json").write_text(json.dumps({"results": results, "integrity": [rec]}))
+    args = argparse.Namespace(model=None, vehicle=None, rate=500.0, seed=0, clock="lockstep")
+
+    def summary(ran: bool | None) -> dict[str, object]:
+        return build_summary(args, tmp_path, {}, {"plant": 0}, {}, 1.0, None, campaign_ran=ran)
+
+    assert summary(False)["valid"] is True
+    assert [r[0] for r in integrity_rows(summary(False))] == ["bumpy passive", "bumpy active"]
+    assert summary(True)["valid"] is False  # commanded, yet no campaign record: not valid
