@@ -13,9 +13,15 @@ messages).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
+import can
+
 from bridge.dbc import signal_decoder
+
+#: ``decoder(msg) -> (message name or None, {signal: physical value}, E2E verdict string)``
+Decoder = Callable[[can.Message], tuple[str | None, dict[str, float], str]]
 
 #: Verdicts whose payload is decoded (None / "": not checked, e.g. a sent frame).
 DECODED_VERDICTS = frozenset({None, "", "ok", "counter_jump", "repeated"})
@@ -45,3 +51,22 @@ class FrameDecoder:
         except Exception:  # a payload cantools cannot decode (e.g. an unknown multiplexer)
             return None
         return entry[0], {k: float(v) for k, v in values.items()}
+
+
+def cantools_decoder(db: Any) -> Decoder:
+    """A :data:`Decoder` over a plain cantools ``Database`` (no E2E: verdict ``""``)."""
+
+    def decode(msg: can.Message) -> tuple[str | None, dict[str, float], str]:
+        if msg.is_error_frame or msg.is_remote_frame:
+            return None, {}, ""
+        try:
+            message = db.get_message_by_frame_id(msg.arbitration_id)
+        except KeyError:
+            return None, {}, ""
+        try:
+            values = message.decode(bytes(msg.data), decode_choices=False)
+        except Exception:  # cantools raises several types on bad length/mux
+            return message.name, {}, "undecodable"
+        return message.name, {k: float(v) for k, v in values.items()}, ""
+
+    return decode

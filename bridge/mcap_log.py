@@ -1,53 +1,18 @@
 """MCAP logger for one bench node: raw CAN frames, decoded signals, events, truth and attachments.
 
-One :class:`McapLogger` writes one MCAP file (JSON messages with ``jsonschema`` schemas, so
-Foxglove Studio plots every field directly). The container format is written by the ``mcap``
-package's :class:`mcap.writer.Writer`; this module only adds the topic layout, the JSON schemas
-(generated from the DBC), thread safety and crash safety.
+One :class:`McapLogger` writes one MCAP file through the ``mcap`` package's
+:class:`mcap.writer.Writer` (JSON messages with ``jsonschema`` schemas generated from the DBC, so
+Foxglove plots every field); this module adds the topic layout (``/can/frames``,
+``/can/decoded/<Message>``, ``/events``, records and rows: docs/bridge-logging.md), thread
+safety, crash safety and the live view (``live``: :class:`bridge.foxglove_live.LiveServer`).
 
-Topics
-------
-``/can/frames``
-    One message per frame. ``log_time`` is the frame time in integer nanoseconds. Fields:
-    ``t_ns`` (int, same as log_time), ``id``, ``extended``, ``fd``, ``brs``, ``esi``, ``remote``,
-    ``error`` (bools), ``dlc`` (int), ``data`` (**lower-case hex**, two digits a byte, no
-    separators), ``channel`` (int, str or null, as python-can gives it), ``direction``
-    (``"rx"``/``"tx"``) and, when known, ``e2e`` (the E2E verdict string).
-``/can/decoded/<MessageName>``
-    One scalar ``number`` field per DBC signal, values in the DBC's physical units.
-``/events``
-    From :meth:`McapLogger.log_event`: a ``foxglove.Log`` message (timestamp, level, message,
-    node name) with the event's ``kind`` and fields beside (:mod:`bridge.mcap_events`).
-any topic given to :meth:`McapLogger.log_record`
-    numeric fields (number or array of numbers), schema made on first use.
-a topic declared with :meth:`McapLogger.declare_row`
-    one named field a value of each :meth:`McapLogger.log_row` (the plant's ``/plant/truth``).
-
-Live view
----------
-With ``live`` (:class:`bridge.foxglove_live.LiveServer`) every schema, channel and message that
-goes into the file is also served over the Foxglove WebSocket protocol.
-
-Crash safety
-------------
-The writer groups messages into chunks and only writes a chunk when it is full. With
-``flush_interval`` set (default 0.5 s) the open chunk is written and the file flushed once its
-oldest data is ``0.75 * flush_interval`` old: by the thread that logs, at its next message, and
-by a background thread (every ``flush_interval / 4``) once no message has come for
-``flush_interval / 4``. So a writer killed by SIGKILL loses at most the last
-~``1.25 * flush_interval`` seconds (the bytes are in the kernel's page cache; no ``fsync``, so a
-power cut can lose more). Chunks are written by the logging thread while messages flow because
-a second thread writing them made glibc's heap fragment: 148 MB an hour in a 1 kHz writer
-(docs/bridge-logging.md). The background thread waits for a quiet logger, not only for a due
-chunk: otherwise it could still win the race for a chunk that fell due between two batches of
-a writer process (a 5 ms gap against its 250 ms period: about one chunk in fifty, estimated),
-and what it allocated went to its own glibc arena. A killed file has no
-summary or footer: read it with :func:`bridge.logs.read_mcap_tolerant`.
-
-Closing
--------
-:meth:`McapLogger.close` is idempotent and also registered with :mod:`atexit`. Nodes should use the
-logger as a context manager and call :meth:`close` from their signal handlers / ``finally``.
+Crash safety: with ``flush_interval`` set, the open chunk is written and the file flushed once its
+oldest data is ``0.75 * flush_interval`` old, by the logging thread at its next message or by a
+background thread once the logger has been quiet for ``flush_interval / 4`` (one thread writes
+chunks while messages flow: glibc's heap stays compact). A writer killed by SIGKILL loses at
+most ~``1.25 * flush_interval`` s; its file has no summary or footer
+(:func:`bridge.logs.read_mcap_tolerant` reads it). :meth:`McapLogger.close` is idempotent and
+registered with :mod:`atexit`.
 """
 
 from __future__ import annotations
@@ -56,15 +21,15 @@ import atexit
 import json
 import threading
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from types import TracebackType
 from typing import IO, Any
 
 import can
-import orjson
 from mcap.writer import CompressionType, Writer
 
+from bridge.mcap_decode import Decoder, cantools_decoder
 from bridge.mcap_events import EVENT_SCHEMA, event_record
 from bridge.mcap_records import (
     DECODED_PREFIX,
@@ -75,43 +40,8 @@ from bridge.mcap_records import (
     _numeric_schema,
     dbc_message_schema,
     frame_record_json,
+    record_json,
 )
-
-#: ``decoder(msg) -> (message name or None, {signal: physical value}, E2E verdict string)``
-Decoder = Callable[[can.Message], tuple[str | None, dict[str, float], str]]
-_ORJSON_OPTIONS = orjson.OPT_SERIALIZE_NUMPY | orjson.OPT_NON_STR_KEYS
-
-
-def record_json(rec: Mapping[str, Any]) -> bytes:
-    """Compact JSON of a record: orjson (~20x ``json.dumps`` on a truth record's 30 floats),
-    ``json.dumps`` where orjson differs: a value it cannot encode, or a NaN/inf (orjson writes
-    ``null``; ``json.dumps`` writes ``NaN``, which Python's readers give back as a float)."""
-    try:
-        data = orjson.dumps(rec, option=_ORJSON_OPTIONS)
-    except TypeError:  # orjson.JSONEncodeError
-        data = b"null"
-    if b"null" in data:
-        return json.dumps(rec, separators=(",", ":")).encode()
-    return data
-
-
-def cantools_decoder(db: Any) -> Decoder:
-    """A :data:`Decoder` over a plain cantools ``Database`` (no E2E: verdict ``""``)."""
-
-    def decode(msg: can.Message) -> tuple[str | None, dict[str, float], str]:
-        if msg.is_error_frame or msg.is_remote_frame:
-            return None, {}, ""
-        try:
-            message = db.get_message_by_frame_id(msg.arbitration_id)
-        except KeyError:
-            return None, {}, ""
-        try:
-            values = message.decode(bytes(msg.data), decode_choices=False)
-        except Exception:  # cantools raises several types on bad length/mux
-            return message.name, {}, "undecodable"
-        return message.name, {k: float(v) for k, v in values.items()}, ""
-
-    return decode
 
 
 class McapLogger(can.Listener):

@@ -1,6 +1,6 @@
 """The record layout of the bench's MCAP files: topics, JSON schemas, CAN frame records.
 
-The topics and fields are documented in :mod:`bridge.mcap_log`; these functions are shared by
+The topics and fields are documented in docs/bridge-logging.md; these functions are shared by
 the writer (:class:`bridge.mcap_log.McapLogger`) and the readers (:mod:`bridge.mcap_io`).
 """
 
@@ -11,6 +11,7 @@ from collections.abc import Mapping
 from typing import Any
 
 import can
+import orjson
 
 FRAMES_TOPIC = "/can/frames"
 DECODED_PREFIX = "/can/decoded/"
@@ -226,3 +227,19 @@ def _numeric_schema(title: str, fields: Mapping[str, Any]) -> dict[str, Any]:
         else:
             props[name] = {"type": "number"}
     return {"title": title, "type": "object", "properties": props}
+
+
+_ORJSON_OPTIONS = orjson.OPT_SERIALIZE_NUMPY | orjson.OPT_NON_STR_KEYS
+
+
+def record_json(rec: Mapping[str, Any]) -> bytes:
+    """Compact JSON of a record: orjson (~20x ``json.dumps`` on a truth record's 30 floats),
+    ``json.dumps`` where orjson differs: a value it cannot encode, or a NaN/inf (orjson writes
+    ``null``; ``json.dumps`` writes ``NaN``, which Python's readers give back as a float)."""
+    try:
+        data = orjson.dumps(rec, option=_ORJSON_OPTIONS)
+    except TypeError:  # orjson.JSONEncodeError
+        data = b"null"
+    if b"null" in data:
+        return json.dumps(rec, separators=(",", ":")).encode()
+    return data

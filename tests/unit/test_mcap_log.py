@@ -226,7 +226,7 @@ _JSON_VALUES = st.recursive(
        floats=st.lists(st.floats(allow_nan=False, allow_infinity=False), max_size=30))
 def test_record_json_reads_back_as_json_dumps(rec: dict, floats: list[float]) -> None:
     """orjson on the fast path, json.dumps where they would differ (NaN, inf, None)."""
-    from bridge.mcap_log import record_json
+    from bridge.mcap_records import record_json
 
     rec = {**rec, "x": floats}
     got, want = json.loads(record_json(rec)), json.loads(json.dumps(rec))
