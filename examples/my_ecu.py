@@ -1,8 +1,10 @@
 """My ECU in Python: the CONTROLLER side of ``dbc/suspension.dbc`` with python-can and cantools
 only (nothing of the bench is imported), to show the bus contract is all a device needs.
 
-It answers every IMU sample (``IMU_X``, ``IMU_Y``, ``IMU_Z`` of one ``Seq``) with the four
-``ACT_*`` frames (``ReplySeq = Seq``), forces from a pitch and roll rate damper; honours
+It answers the IMU samples (``IMU_X``, ``IMU_Y``, ``IMU_Z`` of one ``Seq``) with the four
+``ACT_*`` frames (``ReplySeq = Seq``), forces from a pitch and roll rate damper: after reading
+all that is queued, only the newest complete sample (a sample it fell behind on gets no answer:
+the plant uses an answer only to one of its last few samples); honours
 ``BENCH_Command.ControllerMode`` (a passive road test: zero force, ``Mode`` passive); sends
 ``CTRL_Status`` (phase ``closed_loop``) at 10 Hz. Every frame carries the DBC's E2E protection:
 CRC-8/SAE-J1850 (polynomial 0x1D, init and final XOR 0xFF) over the message's ``E2EDataID``
@@ -11,13 +13,16 @@ frames with a wrong CRC are dropped.
 
 Run it against the bench's plant: ``bench run --dut controller`` in one shell, and
 ``python examples/my_ecu.py -i udp_multicast --port 43113`` (or ``-i socketcan -c vcan0``) in
-another. Stop with Ctrl-C.
+another; ``--realtime`` (SCHED_FIFO) keeps a loaded host from starving it of the CPU between two
+ticks. Stop with Ctrl-C.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import signal
+import sys
 import time
 from pathlib import Path
 
@@ -58,6 +63,7 @@ class Ecu:
         self.counter: dict[str, int] = {}
         self.parts: dict[int, dict[str, float]] = {}
         self.active, self.answered = True, 0
+        self.newest: tuple[int, float, float] | None = None  # (Seq, pitch rate, roll rate)
 
     def data_id(self, message: cantools.database.can.Message) -> int:
         return int(message.dbc.attributes["E2EDataID"].value)
@@ -86,9 +92,15 @@ class Ecu:
             part.update(sig)
             if {"PitchRate", "RollRate", "AccelZ"} <= set(part):
                 del self.parts[int(sig["Seq"])]
-                self.answer(int(sig["Seq"]), part["PitchRate"], part["RollRate"])
+                self.newest = (int(sig["Seq"]), part["PitchRate"], part["RollRate"])
             elif len(self.parts) > 8:
                 self.parts.clear()
+
+    def answer_newest(self) -> None:
+        """Answer the newest complete sample; older ones it fell behind on get no answer."""
+        if self.newest is not None:
+            self.answer(*self.newest)
+            self.newest = None
 
     def answer(self, seq: int, q: float, p: float) -> None:
         corner = (-A * q + W * p, -A * q - W * p, B * q + W * p, B * q - W * p)
@@ -105,7 +117,14 @@ def main() -> int:
                     "bench's group 239.74.163.2)")
     ap.add_argument("--port", type=int, default=43113, help="udp_multicast port")
     ap.add_argument("--duration", type=float, default=None, help="stop after this many s")
+    ap.add_argument("--realtime", action="store_true", help="run under SCHED_FIFO (Linux, "
+                    "root or CAP_SYS_NICE), as an ECU has a CPU of its own")
     args = ap.parse_args()
+    if args.realtime:
+        try:  # the priority of the bench's nodes (bench sim --realtime)
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))
+        except (AttributeError, OSError) as exc:
+            print(f"my_ecu: --realtime refused ({exc}): normal priority", file=sys.stderr)
     kw: dict[str, object] = {"interface": args.interface}
     if args.interface == "udp_multicast":
         kw.update(channel=args.channel or "239.74.163.2", port=args.port, hop_limit=0)
@@ -120,9 +139,13 @@ def main() -> int:
         end = None if args.duration is None else time.monotonic() + args.duration
         next_status = 0.0
         while not stop and (end is None or time.monotonic() < end):
-            msg = bus.recv(0.01)
-            if msg is not None:
-                ecu.handle(msg)
+            msgs = [bus.recv(0.01)]  # then what else is queued, 16 frames at most
+            while msgs[-1] is not None and len(msgs) < 16:
+                msgs.append(bus.recv(0))
+            for msg in msgs:
+                if msg is not None:
+                    ecu.handle(msg)
+            ecu.answer_newest()  # only the newest complete sample
             if time.monotonic() >= next_status:
                 next_status = time.monotonic() + 0.1
                 ecu.send("CTRL_Status", {"Phase": "closed_loop", "Channel": 0, "Progress": 100,
