@@ -1,7 +1,7 @@
 """MCAP writer memory: a 1 kHz plant's record stream through ``ProcessLog``, faster than real time.
 
-The 30-minute soak (``make soak``) found the plant's writer process growing ~15 MB/h. This bench
-replays the same stream in minutes. A tick holds 3 IMU frames sent, 4 actuator frames received
+The 30-minute soak (``make soak``) judges a writer's memory in half an hour; this bench replays
+the same stream in minutes. A tick holds 3 IMU frames sent, 4 actuator frames received
 (verdict ``ok``), a ``/plant/truth`` record of 32 named numbers, and a status frame every 100 ticks
 (the mix of a real plant's log). It is played at ``WRITER_BENCH_SPEED`` x real time (default 4)
 for ``WRITER_BENCH_S`` simulated seconds (default 600). The node's batch and the writer's flush
@@ -11,9 +11,7 @@ writes.
 Sampled every 10 simulated seconds: the writer's RSS from ``/proc/PID/smaps``, split into the C
 heap, anonymous mappings (pymalloc's arenas, large blocks) and file-backed pages. The slope after
 a 120 s warm-up is in MB per simulated hour. Also the writer's CPU time per simulated second
-(~170 ms at 203bec5, 203 before: a sixth to a fifth of a core at 1 kHz). Measured at 87839c4
-with this bench: a writer whose flush thread wrote every chunk grew 148 MB per simulated hour,
-one whose main thread wrote them 3.5 (docs/bridge-logging.md). A slope is only meaningful if
+(a tenth to a fifth of a core at 1 kHz). A slope is only meaningful if
 the writer kept up (``max_backlog`` a few hundred items).
 
 ``python -m bench_suite writer`` -> ``bench/results/writer.json``.
