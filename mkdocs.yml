@@ -1,9 +1,11 @@
 site_name: suspension-bench
 site_description: A hardware-in-the-loop bench for full-car active suspension over CAN
-repo_url: https://github.com/suspension-bench/suspension-bench
 docs_dir: docs
 site_dir: site
 strict: true
+validation:
+  anchors: warn
+  unrecognized_links: warn
 exclude_docs: |
   *.py
 
@@ -68,4 +70,11 @@ nav:
   - Contributors:
       - Developing: DEVELOPING.md
       - Contracts: CONTRACTS.md
-  - Notes: notes/index.md
+  - Notes:
+      - notes/index.md
+      - notes/2026-12-16-soak-runs.md
+      - notes/2026-12-16-loop-latency.md
+      - notes/2026-12-17-bus-offline.md
+      - notes/2026-12-17-mcap-writer-memory.md
+      - notes/2026-12-16-fuzz-campaign.md
+      - notes/2026-12-21-scenario-times.md
