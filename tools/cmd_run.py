@@ -46,7 +46,7 @@ from tools.errors import BenchError
 from tools.nodeguard import check_faults, secoc_key
 from tools.nodemcap import add_foxglove_argument, foxglove_node_args
 from tools.rigwait import ResultWait
-from tools.run_integrity import EXIT_INVALID, final_exit_code
+from tools.run_integrity import EXIT_INVALID, final_exit_code, run_valid
 from tools.runfiles import (
     SpaceReserve,
     StopFlag,
@@ -402,6 +402,7 @@ def run_alone(args: argparse.Namespace) -> int:
     if args.dut == "plant":  # the external plant's PLANT_Result frames are the metrics
         summary["roads"] = roads_from_rig(ids, rig.results,
                                           resolve_vehicle(args.vehicle).params)
+        summary["valid"] = run_valid(summary)  # no integrity records: not vouched for
     summary["dut"] = args.dut
     reserve.release()
     try:
