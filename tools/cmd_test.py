@@ -33,7 +33,15 @@ from tools.cmd_run import (
 )
 from tools.dut import add_dut_arguments, result_metrics
 from tools.errors import BenchError
-from tools.runfiles import StopFlag, add_node_arguments, check_rate, open_node_bus, run_folder
+from tools.run_integrity import test_records
+from tools.runfiles import (
+    StopFlag,
+    add_node_arguments,
+    check_rate,
+    open_node_bus,
+    read_json,
+    run_folder,
+)
 from tools.scenario import load_scenario, verdicts, write_junit
 
 
@@ -85,20 +93,24 @@ def run(args: argparse.Namespace) -> int:
     procs, logs = start_nodes(rargs, folder)
     rig = Rig(bus, codec, procs, logs, stop, log)
     metrics: list[dict[str, Any] | None] = [None] * len(scenario.road_tests)
+    tids: list[int | None] = [None] * len(scenario.road_tests)
     error: str | None = None
     try:
         log(f"bench test: {scenario.name} ({len(scenario.road_tests)} road tests) in {folder}")
         bring_up(rig, rargs, log)
         for i, step in enumerate(scenario.road_tests):
             tid = road_test(rig, step.road, step.speed, step.duration, step.seed, step.mode, log)
-            metrics[i] = result_metrics(rig.results[tid], nominal)
+            metrics[i], tids[i] = result_metrics(rig.results[tid], nominal), tid
         rig.command(BenchCommand.stop)
     except (InterruptedRunError, ChildCrashError, BenchError) as exc:
         error = str(exc)
     finally:
         codes = stop_nodes(procs)
         bus.shutdown()
-    results = verdicts(scenario, metrics)
+    # our plant ran (not --dut plant): it vouches for each test in its stats, or fails it
+    records = (None if getattr(args, "dut", None) == "plant"
+               else test_records(read_json(folder / "plant.json"), tids))
+    results = verdicts(scenario, metrics, records)
     wall = time.monotonic() - t0
     for r in results:
         print(f"{'PASS' if r['passed'] else 'FAIL'}  {r['name']}"

@@ -34,6 +34,14 @@ def campaign_integrity(plant: dict[str, Any]) -> dict[str, Any] | None:
     return _checked(records[-1]) if records else None
 
 
+def test_records(plant: dict[str, Any], test_ids: list[int | None]) -> list[dict[str, Any] | None]:
+    """The integrity record of each road test in ``test_ids`` (the rig's ``TestId``s), from the
+    plant's stats ``plant``; None where the plant has no result of that test."""
+    by_id = {r.get("test_id"): r for r in plant.get("results", []) if isinstance(r, dict)}
+    return [None if t is None or t not in by_id else _checked(by_id[t].get("integrity"))
+            for t in test_ids]
+
+
 def road_entry(result: dict[str, Any]) -> dict[str, Any]:
     """A road test's summary entry: its metrics plus its ``integrity`` record."""
     return {**result["metrics"], "integrity": _checked(result.get("integrity"))}

@@ -277,7 +277,7 @@ TABLE2_ROWS = (("peak_zddot_m", None), ("rms_zddot_m", None), ("peak_thetaddot",
                ("iso2631_wk_rms", None))
 
 
-def _read_json(path: Path) -> dict[str, Any]:
+def read_json(path: Path) -> dict[str, Any]:
     try:
         data = json.loads(path.read_text(encoding="utf-8"))
     except (OSError, ValueError):
@@ -321,7 +321,7 @@ def build_summary(args: argparse.Namespace, folder: Path, rig_results: dict[int,
     """
     from sim.metrics import PAPER_ACTIVE, PAPER_PASSIVE
 
-    plant, ctrl = _read_json(folder / "plant.json"), _read_json(folder / "controller.json")
+    plant, ctrl = read_json(folder / "plant.json"), read_json(folder / "controller.json")
     roads: dict[str, dict[str, Any]] = {}
     for res in plant.get("results", []):
         roads.setdefault(res["road"], {})[res["controller"]] = road_entry(res)

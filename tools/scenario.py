@@ -23,7 +23,9 @@ A scenario is a TOML file (parsed by :mod:`tomllib`)::
     pass.peak_mu = { max = 1.0 }             # every corner
 
 Criteria per road test: ``min``, ``max`` (a bound on the metric, every element of a list) and
-``ratio_max`` (the metric over that of the last passive step on the same road). Metrics are the
+``ratio_max`` (the metric over that of the last passive step on the same road); and, unless the
+step sets ``pass.integrity = false``, the test's integrity record (the plant's: no fallback,
+deadline misses within 0.1 %) must be valid where the bench ran the plant. Metrics are the
 ones the plant sends in ``PLANT_Result``: ``peak_zddot_m``, ``rms_zddot_m``, ``peak_thetaddot``,
 ``rms_thetaddot``, ``peak_phiddot``, ``rms_phiddot`` (m/s^2, rad/s^2), ``rms_eta`` (RMS dynamic
 over static tyre load, per corner), ``peak_mu`` (per corner). Every bad file is one
@@ -64,6 +66,7 @@ class Step:
     periods: int | None = None
     path: str | None = None
     criteria: dict[str, dict[str, float]] = field(default_factory=dict)
+    integrity: bool = True  # the test's integrity record must be valid (where there is one)
 
 
 @dataclass(frozen=True)
@@ -88,6 +91,10 @@ def _criteria(where: str, table: Any) -> dict[str, dict[str, float]]:
         raise BenchError(f"{where}: pass = {table!r}: expected a table of metric = {{bound}}")
     out: dict[str, dict[str, float]] = {}
     for metric, bounds in table.items():
+        if metric == "integrity":
+            if not isinstance(bounds, bool):
+                raise BenchError(f"{where}: pass.integrity = {bounds!r}: expected true or false")
+            continue
         if metric not in METRICS:
             raise BenchError(f"{where}: pass.{metric}: expected a metric of {', '.join(METRICS)}")
         if not isinstance(bounds, dict) or not bounds or set(bounds) - set(BOUNDS):
@@ -131,7 +138,8 @@ def _step(where: str, raw: Any, index: int) -> Step:
         raise BenchError(f"{where}: seed = {seed!r}: expected an integer 0..65535")
     return Step(kind, name, road=road, speed=_num(where, "speed", raw.get("speed", speed0)),
                 duration=_num(where, "duration", raw.get("duration", duration0)), seed=seed,
-                mode=mode, criteria=_criteria(where, raw.get("pass", {})))
+                mode=mode, criteria=_criteria(where, raw.get("pass", {})),
+                integrity=raw.get("pass", {}).get("integrity", True))
 
 
 def load_scenario(path: str | Path) -> Scenario:
@@ -166,22 +174,42 @@ def _values(v: Any) -> list[float]:
     return [float(x) for x in v] if isinstance(v, list) else [float(v)]
 
 
-def verdicts(scenario: Scenario,
-             metrics: list[dict[str, Any] | None]) -> list[dict[str, Any]]:
+def _integrity_check(record: dict[str, Any]) -> tuple[bool, str]:
+    if record.get("valid"):
+        return True, "integrity: valid pass"
+    ticks = max(1, int(record.get("ticks", 0)))
+    return False, (f"integrity: INVALID (fallbacks {record.get('fallbacks', 0)}, deadline "
+                   f"misses {100.0 * record.get('deadline_misses', 0) / ticks:.2f} %) FAIL")
+
+
+def verdicts(scenario: Scenario, metrics: list[dict[str, Any] | None],
+             integrity: list[dict[str, Any] | None] | None = None) -> list[dict[str, Any]]:
     """One verdict per road test (``metrics`` in the same order; None: no result came).
+
+    ``integrity``: each test's integrity record, same order (None: the plant kept none for
+    that test, a failed check); the whole list None where the plant is not ours (``--dut
+    plant``): not judged.
 
     Returns
     -------
     list of dict
-        ``name``, ``passed``, ``checks`` (one line per criterion), ``metrics``.
+        ``name``, ``passed``, ``checks`` (one line per criterion), ``metrics``,
+        ``integrity`` (the record or None).
     """
     out: list[dict[str, Any]] = []
     passive: dict[str, dict[str, Any]] = {}
-    for step, m in zip(scenario.road_tests, metrics, strict=True):
+    records: list[dict[str, Any] | None] = (integrity if integrity is not None
+                                            else [None] * len(metrics))
+    for step, m, rec in zip(scenario.road_tests, metrics, records, strict=True):
         checks: list[str] = []
         ok = m is not None
         if m is None:
             checks.append("no result: the plant sent no PLANT_Result for this test")
+        if step.integrity and integrity is not None:
+            good, line = (_integrity_check(rec) if rec is not None
+                          else (False, "integrity: no record from the plant FAIL"))
+            ok = ok and good
+            checks.append(line)
         for metric, bounds in step.criteria.items():
             if m is None or m.get(metric) is None or None in _values_or_none(m[metric]):
                 ok = False
@@ -202,7 +230,8 @@ def verdicts(scenario: Scenario,
                               f"{'pass' if good else 'FAIL'}")
         if step.mode == "passive" and m is not None:
             passive[step.road] = m
-        out.append({"name": step.name, "passed": ok, "checks": checks, "metrics": m})
+        out.append({"name": step.name, "passed": ok, "checks": checks, "metrics": m,
+                    "integrity": rec})
     return out
 
 

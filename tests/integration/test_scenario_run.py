@@ -49,9 +49,11 @@ def test_scenario_verdicts_and_junit(tmp_path: Path) -> None:
     assert proc.returncode == 1, proc.stderr[-2000:]
     assert "PASS  bumpy active\n" in proc.stdout and "FAIL  bumpy active, impossible" in proc.stdout
     assert "skyhook: 2 of 3 passed" in proc.stdout
+    assert proc.stdout.count("integrity: valid pass") == 3  # lockstep: every answer in time
     suite = ET.parse(tmp_path / "j.xml").getroot()
     assert (suite.get("tests"), suite.get("failures"), suite.get("errors")) == ("3", "1", "0")
     report = json.loads((tmp_path / "run" / "scenario.json").read_text())
     passive, active, again = (r["metrics"] for r in report["results"])
+    assert all(r["integrity"]["ticks"] == 2150 for r in report["results"])
     assert active["rms_zddot_m"] < 0.8 * passive["rms_zddot_m"]
     assert again["rms_zddot_m"] == pytest.approx(active["rms_zddot_m"])  # lockstep repeats

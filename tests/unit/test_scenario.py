@@ -62,6 +62,7 @@ def test_defaults_and_criteria(tmp_path: Path) -> None:
     (('mode = "passive"', 'mode = "off"'), "mode = 'off'"),
     (('name = "p"', 'name = "p"\ncolour = 1'), "unknown key(s) ['colour']"),
     (('mode = "passive"', 'mode = "active"'), "ratio_max needs a passive step on bumpy"),
+    (("pass.peak_mu", "pass.integrity = 1\npass.peak_mu"), "pass.integrity = 1: expected true"),
 ])
 def test_bad_files_name_the_step_and_what_was_expected(tmp_path: Path, edit: tuple[str, str],
                                                         message: str) -> None:
@@ -99,6 +100,28 @@ def test_verdicts_and_junit(tmp_path: Path) -> None:
     assert suite.get("tests") == "2" and suite.get("failures") == "1"
     case = suite.findall("testcase")[1]
     assert case.get("name") == "a" and "peak_mu max 1" in case.find("failure").get("message")
+
+
+def test_an_invalid_integrity_record_fails_the_test_unless_the_step_waives_it(
+        tmp_path: Path) -> None:
+    s = load_scenario(_file(tmp_path, GOOD))
+    assert [t.integrity for t in s.road_tests] == [True, True]
+    passive = {"rms_zddot_m": 1.5, "peak_mu": [0.3, 0.2, 0.7, 0.8]}
+    good = {"rms_zddot_m": 0.6, "peak_mu": [0.5, 0.5, 0.9, 0.9]}
+    valid = {"valid": True, "ticks": 2150, "fallbacks": 0, "deadline_misses": 0}
+    late = {"valid": False, "ticks": 2000, "fallbacks": 4, "deadline_misses": 10}
+    res = verdicts(s, [passive, good], [valid, late])
+    assert [r["passed"] for r in res] == [True, False]
+    assert res[0]["checks"] == ["integrity: valid pass"]
+    assert res[1]["checks"][0] == "integrity: INVALID (fallbacks 4, deadline misses 0.50 %) FAIL"
+    assert res[1]["integrity"] == late
+    # our plant kept no record of a test: not vouched for; the plant is the device: not judged
+    assert verdicts(s, [passive, good], [valid, None])[1]["passed"] is False
+    assert [r["passed"] for r in verdicts(s, [passive, good], None)] == [True, True]
+    waived = load_scenario(_file(tmp_path, GOOD.replace("pass.peak_mu",
+                                                         "pass.integrity = false\npass.peak_mu")))
+    assert waived.road_tests[1].integrity is False
+    assert [r["passed"] for r in verdicts(waived, [passive, good], [valid, late])] == [True, True]
 
 
 def test_bench_test_bad_file_is_exit_2(tmp_path: Path) -> None:
