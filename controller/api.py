@@ -88,7 +88,8 @@ class ControllerSetup:
     model : Path or None
         A saved model to start from (skips a campaign).
     options : dict
-        Free-form ``key=value`` settings for a user's controller.
+        Free-form ``key=value`` settings for a user's controller (``--controller-option
+        KEY=VALUE`` of ``bench simulate``, ``control``, ``run`` and ``test``).
     offline : bool
         An offline lockstep run (``bench simulate``): long work (a fit) may run inline, as no
         real-time loop waits for the answer.

@@ -145,6 +145,7 @@ def node_options(args: object) -> None:
                        ("plant_timeout", "s"), ("start_timeout", "s")):
         if get(name) is not None:
             number(get(name), "--" + name.replace("_", "-"), lo=0.0, unit=unit)
+    parse_options(get("controller_option"))
     periods, shift, model = get("campaign_periods"), get("cg_shift"), get("model")
     if periods is not None and periods < 2:
         raise BenchError(f"--campaign-periods {periods}: expected >= 2")
@@ -211,3 +212,21 @@ def bus_reaches_peers(args: object) -> None:
            else f"bench {command} is alone in its process")
     raise BenchError(f"{source}: python-can's virtual bus does not cross processes and {who}: "
                      "use -i socketcan -c vcan0, or -i udp_multicast (the default without vcan0)")
+
+
+def add_option_argument(p: Any) -> None:
+    """``--controller-option KEY=VALUE`` (repeatable): :attr:`ControllerSetup.options`."""
+    p.add_argument("--controller-option", action="append", default=[], metavar="KEY=VALUE",
+                   help="a setting for the controller (ControllerSetup.options; repeatable)")
+
+
+def parse_options(values: list[str] | None) -> dict[str, str]:
+    """``["k=v", ...]`` of ``--controller-option`` as a dict (:class:`BenchError` on a value
+    without ``=`` or with an empty key)."""
+    out: dict[str, str] = {}
+    for item in values or []:
+        key, eq, value = item.partition("=")
+        if not eq or not key.strip():
+            raise BenchError(f"--controller-option {item!r}: expected KEY=VALUE")
+        out[key.strip()] = value
+    return out

@@ -30,7 +30,7 @@ from controller.api import ControllerSetup
 from controller.node import ControllerNode, ControllerNodeConfig, PlantGoneError
 from controller.session import SessionConfig
 from sim.vehicle import resolve_vehicle
-from tools.checks import node_options
+from tools.checks import add_option_argument, node_options, parse_options
 from tools.controllers import make_controller
 from tools.nodeguard import (
     EXIT_BUS_GONE,
@@ -67,6 +67,7 @@ def add_subparser(subparsers: Any) -> None:
     p.add_argument("--controller", default="lqg", metavar="NAME|PKG.MODULE:CLASS",
                    help="what answers the samples: lqg (default), passive, a registered name "
                    "or a user's controller class")
+    add_option_argument(p)
     p.add_argument("--model", default=None, metavar="FILE",
                    help="start in closed loop from this saved model (skips the campaign)")
     p.add_argument("--save-model", default=None, metavar="FILE",
@@ -96,7 +97,8 @@ def controller_setup(args: argparse.Namespace, rate: float) -> ControllerSetup:
     return ControllerSetup(rate_hz=rate, nominal=nominal, force_limit=args.force_limit,
                            seed=args.plan_seed, method=args.method,
                            campaign_periods=args.campaign_periods,
-                           model=None if args.model is None else Path(args.model))
+                           model=None if args.model is None else Path(args.model),
+                           options=parse_options(getattr(args, "controller_option", None)))
 
 
 def session_config(args: argparse.Namespace, rate: float) -> SessionConfig:

@@ -235,6 +235,8 @@ def start_nodes(args: argparse.Namespace, folder: Path) -> tuple[dict[str, subpr
         cmds["controller"] += ["--model", args.model]
     if args.controller:
         cmds["controller"] += ["--controller", args.controller]
+    for option in getattr(args, "controller_option", None) or []:
+        cmds["controller"] += ["--controller-option", option]
     if args.campaign_periods is not None:
         cmds["controller"] += ["--campaign-periods", str(args.campaign_periods)]
     for name, spec in (("plant", args.plant_faults), ("controller", args.controller_faults)):

@@ -25,7 +25,7 @@ from sim.metrics import PAPER_ACTIVE, PAPER_PASSIVE, trace_metrics
 from sim.plant import Plant
 from sim.roads import ISO_CLASSES, Road, make_road, road_defaults
 from sim.vehicle import VehicleParams, resolve_vehicle
-from tools.checks import input_file, number, output_file
+from tools.checks import add_option_argument, input_file, number, output_file, parse_options
 from tools.errors import BenchError
 from tools.units import metric_label
 
@@ -63,6 +63,7 @@ def add_subparser(subparsers: Any) -> None:
                    help="passive (default), lqg, preview-lqg, a registered name or a user's "
                    "controller class (tools.controllers), or a rung of the ladder of limits "
                    "that uses the truth (full-state-lqr, clairvoyant, clairvoyant-minimax)")
+    add_option_argument(p)
     p.add_argument("--method", default="grey-box", choices=("grey-box", "black-box"),
                    help="identification method for the controllers (default grey-box)")
     p.add_argument("--cg-shift", type=float, default=0.0, metavar="FRACTION",
@@ -122,6 +123,7 @@ def run(args: argparse.Namespace) -> int:
     else:
         offline = importlib.import_module("tools.offline")
         importlib.import_module("tools.controllers").factory(args.controller)  # fails early
+        parse_options(args.controller_option)
     result: dict[str, Any] = {
         "road": args.road, "speed_mps": speed, "duration_s": duration,
         "vehicle": vehicle.name, "controller": args.controller,
@@ -135,7 +137,8 @@ def run(args: argparse.Namespace) -> int:
         result.update(offline.run_controlled(
             vehicle, road, args.controller, rate_hz=args.rate, seed=args.seed,
             imu_noise=args.imu_noise, cg_shift=args.cg_shift, method=args.method,
-            force_limit=args.force_limit) if model is None
+            force_limit=args.force_limit, options=parse_options(args.controller_option))
+            if model is None
             else offline.run_with_model(args, vehicle, road, model))
     if args.json == "-":
         print(json.dumps(result))

@@ -15,6 +15,7 @@ import argparse
 from typing import Any
 
 from fullcar import FullCarParams
+from tools.checks import add_option_argument
 
 DUTS = ("controller", "plant")
 #: PLANT_Result signal -> (metric, corner index or None); tyre loads become eta = load / static.
@@ -37,6 +38,7 @@ def add_dut_arguments(p: argparse.ArgumentParser) -> None:
                    "brings its own tuning)")
     p.add_argument("--controller", default=None, metavar="NAME|PKG.MODULE:CLASS",
                    help="bench control --controller (default lqg)")
+    add_option_argument(p)
 
 
 def dut_frames(dut: str | None) -> frozenset[str]:

@@ -169,7 +169,8 @@ def controller_campaign(ctrl: Controller, plant: Plant, max_s: float = 600.0) ->
 def run_controlled(vehicle: VehicleParams, road: Road, controller: str = "lqg", *,
                    rate_hz: float = 500.0, seed: int = 0, imu_noise: str | None = None,
                    cg_shift: float = 0.0, method: str = "grey-box", force_limit: float = 5000.0,
-                   campaign_periods: int | None = None) -> dict[str, Any]:
+                   campaign_periods: int | None = None,
+                   options: dict[str, str] | None = None) -> dict[str, Any]:
     """The whole offline pipeline for one controller on one road; returns the JSON fields.
 
     Parameters
@@ -193,6 +194,8 @@ def run_controlled(vehicle: VehicleParams, road: Road, controller: str = "lqg", 
         Actuator saturation, N.
     campaign_periods : int or None
         Multisine periods of a campaign (None: the plan's default).
+    options : dict or None
+        ``ControllerSetup.options`` for a user's controller (``--controller-option``).
 
     Returns
     -------
@@ -208,7 +211,7 @@ def run_controlled(vehicle: VehicleParams, road: Road, controller: str = "lqg", 
                          seed=int(seed), method=method or "grey-box",
                          campaign_periods=None if campaign_periods is None
                          else int(campaign_periods), speed_mps=road.speed_mps, offline=True,
-                         plant=plant, road=road)
+                         options=dict(options or {}), plant=plant, road=road)
     ctrl = make_controller(controller, setup)
     campaign_ticks = (controller_campaign(ctrl, plant)
                       if getattr(ctrl, "phase", "closed_loop") == "waiting" else 0)

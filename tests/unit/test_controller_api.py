@@ -120,3 +120,22 @@ def test_simulate_rejects_an_unknown_controller() -> None:
                           "nope"], capture_output=True, text=True, cwd=ROOT, timeout=120)
     assert out.returncode == 2
     assert out.stderr.strip().count("\n") == 0 and "--controller 'nope'" in out.stderr
+
+
+def _simulate(*extra: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "tools.cli", "simulate", "--controller",
+                           "examples.skyhook:Skyhook", "--road", "bumpy", "--json", "-",
+                           *extra], capture_output=True, text=True, cwd=ROOT, timeout=300)
+
+
+def test_controller_options_reach_the_users_class() -> None:
+    import json
+
+    default, soft = _simulate(), _simulate("--controller-option", "zeta=0.2")
+    assert default.returncode == 0 and soft.returncode == 0, default.stderr + soft.stderr
+    a, b = json.loads(default.stdout)["metrics"], json.loads(soft.stdout)["metrics"]
+    # less skyhook damping (zeta 0.2 instead of the default 0.7): more body motion
+    assert b["rms_zddot_m"] > a["rms_zddot_m"]
+    bad = _simulate("--controller-option", "zeta")
+    assert bad.returncode == 2 and bad.stderr.strip().count("\n") == 0
+    assert "--controller-option 'zeta': expected KEY=VALUE" in bad.stderr
