@@ -38,8 +38,11 @@ docs: $(STAMP)
 bench: $(STAMP)
 	$(HOSTLOCAL) $(BIN)/python -m bench_suite
 
+# The SocketCAN suite, then a user's ECU test (examples/test_my_ecu.py, the pytest plugin) on vcan0.
 test-vcan: $(STAMP)
 	scripts/vcan-run $(BIN)/python -m pytest tests/vcan -m vcan -rA
+	PYTEST_DISABLE_PLUGIN_AUTOLOAD=1 scripts/vcan-run $(BIN)/python -m pytest -p tools.pytest_plugin \
+	  -q -p no:cacheprovider examples/test_my_ecu.py --bench-interface socketcan --bench-channel vcan0
 
 # atheris (coverage-guided) is optional: installed here if it can be, else hypothesis only.
 fuzz: $(STAMP)
