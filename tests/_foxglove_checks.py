@@ -13,6 +13,8 @@ from typing import Any
 import jsonschema
 from mcap.reader import make_reader
 
+from bridge.logs import read_mcap_tolerant
+
 _JSON_OF_PROTO = {9: str, 7: int, 13: int, 5: int, 3: int, 1: float, 2: float, 8: bool}
 
 
@@ -58,21 +60,40 @@ def check_foxglove_log(rec: dict[str, Any]) -> None:
         file=rec["file"], line=rec["line"]).encode()
 
 
-def read_mcap(path: Path) -> dict[str, Any]:
-    """Topics -> (schema name, schema dict, [message dicts]) and the attachments by name."""
-    topics: dict[str, Any] = {}
+def read_mcap(path: Path, topics: list[str] | None = None,
+              per_topic: int | None = None) -> dict[str, Any]:
+    """Topics -> (schema name, schema dict, [message dicts]) and the attachments by name.
+
+    ``topics``: only these (all by default). ``per_topic``: keep about this many messages of
+    each topic, evenly spread over it, first and last included (the file's statistics give
+    the counts); all by default. Messages come in file order, per topic in the order written
+    (the project's streaming scan: the mcap reader's indexed, log-time-merged read takes twice
+    as long)."""
     with path.open("rb") as fh:
         reader = make_reader(fh)
-        for schema, channel, message in reader.iter_messages():
-            entry = topics.setdefault(channel.topic, (schema.name, json.loads(schema.data), []))
-            entry[2].append(json.loads(message.data))
+        summary = reader.get_summary()
+        assert summary is not None and summary.statistics is not None, path
         fh.seek(0)
         attachments = {a.name: a for a in make_reader(fh).iter_attachments()}
-    return {"topics": topics, "attachments": attachments}
+    counts = {summary.channels[cid].topic: n
+              for cid, n in summary.statistics.channel_message_counts.items()}
+    out: dict[str, Any] = {}
+    for ch in summary.channels.values():
+        if topics is None or ch.topic in topics:
+            sch = summary.schemas[ch.schema_id]
+            out[ch.topic] = (sch.name, json.loads(sch.data), [])
+    stride = {t: 1 if per_topic is None else max(1, -(-counts[t] // per_topic)) for t in out}
+    seen = dict.fromkeys(out, -1)
+    for topic, _, data in read_mcap_tolerant(path):
+        if topic in out:
+            i = seen[topic] = seen[topic] + 1
+            if i % stride[topic] == 0 or i == counts[topic] - 1:
+                out[topic][2].append(json.loads(data))
+    return {"topics": out, "attachments": attachments}
 
 
 def check_file_schemas(topics: dict[str, Any]) -> None:
-    """Every message validates against its channel's JSON schema; ``/events`` is
+    """Every message given validates against its channel's JSON schema; ``/events`` is
     ``foxglove.Log``."""
     for topic, (_, schema, messages) in topics.items():
         validator = jsonschema.Draft202012Validator(schema)
