@@ -25,6 +25,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.lib.stride_tricks import sliding_window_view
 
 from bridge.protocol import LOOKAHEAD_HEIGHT_INVALID, LOOKAHEAD_HEIGHT_STEP
 from controller.api import Command, ControllerSetup, FloatArray
@@ -68,6 +69,9 @@ def sample_tick(last_k: int, seq: int) -> int:
     return last_k - ((last_k - seq) & 0xFF)
 
 
+#: Below this much preview of final (fully smoothed) velocities the provisional ones (the
+#: heights past the last sample held) are used too, s.
+MIN_FINAL_PREVIEW_S = 0.2
 #: Road-class threshold, m^2: the height variance between the two smoothing scales above which
 #: the road ahead is rough (white sensor noise adds about as much to both residuals).
 ROUGH_VARIANCE = 1e-6
@@ -123,7 +127,7 @@ class RoadPreview:
         self.Z = np.zeros((4096, 2))
         self.V = np.zeros((4096, 2, 2))  # tick, smoothing (0 wide, 1 narrow), side
         self.known = -1  # last tick with a height
-        self.final = -1  # last tick with a final velocity
+        self.final = -1  # last tick with a velocity
         self.speed = 0.0
         self._last = np.zeros(2)
         self.samples = 0
@@ -146,7 +150,7 @@ class RoadPreview:
         if t <= self.known:
             return
         p = self._pad
-        self._grow(t + p + 2)
+        self._grow(t + p + self._m + 2)
         lo = self.known + 1
         if lo < t:  # a gap (dropped frames): interpolate from the last height
             f = (np.arange(lo, t) - self.known)[:, None] / (t - self.known)
@@ -158,10 +162,13 @@ class RoadPreview:
         self.samples += 1
         if k > 0 and self._dense_from is None:  # the approach profile (tick 0) is coarse
             self._dense_from = t
-        m, d = self._m, self._dker
-        for tt in range(self.final + 1, t - m):
-            self.V[tt + p] = d @ self.Z[tt + p - m:tt + p + m + 2]
-        self.final = max(self.final, t - m - 1)
+        # velocities up to t - 1; the last m are provisional (the heights past t held) and
+        # recomputed as samples come, so a short look-ahead still has its preview
+        m = self._m
+        lo_v = max(self.final - m, 0)
+        win = sliding_window_view(self.Z[lo_v + p - m:t + p + m + 1], 2 * m + 2, axis=0)
+        self.V[lo_v + p:t + p] = np.einsum("nsw,cw->ncs", win, self._dker)
+        self.final = t - 1
         if self.known - self._classified >= 50:
             self._classify()
 
@@ -191,7 +198,10 @@ class RoadPreview:
         c = int(self.rough)
         self._grow(k + J + p + 2)
         out = np.zeros((J, 4))
-        n_front = max(0, min(J, self.final - k + 1))
+        last = self.final - self._m  # the last final velocity
+        if last - k < round(MIN_FINAL_PREVIEW_S / self.dt):  # a short look-ahead: provisional too
+            last = self.final
+        n_front = max(0, min(J, last - k + 1))
         if n_front:
             out[:n_front, :2] = self.V[k + p:k + p + n_front, c]
         if self.speed > 0:
@@ -199,7 +209,7 @@ class RoadPreview:
             N = int(lag)
             f = lag - N
             start = k - N
-            n_rear = max(0, min(J, self.final - start + 1))
+            n_rear = max(0, min(J, last - start + 1))
             if n_rear and start - 1 + p >= 0:
                 a = self.V[start + p:start + p + n_rear, c]
                 b = self.V[start - 1 + p:start - 1 + p + n_rear, c]
