@@ -6,7 +6,7 @@ case then runs ``--controller lookahead`` and the plain LQG from that model in l
 
 * ``tick_us``: the controller's work per tick (``on_sample`` plus ``on_lookahead``), p50 / p99
   / max in microseconds of wall and of thread CPU time against the 2000 us tick at 500 Hz,
-  and the LQG's for reference (the tick 0 with its approach profile left out);
+  and the LQG's for reference (tick 0 with its approach profile left out);
 * ``cases``: the 7 RMS ratios to passive and worst / paper of both controllers on the bumpy
   road and ISO C, at the sensor's defaults and with one setting changed: the distance L
   (2.5-15 m), the noise sigma (0-10 mm), the speed (10-30 m/s bumpy, 5-20 m/s ISO C), the
@@ -62,7 +62,7 @@ class _Timed:
         self.ctrl.new_sequence(kind)
 
     def on_sample(self, k: int, imu: np.ndarray) -> Any:
-        if k:
+        if k > 1:  # tick 0's time holds the approach profile's 40 frames
             self.samples.append(self.t[0])
             self.cpu.append(self.t[1])
         t0, c0 = time.perf_counter(), time.thread_time()

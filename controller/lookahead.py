@@ -119,6 +119,7 @@ class RoadPreview:
             g = _gauss(sc, m)
             kers.append((np.concatenate([[0.0], g]) - np.concatenate([g, [0.0]])) / dt)
         self._dker = np.array(kers)  # V[t, c] = dker[c] . Z[t-m : t+m+2]
+        self._dker_T = np.ascontiguousarray(self._dker.T)
         self.reset()
 
     def reset(self) -> None:
@@ -167,7 +168,7 @@ class RoadPreview:
         m = self._m
         lo_v = max(self.final - m, 0)
         win = sliding_window_view(self.Z[lo_v + p - m:t + p + m + 1], 2 * m + 2, axis=0)
-        self.V[lo_v + p:t + p] = np.einsum("nsw,cw->ncs", win, self._dker)
+        self.V[lo_v + p:t + p] = (win @ self._dker_T).transpose(0, 2, 1)
         self.final = t - 1
         if self.known - self._classified >= 50:
             self._classify()
