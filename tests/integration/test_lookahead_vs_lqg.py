@@ -45,7 +45,7 @@ def test_lookahead_never_loses_to_lqg_by_more_than_the_margin(model: Path,
     assert np.mean(rows["lookahead"] / rows["lqg"]) < 0.9  # and gains on the rows on average
 
 
-def test_lookahead_over_a_lockstep_bus(model: Path, tmp_path: Path) -> None:
+def test_lookahead_over_a_lockstep_bus_matches_offline(model: Path, tmp_path: Path) -> None:
     out = tmp_path / "run"
     proc = subprocess.run(
         [sys.executable, "-m", "tools.cli", "run", "--model", str(model), "--controller",
@@ -53,8 +53,15 @@ def test_lookahead_over_a_lockstep_bus(model: Path, tmp_path: Path) -> None:
          str(45100 + os.getpid() % 400), "--out", str(out), "--json", "-"],
         cwd=ROOT, capture_output=True, text=True, timeout=300)  # a hang guard only
     assert proc.returncode == 0, proc.stderr[-2000:]
-    summary = json.loads(proc.stdout)
+    bus = json.loads(proc.stdout)["roads"]["bumpy"]["active"]
     plant = json.loads((out / "plant.json").read_text())
-    assert plant["frames"]["sent"].get("LOOKAHEAD", 0) > 2000  # one a tick, both road tests
-    text = json.dumps(summary)
-    assert "bumpy" in text
+    assert plant["frames"]["sent"].get("LOOKAHEAD", 0) > 2 * 2150  # every tick, both tests
+    vehicle = resolve_vehicle(None)  # as bench run: the vehicle file's noise, seed 0
+    road = make_road("bumpy", wheelbase=vehicle.params.wheelbase)
+    setup = ControllerSetup(nominal=vehicle.params, offline=True, model=model,
+                            speed_mps=road.speed_mps)
+    plant_off = Plant(vehicle, seed=0)
+    trace = controlled_road_test(LookaheadController(setup), plant_off, road, LookaheadConfig(),
+                                 seed=0)
+    offline = trace_metrics(trace, plant_off.params, plant_off.rate_hz)
+    assert metric_rows(bus) == pytest.approx(metric_rows(offline), rel=5e-3)
