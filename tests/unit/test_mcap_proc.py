@@ -166,7 +166,8 @@ def test_the_writer_flushes_while_the_node_is_quiet(tmp_path: Path) -> None:
 def test_a_bad_item_in_a_batch_costs_only_itself(tmp_path: Path) -> None:
     """The writer's batch path keeps order across frames and other items, and reports a bad
     item without dropping its neighbours."""
-    from bridge.mcap_proc import _apply_batch, _frame
+    from bridge.mcap_proc import _frame
+    from bridge.mcap_writer import _apply_batch
 
     frames = list(can.LogReader(str(FIXTURES / "logfile.asc")))[:6]
     ops = [_frame(frames[0], "tx", None), _frame(frames[1], "rx", "ok"),
