@@ -6,7 +6,10 @@ The DBC is the one source of truth for every frame. Besides the usual attributes
 - ``E2EDataID``: the 16-bit data ID that enters every frame's E2E CRC (see :mod:`bridge.e2e`),
 - ``BenchBus``: ``classic``, ``fd`` or ``both``: which bus profile a message belongs to. The
   classic profile has the IMU_*, ACT_*, POST_* and PLANT_Status frames; the CAN FD profile
-  replaces them by one 64-byte frame per direction (PLANT_FD, CTRL_FD).
+  replaces them by one 64-byte frame per direction (PLANT_FD, CTRL_FD);
+- ``BenchAuth``: how a frame is authenticated (:mod:`bridge.auth`): ``none``, ``mac`` (a MAC in
+  its last bytes), ``tag`` (a MAC in the sender's next ``AUTH_*`` frame) or ``auth`` (an
+  ``AUTH_*`` frame itself).
 
 Parsing is cantools' job; this module only gathers per-message facts once.
 """
@@ -25,6 +28,7 @@ DEFAULT_DBC = Path(__file__).resolve().parents[1] / "dbc" / "suspension.dbc"
 E2E_SIGNALS = ("CRC", "Counter")
 PROFILES = ("classic", "fd")
 _BENCH_BUS_CHOICES = ("classic", "fd", "both")
+_BENCH_AUTH_CHOICES = ("none", "mac", "tag", "auth")
 
 
 @dataclass(frozen=True)
@@ -43,6 +47,8 @@ class MessageSpec:
         The E2E data ID.
     bench_bus : str
         ``classic``, ``fd`` or ``both``.
+    bench_auth : str
+        ``none``, ``mac``, ``tag`` or ``auth`` (:mod:`bridge.auth`).
     signal_names : tuple of str
         Signals a user passes to encode (everything but ``CRC`` and ``Counter``).
     message : cantools Message
@@ -61,6 +67,7 @@ class MessageSpec:
     signal_names: tuple[str, ...]
     comment: str
     message: Message
+    bench_auth: str = "none"
 
 
 def _attribute(message: Message, name: str, default: object) -> object:
@@ -75,6 +82,17 @@ def _bench_bus(message: Message) -> str:
     if value not in _BENCH_BUS_CHOICES:
         raise ValueError(
             f"DBC message {message.name}: BenchBus {value!r} is not one of {_BENCH_BUS_CHOICES}"
+        )
+    return str(value)
+
+
+def _bench_auth(message: Message) -> str:
+    value = _attribute(message, "BenchAuth", "none")
+    if isinstance(value, int):
+        value = _BENCH_AUTH_CHOICES[value]
+    if value not in _BENCH_AUTH_CHOICES:
+        raise ValueError(
+            f"DBC message {message.name}: BenchAuth {value!r} is not one of {_BENCH_AUTH_CHOICES}"
         )
     return str(value)
 
@@ -119,6 +137,7 @@ def spec_of(message: Message) -> MessageSpec:
         signal_names=tuple(s.name for s in message.signals if s.name not in E2E_SIGNALS),
         comment=message.comment or "",
         message=message,
+        bench_auth=_bench_auth(message),
     )
 
 

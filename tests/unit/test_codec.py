@@ -266,6 +266,7 @@ def test_lookup_api() -> None:
         "POST_RL",
         "POST_RR",
         "BENCH_Command",
+        "AUTH_RIG",
     ]
     assert "BENCH_Command" not in c.message_names(periodic=True)
     c.decode(imu(Codec(), 0))

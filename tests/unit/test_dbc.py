@@ -47,7 +47,8 @@ def test_profiles() -> None:
     fd = dbc.load_specs(fd=True)
     assert {"IMU_X", "IMU_Y", "IMU_Z", "ACT_FL", "POST_RR", "PLANT_Status"} <= set(classic)
     assert "PLANT_FD" not in classic and "IMU_X" not in fd
-    assert {"PLANT_FD", "CTRL_FD", "CTRL_Status", "BENCH_Command", "PLANT_Result"} == set(fd)
+    assert {"PLANT_FD", "CTRL_FD", "CTRL_Status", "BENCH_Command", "PLANT_Result", "AUTH_CTRL",
+            "AUTH_RIG", "AUTH_PLANT"} == set(fd)
     assert all(s.length == 8 and not s.is_fd for s in classic.values())
     assert fd["PLANT_FD"].length == 64 and fd["PLANT_FD"].is_fd
 
