@@ -59,6 +59,7 @@ from controller.lqg_controller import LqgController
 from controller.session import ControllerSession, SessionConfig
 
 BIT_IMU_TIMEOUT, BIT_E2E, BIT_IDENT, BIT_DESIGN = 1, 2, 4, 8
+BIT_INTRUDER = 64  # a second talker or a forged frame seen (tools.nodeguard)
 _ZERO4 = np.zeros(4)
 #: Command modes sent with the actuators' Mode bit 0 (the controller is not acting).
 _IDLE_MODES = frozenset({"waiting", "idle", "identifying", "designing", "stopped", "fault",
@@ -141,15 +142,12 @@ class ControllerNode:
         self.samples = 0
         self._throttle = config.clock == "lockstep" and isinstance(log, ProcessLog)
         self.rx_frames = 0  # every frame handed to the node (for the log-completeness check)
-        self.sign: Callable[[can.Message], can.Message] | None = None  # SecOC of ACT_*
         self.gc: GcPacer | None = None  # collections in the slack after an answer
 
     # -- sending -----------------------------------------------------------------------------
     def _send_fast(self, name: str, signals: dict[str, float]) -> can.Message:
         msg = self.frames.enc[name].encode(signals)
-        if self.sign is not None:
-            msg = self.sign(msg)
-        self.bus.send(msg)
+        self.bus.send(msg)  # signed there (tools.nodeguard.guard_bus)
         self.sent[name] = self.sent.get(name, 0) + 1
         return msg
 
@@ -191,6 +189,13 @@ class ControllerNode:
             if self.log is not None:
                 self.log.log_event("phase", phase=phase, tick=self.last_k, **fields)
             self.status()
+
+    def note_intruder(self, kind: str, event: bool, **fields: Any) -> None:
+        """Another sender's frames on the bench's IDs: FaultFlags bit 6 in the next status (the
+        plant marks its test) and, when ``event``, an event."""
+        self._fault_seen |= BIT_INTRUDER
+        if event and self.log is not None:
+            self.log.log_event(kind, tick=self.last_k, **fields)
 
     def _flag(self, bit: int, kind: str, on: bool, **fields: Any) -> None:
         if on and not self.faults & bit:

@@ -41,8 +41,11 @@ Integrity record of a road test or a campaign (one dict, JSON ready): ``ticks``,
 arrived after the tick they should act on started), ``missing_answers`` (samples whose answer,
 apart from the last sample's, never came complete), ``fallbacks`` (actuator onsets),
 ``fallback_ticks`` (actuators: a post without an answer holds still, and the controller stops
-commanding posts after its excitation), ``forces_held_ticks``, ``max_start_jitter_us``, and
-``valid``: no fallback and at most :data:`MAX_MISS_SHARE` of the ticks missed their deadline.
+commanding posts after its excitation), ``forces_held_ticks``, ``max_start_jitter_us``,
+``auth_rejected`` (frames refused as forged: wrong MAC, untagged), ``second_talker`` (episodes of
+a second sender on one ID, the plant's or the controller's finding), and ``valid``: no
+fallback, nobody else on the bench's IDs, and at most :data:`MAX_MISS_SHARE` of the ticks missed
+their deadline.
 
 Written by hand: bookkeeping of this node's own protocol, no library has it.
 """
@@ -57,9 +60,12 @@ _NEVER = -(10**9)
 
 
 def integrity_valid(record: dict[str, Any]) -> bool:
-    """No fallback and deadline misses within :data:`MAX_MISS_SHARE` of the ticks."""
+    """No fallback, no forged frame or second talker, and deadline misses within
+    :data:`MAX_MISS_SHARE` of the ticks."""
     ticks = max(1, int(record.get("ticks", 0)))
     return (int(record.get("fallbacks", 0)) == 0
+            and int(record.get("auth_rejected", 0)) == 0
+            and int(record.get("second_talker", 0)) == 0
             and int(record.get("deadline_misses", 0)) <= MAX_MISS_SHARE * ticks)
 
 
@@ -67,7 +73,7 @@ def new_record(mode: str) -> dict[str, Any]:
     """An empty integrity record of a ``"road_test"`` or ``"campaign"`` sequence."""
     return {"mode": mode, "ticks": 0, "deadline_misses": 0, "overruns": 0, "late_answers": 0,
             "missing_answers": 0, "fallbacks": 0, "fallback_ticks": 0, "forces_held_ticks": 0,
-            "max_start_jitter_us": 0.0, "valid": True}
+            "max_start_jitter_us": 0.0, "auth_rejected": 0, "second_talker": 0, "valid": True}
 
 
 class AnswerWatch:
@@ -124,6 +130,12 @@ class AnswerWatch:
         rec["valid"] = integrity_valid(rec)
         self.records.append(rec)
         return rec
+
+    def intruder(self, kind: str) -> None:
+        """Another sender on the bench's IDs (``auth_reject`` or ``second_talker``)."""
+        if self.record is not None:
+            key = "second_talker" if kind == "second_talker" else "auth_rejected"
+            self.record[key] += 1
 
     # -- per tick ----------------------------------------------------------------------------
     def start_tick(self, mode: str, late_s: float) -> None:

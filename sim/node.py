@@ -60,7 +60,7 @@ from bridge.protocol import ACT, ROAD_NAMES, BenchCommand, ControllerMode, Plant
 from sim.api import PlantModel
 from sim.frames import PlantFrames, Status
 from sim.integrity import AnswerWatch
-from sim.node_config import BIT_CLIP, BIT_E2E, BIT_POST, PlantNodeConfig
+from sim.node_config import BIT_CLIP, BIT_CTRL_INTRUDER, BIT_E2E, BIT_POST, PlantNodeConfig
 from sim.plant import Plant
 from sim.results import RoadResults
 from sim.road_builder import RoadBuilder
@@ -126,9 +126,7 @@ class PlantNode:
         self.timeouts_by_mode: dict[str, int] = {}  # lockstep ticks that got no answer
         self.miss_ticks: list[tuple[str, int]] = []
         self.rx_frames = 0  # every frame handed to the node (for the log-completeness check)
-        self.secoc: Any = None  # tools.nodeguard.ActVerifier: authenticated ACT_* frames
         self.gc: GcPacer | None = None  # collections after a tick's work, not inside it
-        self.secoc_rejects = 0
         self.frames = PlantFrames(codec.fd)  # the bus profile (classic or CAN FD)
         self._last_y = np.zeros(6)
         if log is not None and config.log_truth:
@@ -147,21 +145,8 @@ class PlantNode:
         return all(self.answered)
 
     def _handle(self, msg: can.Message) -> None:
-        self.rx_frames += 1
-        plain = msg
-        if self.secoc is not None:
-            checked, reason, act = self.secoc.check(msg)
-            if checked is None:  # forged, replayed or unsigned: as if no frame came
-                self._fault_seen |= BIT_E2E
-                self.secoc_rejects += 1
-                if self.log is not None:  # every frame logged with its verdict, 1 event in 100
-                    self.log.log_frame(msg, "rx", f"secoc_{reason}")
-                    if self.secoc_rejects % 100 == 1:
-                        self.log.log_event("secoc_reject", tick=self.k, frame=act,
-                                           reason=reason, count=self.secoc_rejects)
-                return
-            plain = checked
-        d = self.codec.decode(plain)
+        self.rx_frames += 1  # authenticated already (tools.nodeguard.guard_bus)
+        d = self.codec.decode(msg)
         if self.log is not None:
             self.log.log_frame(msg, "rx", d.verdict.value)
         name = d.name
@@ -171,6 +156,17 @@ class PlantNode:
             self._on_command(name, d)
         elif name == "BENCH_Command" and d.valid:
             self._pending.append(d.signals)
+        elif name == "CTRL_Status" and d.valid and int(d.signals["FaultFlags"]) & BIT_CTRL_INTRUDER:
+            self.note_intruder("second_talker", True, seen_by="controller")
+
+    def note_intruder(self, kind: str, event: bool, **fields: Any) -> None:
+        """Another sender's frames on the bench's IDs (``auth_reject``: a forged one refused,
+        ``second_talker``): E2E fault bit, the open test's record (:mod:`sim.integrity`) and,
+        when ``event``, an event."""
+        self._fault_seen |= BIT_E2E
+        self.watch.intruder(kind)
+        if event:
+            self._event(kind, **fields)
 
     def _on_command(self, name: str, d: Decoded) -> None:
         if not d.valid:

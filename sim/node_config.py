@@ -5,6 +5,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 BIT_E2E, BIT_CLIP, BIT_POST = 1 << 4, 1 << 5, 1 << 6
+#: CTRL_Status FaultFlags bit 6: the controller saw a second talker or a forged frame.
+BIT_CTRL_INTRUDER = 1 << 6
 
 
 @dataclass(frozen=True)

@@ -8,8 +8,9 @@ files. Before it starts its nodes, ``bench run``:
    network namespace, interface, channel and port), so two runs started at the same moment
    cannot both pass the next step;
 2. listens for :data:`PROBE_S` for frames that only a running bench sends (:func:`probe_bus`:
-   IMU, actuator, status and command frames of ``dbc/suspension.dbc``), which finds a bench on
-   another host or a lone ``bench sim``/``bench control``;
+   IMU, actuator, status, command and authentication frames of ``dbc/suspension.dbc``), which
+   finds a bench on another host or a lone ``bench sim``/``bench control`` (every node sends a
+   status at 10 Hz even when idle);
 3. locks its run folder (:func:`lock_folder`: ``flock`` on the folder itself).
 
 Each refusal is a :class:`tools.errors.BenchError` (one line, exit code 2). The locks are held
@@ -34,7 +35,7 @@ from tools.errors import BenchError
 PROBE_S = 1.0
 #: Frames only a running bench sends (the nodes' cyclic frames and the rig's commands).
 PROBE_MESSAGES = ("IMU_X", "PLANT_FD", "PLANT_Status", "ACT_FL", "CTRL_FD", "CTRL_Status",
-                  "BENCH_Command", "POST_FL")
+                  "BENCH_Command", "POST_FL", "AUTH_PLANT", "AUTH_CTRL", "AUTH_RIG")
 
 _held: list[int] = []  # descriptors of the locks this process holds (closed at exit)
 

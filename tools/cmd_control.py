@@ -7,7 +7,8 @@ thread, saves the model, then answers every IMU sample in closed loop until Ctrl
 ``--model FILE`` starts it in closed loop from a saved model.
 Exit codes: 0 on a signal, 3 when the plant is gone (no IMU frames), 4 when the bus fails while
 running, 5 when the MCAP writer dies or the stats cannot be written (:mod:`tools.nodelog`), 2 on
-a bad option. ``--faults`` / ``--secoc``: :mod:`tools.nodeguard`.
+a bad option. ``--faults``, authentication (``--auth-key-file``, ``--no-auth``):
+:mod:`tools.nodeguard`.
 """
 
 from __future__ import annotations
@@ -34,13 +35,15 @@ from tools.checks import node_options
 from tools.controllers import make_controller
 from tools.nodeguard import (
     EXIT_BUS_GONE,
-    ActSigner,
     FaultRecorder,
+    GuardHooks,
     add_guard_arguments,
+    auth_key,
     bus_gone_message,
     check_faults,
+    guard_bus,
     guard_stats,
-    secoc_key,
+    unauthenticated_warning,
 )
 from tools.nodelog import EXIT_LOG_FAILED, LogWatch, close_log, say, write_stats
 from tools.nodemcap import add_foxglove_argument, node_logger
@@ -169,13 +172,13 @@ def run(args: argparse.Namespace) -> int:
         model_out=None if args.save_model is None else Path(args.save_model))
     check_faults(args.faults)  # bad options fail before any signal handler or bus
     controller = make_controller(args.controller, controller_setup(args, rate))
-    key = secoc_key(args)
+    key = auth_key(args)
     stop = StopFlag().install()
     codec = Codec(node="CONTROLLER", fd=args.fd)  # --fd: the CAN FD frame profile
     view = ProgressView(not args.no_progress)
     recorder = FaultRecorder()
-    bus = open_node_bus(args, codec, recorder)
-    signer = None if key is None else ActSigner(key, codec)
+    hooks = GuardHooks()
+    bus = guard_bus(open_node_bus(args, codec, recorder), codec, key, hooks)
     log: ProcessLog | None = None
     node: ControllerNode | None = None
     watch: LogWatch | None = None
@@ -185,8 +188,10 @@ def run(args: argparse.Namespace) -> int:
         log = node_logger(args, "controller")
         watch = LogWatch(stop, log)  # a dead MCAP writer stops the controller too
         node = ControllerNode(bus, codec, cfg, log, view, controller=controller)
-        node.sign = signer
-        recorder.log = log
+        recorder.log = hooks.log = log
+        hooks.node = node
+        if key is None:
+            print(unauthenticated_warning("control"), file=sys.stderr, flush=True)
         if log is not None:
             log.metadata("controller", {
                 "rate_hz": str(rate), "method": args.method, "plan_seed": str(args.plan_seed),
@@ -194,7 +199,7 @@ def run(args: argparse.Namespace) -> int:
                 "controller": args.controller,
                 "force_limit": str(args.force_limit), "model_in": str(args.model),
                 "campaign_periods": str(args.campaign_periods), "faults": str(args.faults),
-                "secoc": str(key is not None)})
+                "auth": str(key is not None)})
         print(f"bench control: controller at {rate:g} Hz ({args.clock}) on "
               f"{bus_description(bus)}", file=sys.stderr, flush=True)
         with realtime(args.realtime) as rt:
@@ -220,7 +225,7 @@ def run(args: argparse.Namespace) -> int:
     finally:
         view.close()
         stats = node.stats() if node is not None else {}
-        stats.update(guard_stats(bus, codec, signer))
+        stats.update(guard_stats(bus, codec))
         stats["bus"] = bus_description(bus)
         stats["signal"] = stop.signal
         if node is not None and node.gc is not None:

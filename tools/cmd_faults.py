@@ -110,8 +110,8 @@ def run(args: argparse.Namespace) -> int:
 
     t0 = time.monotonic()
     model = Path(args.model) if args.model else offline_model(out / "model.npz", args.seed)
-    key_file = out / "secoc.key"
-    key_file.write_text(os.urandom(16).hex() + "\n", encoding="ascii")
+    key_file = out / "auth.key"  # the campaign's key, shared by its nodes and its rig
+    key_file.write_text(os.urandom(32).hex() + "\n", encoding="ascii")
     key_file.chmod(0o600)
     port = free_port(args.port)
     ctx = Context(out=out, model=model, key_file=key_file, duration=duration, seed=args.seed,

@@ -10,6 +10,11 @@ road test on each paper road) and listens to ``CTRL_Status``, ``PLANT_Status`` a
 ``--dut controller|plant`` leaves one node out: the device under test on the bus takes its
 place (:mod:`tools.dut`).
 
+Authentication (:mod:`bridge.auth`): with both nodes ours, every run makes a new random key and
+session and hands them to the nodes in their environment; the rig signs its commands with them
+too. ``--no-auth`` runs unauthenticated (one warning line). With ``--dut`` the device is not ours:
+unauthenticated (the same warning) unless ``--auth-key-file`` gives a key it shares.
+
 Ctrl-C: both children receive it too (same process group) and stop cleanly; this process waits
 for them and writes what it has. A child that dies is reported with its exit code and the end of
 its log; the other one is stopped (the plant falls back to passive by itself first).
@@ -21,6 +26,7 @@ campaign is not valid (:mod:`tools.run_integrity`; ``--allow-invalid``: 0); 130 
 from __future__ import annotations
 
 import argparse
+import os
 import signal
 import subprocess
 import sys
@@ -29,6 +35,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from bridge.auth import AuthKey
 from bridge.codec import Codec
 from bridge.protocol import ROAD_NAMES, BenchCommand, ControllerMode, FrameId, Phase
 from sim.vehicle import resolve_vehicle
@@ -43,7 +50,13 @@ from tools.dut import (
     wants_campaign,
 )
 from tools.errors import BenchError
-from tools.nodeguard import check_faults, secoc_key
+from tools.nodeguard import (
+    add_auth_arguments,
+    auth_key,
+    check_faults,
+    guard_bus,
+    unauthenticated_warning,
+)
 from tools.nodemcap import add_foxglove_argument, foxglove_node_args
 from tools.rigwait import ResultWait
 from tools.run_integrity import EXIT_INVALID, final_exit_code
@@ -64,6 +77,7 @@ from tools.runfiles import (
 PAPER_ROADS = (("bumpy", 20.0, 4.3), ("iso-C", 10.0, 10.0))
 WATCH = frozenset({FrameId.PLANT_Status, FrameId.CTRL_Status, FrameId.PLANT_Result})
 WATCH_FD = frozenset({FrameId.PLANT_FD, FrameId.CTRL_Status, FrameId.PLANT_Result})  # --fd
+AUTH_FRAMES = frozenset({FrameId.AUTH_PLANT, FrameId.AUTH_CTRL})  # the nodes' syncs and tags
 
 
 class InterruptedRunError(BenchError):
@@ -99,10 +113,7 @@ def add_subparser(subparsers: Any) -> None:
                    help="bench sim --faults SPEC (fault injection on the plant's bus)")
     p.add_argument("--controller-faults", default=None, metavar="SPEC",
                    help="bench control --faults SPEC (fault injection on the controller's bus)")
-    p.add_argument("--secoc", action="store_true",
-                   help="authenticated ACT_* frames on both nodes (key from the environment)")
-    p.add_argument("--secoc-key-file", default=None, metavar="FILE",
-                   help="authenticated ACT_* frames on both nodes, key from FILE")
+    add_auth_arguments(p)
     p.add_argument("--lockstep-timeout", type=float, default=None, metavar="S",
                    help="lockstep: the plant's longest wait for the answer (default bench sim's "
                    "1 s; the summary counts the ticks that timed out)")
@@ -214,8 +225,25 @@ def _common_args(args: argparse.Namespace) -> list[str]:
     return out
 
 
-def start_nodes(args: argparse.Namespace, folder: Path) -> tuple[dict[str, subprocess.Popen[bytes]],
-                                                                 dict[str, Path]]:
+def run_key(args: argparse.Namespace) -> AuthKey | None:
+    """The run's key: ``--auth-key-file`` (or ``$SUSPENSION_BENCH_AUTH_KEY``) when given, a new
+    random one when both nodes are ours, None with ``--no-auth`` or a device under test."""
+    shared = auth_key(args)
+    if shared is not None or getattr(args, "no_auth", False) or args.dut:
+        return shared
+    return AuthKey.generate()
+
+
+def rig_bus(args: argparse.Namespace, codec: Codec, key: AuthKey | None) -> Any:
+    """The rig's bus: the frames it watches and the nodes' authentication frames."""
+    watch = WATCH_FD if args.fd else WATCH
+    return guard_bus(open_node_bus(args, codec, receive_ids=watch | AUTH_FRAMES), codec, key)
+
+
+def start_nodes(args: argparse.Namespace, folder: Path, key: AuthKey | None = None
+                ) -> tuple[dict[str, subprocess.Popen[bytes]], dict[str, Path]]:
+    """Start the plant and the controller (the ones not under test); ``key`` goes to them in
+    their environment, never on a command line."""
     common = _common_args(args)
     vehicle = ["--vehicle", args.vehicle] if args.vehicle else []
     cmds = {
@@ -237,18 +265,17 @@ def start_nodes(args: argparse.Namespace, folder: Path) -> tuple[dict[str, subpr
     for name, spec in (("plant", args.plant_faults), ("controller", args.controller_faults)):
         if spec:
             cmds[name] += ["--faults", spec]
-        if args.secoc_key_file:
-            cmds[name] += ["--secoc-key-file", args.secoc_key_file]
-        elif args.secoc:
-            cmds[name].append("--secoc")
+        if key is None:
+            cmds[name].append("--no-auth")
     for name, extra in foxglove_node_args(args).items():
         cmds[name] += extra
     procs, logs = {}, {}
+    env = {**os.environ, **(key.environ() if key is not None else {})}
     for name, argv in ((n, cmds[n]) for n in started(args.dut)):
         logs[name] = folder / f"{name}.log"
         with logs[name].open("wb") as fh:
             procs[name] = subprocess.Popen([sys.executable, "-m", "tools.cli", *argv],
-                                           stdout=fh, stderr=subprocess.STDOUT)
+                                           stdout=fh, stderr=subprocess.STDOUT, env=env)
     return procs, logs
 
 
@@ -344,7 +371,7 @@ def run_alone(args: argparse.Namespace) -> int:
     node_options(args)  # every option checked before the bus opens
     check_faults(args.plant_faults)
     check_faults(args.controller_faults)
-    secoc_key(args)  # a bad key fails here, not in both children
+    key = run_key(args)  # a bad key file fails here, not in both children
     roads = []
     for name in (r.strip() for r in args.roads.split(",") if r.strip()):
         match = [r for r in PAPER_ROADS if r[0] == name]
@@ -363,11 +390,13 @@ def run_alone(args: argparse.Namespace) -> int:
 
     stop = StopFlag().install()
     codec = Codec(node="RIG", fd=args.fd)  # --fd: the nodes use the CAN FD frame profile
-    bus = open_node_bus(args, codec, receive_ids=WATCH_FD if args.fd else WATCH)
+    bus = rig_bus(args, codec, key)
     bus_info = bus_description(bus)
     t_start = time.monotonic()
     reserve = SpaceReserve(folder / "summary.json", 512 << 10)  # the logs may fill the disk
-    procs, logs = start_nodes(args, folder)
+    if key is None:
+        log(unauthenticated_warning("run"))
+    procs, logs = start_nodes(args, folder, key)
     rig = Rig(bus, codec, procs, logs, stop, log)
     error: str | None = None
     rc = 0

@@ -2,8 +2,9 @@
 
 Road tests and campaigns are commanded over the bus (``BENCH_Command`` from the rig, e.g.
 ``bench run``). On exit: forces to zero, a last status, the MCAP closed, ``--stats`` written.
-``--faults`` / ``--secoc``: :mod:`tools.nodeguard`. Exit code 4 when the bus fails while running,
-5 when the MCAP writer dies or the stats cannot be written (:mod:`tools.nodelog`).
+``--faults``, authentication (``--auth-key-file``, ``--no-auth``): :mod:`tools.nodeguard`.
+Exit code 4 when the bus fails while running, 5 when the MCAP writer dies or the stats cannot be
+written (:mod:`tools.nodelog`).
 """
 
 from __future__ import annotations
@@ -27,13 +28,15 @@ from tools.cmd_simulate import build_vehicle
 from tools.errors import BenchError
 from tools.nodeguard import (
     EXIT_BUS_GONE,
-    ActVerifier,
     FaultRecorder,
+    GuardHooks,
     add_guard_arguments,
+    auth_key,
     bus_gone_message,
     check_faults,
+    guard_bus,
     guard_stats,
-    secoc_key,
+    unauthenticated_warning,
 )
 from tools.nodelog import EXIT_LOG_FAILED, LogWatch, close_log, say, write_stats
 from tools.nodemcap import add_foxglove_argument, node_logger
@@ -98,18 +101,20 @@ def run(args: argparse.Namespace) -> int:
                           log_truth=not args.no_truth)
     check_faults(args.faults)  # bad options fail before any signal handler or bus
     plant = None if args.plant is None else load_plant(args.plant, vehicle, cfg)
-    key = secoc_key(args)
+    key = auth_key(args)
     stop = StopFlag().install()
     codec = Codec(node="PLANT", fd=args.fd)  # --fd: the CAN FD frame profile
     recorder = FaultRecorder()
-    bus = open_node_bus(args, codec, recorder)
+    hooks = GuardHooks()
+    bus = guard_bus(open_node_bus(args, codec, recorder), codec, key, hooks)
     clock = (LockstepClock(rate, args.lockstep_timeout) if args.clock == "lockstep"
              else RealTimeClock(rate))
     log = node_logger(args, "plant")
     node = PlantNode(bus, codec, clock, vehicle, cfg, log, plant=plant)
-    recorder.log = log
-    if key is not None:
-        node.secoc = ActVerifier(key, codec)
+    recorder.log = hooks.log = log
+    hooks.node = node
+    if key is None:
+        print(unauthenticated_warning("sim"), file=sys.stderr, flush=True)
     t_end = None if args.duration is None else time.monotonic() + args.duration
 
     def stop_asked() -> bool:
@@ -125,7 +130,7 @@ def run(args: argparse.Namespace) -> int:
                                    "seed": str(args.seed), "clock": args.clock,
                                    "cg_shift": str(args.cg_shift),
                                    "imu_noise": str(args.imu_noise),
-                                   "faults": str(args.faults), "secoc": str(key is not None)})
+                                   "faults": str(args.faults), "auth": str(key is not None)})
         print(f"bench sim: plant at {rate:g} Hz ({args.clock}) on {bus_description(bus)}",
               file=sys.stderr, flush=True)
         with realtime(args.realtime) as rt:
@@ -146,7 +151,7 @@ def run(args: argparse.Namespace) -> int:
                 rc = EXIT_LOG_FAILED
     finally:
         stats = node.stats()
-        stats.update(guard_stats(bus, codec, node.secoc))
+        stats.update(guard_stats(bus, codec))
         stats["bus"] = bus_description(bus)
         stats["signal"] = stop.signal
         if node is not None and node.gc is not None:

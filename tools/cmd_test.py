@@ -21,19 +21,19 @@ from bridge.protocol import BenchCommand
 from sim.vehicle import resolve_vehicle
 from tools.checks import input_file, node_options, output_file
 from tools.cmd_run import (
-    WATCH,
-    WATCH_FD,
     ChildCrashError,
     InterruptedRunError,
     Rig,
     bring_up,
+    rig_bus,
     road_test,
+    run_key,
     start_nodes,
     stop_nodes,
 )
 from tools.dut import add_dut_arguments, result_metrics
 from tools.errors import BenchError
-from tools.runfiles import StopFlag, add_node_arguments, check_rate, open_node_bus, run_folder
+from tools.runfiles import StopFlag, add_node_arguments, check_rate, run_folder
 from tools.scenario import load_scenario, verdicts, write_junit
 
 
@@ -55,7 +55,7 @@ def add_subparser(subparsers: Any) -> None:
 def _run_args(args: argparse.Namespace, first: Any) -> argparse.Namespace:
     """What :func:`tools.cmd_run.start_nodes` and ``bring_up`` read, from the scenario."""
     extra = {"seed": 0, "lockstep_timeout": None, "plant_faults": None,
-             "controller_faults": None, "secoc": False, "secoc_key_file": None,
+             "controller_faults": None, "no_auth": False, "auth_key_file": None,
              "model": first.path if first.kind == "model" else None,
              "campaign_periods": first.periods if first.kind == "campaign" else None}
     ns = argparse.Namespace(**{**extra, **vars(args)})
@@ -80,9 +80,10 @@ def run(args: argparse.Namespace) -> int:
 
     stop = StopFlag().install()
     codec = Codec(node="RIG", fd=args.fd)
-    bus = open_node_bus(args, codec, receive_ids=WATCH_FD if args.fd else WATCH)
+    key = run_key(rargs)  # both nodes ours: a new key; a device under test: none
+    bus = rig_bus(args, codec, key)
     t0 = time.monotonic()
-    procs, logs = start_nodes(rargs, folder)
+    procs, logs = start_nodes(rargs, folder, key)
     rig = Rig(bus, codec, procs, logs, stop, log)
     metrics: list[dict[str, Any] | None] = [None] * len(scenario.road_tests)
     error: str | None = None

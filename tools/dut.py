@@ -41,8 +41,9 @@ def add_dut_arguments(p: argparse.ArgumentParser) -> None:
 
 def dut_frames(dut: str | None) -> frozenset[str]:
     """Frames the device under test sends (expected on the bus before the run starts)."""
-    return {"controller": frozenset({"ACT_FL", "CTRL_FD", "CTRL_Status", "POST_FL"}),
-            "plant": frozenset({"IMU_X", "PLANT_FD", "PLANT_Status"})}.get(dut or "", frozenset())
+    return {"controller": frozenset({"ACT_FL", "CTRL_FD", "CTRL_Status", "POST_FL", "AUTH_CTRL"}),
+            "plant": frozenset({"IMU_X", "PLANT_FD", "PLANT_Status", "AUTH_PLANT"})
+            }.get(dut or "", frozenset())
 
 
 def started(dut: str | None) -> tuple[str, ...]:

@@ -29,11 +29,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from bridge import e2e
+from bridge.auth import load_auth_key
 from bridge.bus import NodeBus, open_bus
 from bridge.codec import Codec
 from bridge.protocol import ACT, ROAD_NAMES, BenchCommand, ControllerMode, FrameId, PlantMode
 from tools.cmd_run import Rig, stop_nodes
 from tools.errors import BenchError
+from tools.nodeguard import guard_bus
 from tools.runfiles import StopFlag, enlarge_receive_buffer
 
 IMU_IDS = f"ids={FrameId.IMU_X:#x}-{FrameId.IMU_Z:#x},direction=rx"
@@ -50,7 +53,7 @@ class Case:
     rate: str
     controller_faults: str | None = None
     plant_faults: str | None = None
-    secoc: bool = False
+    auth: bool = True  # the nodes and the rig authenticate (bridge.auth), as bench run does
     rogue: bool = False
     kill: str | None = None  # "controller" | "plant": SIGKILL mid road test
     gone: str | None = None  # "controller" | "plant": its bus fails mid road test (fail=)
@@ -88,8 +91,8 @@ def cases(seed: int = 0) -> list[Case]:
                  min_share=0.9),
         imu_case("imu-wrong-dlc", "5 %", "dlc=0.05", ("wrong_length",), seed=seed),
         imu_case("unknown-ids", "5 %", "unknown=0.05", ("unknown_ids",), seed=seed),
-        Case("rogue-e2e", "1 per sample per actuator", rogue=True),
-        Case("rogue-secoc", "1 per sample per actuator", rogue=True, secoc=True),
+        Case("rogue-e2e", "1 per sample per actuator", rogue=True, auth=False),
+        Case("rogue-auth", "1 per sample per actuator", rogue=True),
         Case("controller-killed", "SIGKILL", kill="controller", clock="realtime"),
         Case("plant-killed", "SIGKILL", kill="plant", clock="realtime"),
         Case("bus-gone-controller", "fail", gone="controller", clock="realtime"),
@@ -122,6 +125,7 @@ class CaseRun:
     codes: dict[str, int] = field(default_factory=dict)
     results: dict[str, dict[str, float]] = field(default_factory=dict)  # passive/active
     rogue_sent: int = 0
+    rig_auth: dict[str, Any] = field(default_factory=dict)  # the rig's signer counts
     timeline: dict[str, float] = field(default_factory=dict)  # wall s since the case began
     retries: int = 0
     first_error: str | None = None
@@ -132,11 +136,11 @@ class CaseRun:
 class Rogue(threading.Thread):
     """A node that forges ``ACT_*`` frames with a valid E2E layout, one per IMU sample.
 
-    It follows the IMU ``Seq`` (so ReplySeq looks fresh), keeps its own E2E counters, and for
-    SecOC frames guesses the trailer: the legitimate freshness + 1 and a random MAC (seeded).
+    It follows the IMU ``Seq`` (so ReplySeq looks fresh), keeps its own E2E counters, and
+    against an authenticated plant guesses the 24-bit MAC (random, seeded; CRC made right).
     """
 
-    def __init__(self, port: int, secoc: bool, seed: int) -> None:
+    def __init__(self, port: int, auth: bool, seed: int) -> None:
         super().__init__(name="rogue", daemon=True)
         # NodeBus drops the echo of its own frames (the legitimate ACT_* still come through)
         raw = open_bus("udp_multicast", port=port)
@@ -144,12 +148,11 @@ class Rogue(threading.Thread):
         self.bus = NodeBus(raw, (), echoes=True)
         self.codec = Codec(node="CONTROLLER")
         self.watch = Codec()
-        self.secoc = secoc
+        self.auth = auth
         self.rng = random.Random(f"rogue:{seed}")
         self.stop = threading.Event()
         self.active = threading.Event()
         self.sent = 0
-        self._fv: dict[int, int] = {}
         self._act_ids = {self.codec.frame_id(n) for n in ACT}
 
     def run(self) -> None:
@@ -158,9 +161,7 @@ class Rogue(threading.Thread):
                 msg = self.bus.recv(0.05)
                 if msg is None:
                     continue
-                if msg.arbitration_id in self._act_ids and len(msg.data) == 8:
-                    self._fv[msg.arbitration_id] = msg.data[5]
-                elif msg.arbitration_id == 0x1A and self.active.is_set():
+                if msg.arbitration_id == 0x1A and self.active.is_set():
                     d = self.watch.decode(msg)
                     if d.valid:
                         self._forge(int(d.signals["Seq"]))
@@ -170,10 +171,9 @@ class Rogue(threading.Thread):
     def _forge(self, seq: int) -> None:
         for name in ACT:
             msg = self.codec.encode(name, {"ReplySeq": seq, "Force": ROGUE_FORCE, "Mode": 1})
-            if self.secoc:
-                fv = (self._fv.get(msg.arbitration_id, 0) + 1) & 0xFF
-                msg.data[5] = fv
-                msg.data[6], msg.data[7] = self.rng.getrandbits(8), self.rng.getrandbits(8)
+            if self.auth:
+                msg.data[5:] = self.rng.randbytes(3)
+                msg.data[0] = e2e.e2e_crc(msg.data, self.codec._entry(name).state)
             self.bus.send(msg)
             self.sent += 1
 
@@ -194,8 +194,7 @@ def _argv(ctx: Context, case: Case, name: str, folder: Path, port: int) -> list[
         faults = f"fail={ctx.duration / 2 + 0.3:g}s"
     if faults:
         argv += ["--faults", faults]
-    if case.secoc:
-        argv += ["--secoc-key-file", str(ctx.key_file)]
+    argv += ["--auth-key-file", str(ctx.key_file)] if case.auth else ["--no-auth"]
     if name == "plant":  # lockstep: a sample the controller cannot answer costs this wait;
         # shorter waits turn a loaded host's scheduling delays into actuator time-outs
         return [*argv, "--seed", str(ctx.seed), "--lockstep-timeout", str(LOCKSTEP_TIMEOUT_S)]
@@ -214,10 +213,11 @@ def run_case(ctx: Context, case: Case, port: int) -> CaseRun:
     codec = Codec(node="RIG")
     raw = open_bus("udp_multicast", port=port)
     enlarge_receive_buffer(raw)  # lockstep floods the bus: the rig must not miss a result
-    bus = NodeBus.for_node(raw, codec)
+    key = load_auth_key(ctx.key_file) if case.auth else None
+    bus = guard_bus(NodeBus.for_node(raw, codec), codec, key)  # the rig signs its commands
     rig = Rig(bus, codec, {}, {}, StopFlag(), lambda s: None)
     procs: dict[str, subprocess.Popen[bytes]] = {}
-    rogue = Rogue(port, case.secoc, ctx.seed) if case.rogue else None
+    rogue = Rogue(port, case.auth, ctx.seed) if case.rogue else None
     try:
         # kill/gone cases start one node after the other: the node whose bus will fail last,
         # so its fail= time falls in the road test
@@ -254,6 +254,7 @@ def run_case(ctx: Context, case: Case, port: int) -> CaseRun:
             else:
                 rogue.bus.shutdown()
             run.rogue_sent = rogue.sent
+        run.rig_auth = dict(bus.stats().get("signed") or {})
         bus.shutdown()  # nobody reads it any more: do not let it fill up meanwhile
         run.codes = stop_nodes(procs, timeout=40.0)  # a loaded host drains MCAP slowly
         run.timeline["stopped"] = round(time.monotonic() - t0, 2)

@@ -192,7 +192,7 @@ def figures(run: CaseRun, base: dict[str, Any] | None) -> dict[str, Any]:
             lost[name] = int(st["rx_frames"]) - (view.rx - sent)
     row: dict[str, Any] = {
         "case": case.name, "rate": case.rate, "plant_faults": case.plant_faults,
-        "controller_faults": case.controller_faults, "secoc": case.secoc,
+        "controller_faults": case.controller_faults, "auth": case.auth,
         "injected": injected, "frames_affected": sum(injected.values()),
         "e2e_detections": 0,
         "safe_state_entries": len(_kinds(pv, "actuator_timeout")) + len(_kinds(cv, "imu_timeout")),
@@ -242,14 +242,16 @@ def _case_checks(run: CaseRun, row: dict[str, Any], checks: dict[str, bool],
     if case.rogue:
         flagged = _verdicts(ps, ACT, ("counter_jump", "repeated", "crc_error"))
         row["rogue_sent"] = run.rogue_sent
-        if case.secoc:
-            total = ((ps.get("secoc") or {}).get("total")) or {}
-            rejected = sum(int(total.get(k, 0)) for k in ("mac", "freshness", "length"))
-            signed = int((cs.get("secoc") or {}).get("signed", 0))
-            forged_ok = max(0, int(total.get("ok", 0)) - signed)
-            row.update(e2e_detections=flagged + rejected, secoc_rejected=rejected,
+        if case.auth:
+            verified = ((ps.get("auth") or {}).get("verified")) or {}
+            rejected = sum(int(verified.get(k, 0)) for k in ("mac", "untagged", "sync_mac"))
+            signed = sum(int(v) for v in ((cs.get("auth") or {}).get("signed") or {}).values())
+            signed += sum(int(v) for v in run.rig_auth.values())
+            forged_ok = max(0, int(verified.get("ok", 0)) - signed)
+            row.update(e2e_detections=flagged + rejected, auth_rejected=rejected,
                        forged_accepted=forged_ok, legit_signed=signed)
-            # every forged frame that reached the verifier was rejected, none accepted: every
+            # every forged frame that reached the verifier was rejected, none accepted (the
+            # plant verified no more frames than the controller and the rig signed): every
             # force applied came from the legitimate controller (or none: passive)
             checks["forged_all_rejected"] = forged_ok == 0 and rejected > 0
         else:

@@ -1,46 +1,50 @@
-"""Fault injection and SecOC options of the node commands (``bench sim``, ``bench control``).
+"""Fault injection and authentication options of ``bench sim`` and ``bench control``.
 
 - ``--faults SPEC``: the node's bus wrapped in :class:`bridge.faults.FaultyBus` (seeded); every
   injected fault goes to the MCAP as a ``fault`` event (:class:`FaultRecorder`) and the counts to
   the ``--stats`` JSON (:func:`fault_stats`).
-- ``--secoc`` / ``--secoc-key-file FILE``: authenticated actuator frames (``ACT_*``, profile
-  ``classic-act`` of :mod:`bridge.secoc`, data ID = frame ID). The controller signs
-  (:class:`ActSigner`), the plant verifies (:class:`ActVerifier`) and drops what fails. Where the
-  bytes go is in ``dbc/suspension.dbc`` (comments of ``ACT_*``): the E2E frame of 37 bits fills
-  bytes 0..4, byte 5 carries the freshness value's low 8 bits, bytes 6..7 the 16-bit MAC; the
-  E2E CRC is computed with bytes 5..7 zero (E2E inside, SecOC outside, as in AUTOSAR), so the
-  receiver verifies first and decodes the frame with the trailer zeroed.
+- Authentication (:mod:`bridge.auth`, :mod:`bridge.guardbus`): a node authenticates what it
+  sends and refuses what fails when it has a key: ``$SUSPENSION_BENCH_AUTH_KEY`` (``bench run``
+  hands each node the run's key that way) or ``--auth-key-file FILE`` (a key shared with a
+  device). Without a key, or with ``--no-auth``, it says so in one line and runs the control
+  plane unauthenticated. Either way the second-talker watch runs; what it and the verifier find
+  goes to the node (:class:`GuardHooks`): fault flag, event, the test's integrity record.
 - :data:`EXIT_BUS_GONE`: exit code of a node whose bus failed while running.
 """
 
 from __future__ import annotations
 
 import argparse
-from collections.abc import Iterable
 from typing import Any
 
 import can
 
+from bridge.auth import AuthKey, load_auth_key
 from bridge.codec import Codec
 from bridge.fault_spec import FaultSpec
 from bridge.faults import FaultEvent, FaultyBus
-from bridge.protocol import ACT
-from bridge.secoc import SecOcSigner, SecOcVerifier, load_key, protect_message, verify_message
+from bridge.guardbus import GuardBus
 from tools.errors import BenchError
 
 EXIT_BUS_GONE = 4
-SECOC_PROFILE = "classic-act"
 
 
 def add_guard_arguments(p: argparse.ArgumentParser) -> None:
-    """``--faults``, ``--secoc``, ``--secoc-key-file``."""
+    """``--faults``, ``--auth-key-file``, ``--no-auth``."""
     p.add_argument("--faults", default=None, metavar="SPEC",
                    help="inject faults on this node's bus (bridge.faults syntax, e.g. "
                    "drop=0.05,ids=0x18-0x1A,direction=rx,seed=1; see docs/faults.md)")
-    p.add_argument("--secoc", action="store_true",
-                   help="authenticated ACT_* frames, key from $SUSPENSION_BENCH_SECOC_KEY")
-    p.add_argument("--secoc-key-file", default=None, metavar="FILE",
-                   help="authenticated ACT_* frames, key (hex) from FILE (implies --secoc)")
+    add_auth_arguments(p)
+
+
+def add_auth_arguments(p: argparse.ArgumentParser) -> None:
+    """``--auth-key-file FILE`` and ``--no-auth``."""
+    p.add_argument("--auth-key-file", default=None, metavar="FILE",
+                   help="authenticate the control plane with this key (hex, >= 32 digits; "
+                   "default: $SUSPENSION_BENCH_AUTH_KEY, which bench run sets)")
+    p.add_argument("--no-auth", action="store_true",
+                   help="no authentication (a third-party device that does not sign its "
+                   "frames): anyone on the bus can command the bench")
 
 
 def check_faults(spec: str | None) -> FaultSpec | None:
@@ -53,18 +57,51 @@ def check_faults(spec: str | None) -> FaultSpec | None:
         raise BenchError(f"--faults {spec!r}: {exc}") from None
 
 
-def secoc_key(args: argparse.Namespace) -> bytes | None:
-    """The SecOC key when ``--secoc``/``--secoc-key-file`` is given, else None."""
-    key_file = getattr(args, "secoc_key_file", None)
-    if key_file is None and not getattr(args, "secoc", False):
+def auth_key(args: argparse.Namespace) -> AuthKey | None:
+    """The key of ``--auth-key-file`` or the environment, None with ``--no-auth`` or none."""
+    if getattr(args, "no_auth", False):
+        if getattr(args, "auth_key_file", None) is not None:
+            raise BenchError("--no-auth and --auth-key-file: expected one of them")
         return None
-    if getattr(args, "fd", False):
-        raise BenchError("--secoc: not supported with --fd (SecOC signs the classic ACT_* "
-                         "frames only; drop --secoc or --fd)")
     try:
-        return load_key(key_file)
+        return load_auth_key(getattr(args, "auth_key_file", None))
     except (ValueError, FileNotFoundError) as exc:
-        raise BenchError(f"--secoc: {exc}") from None
+        raise BenchError(f"--auth-key-file: {exc}") from None
+
+
+def unauthenticated_warning(command: str) -> str:
+    """The one line a node or run prints when it runs without authentication."""
+    return (f"bench {command}: warning: control plane NOT authenticated (--no-auth or no key): "
+            "any node on this bus can command the bench")
+
+
+class GuardHooks:
+    """:class:`bridge.guardbus.GuardBus` callbacks: refused frames logged with their reason
+    (``auth_mac``, ...), alarms passed to the node's ``note_intruder`` once both are set."""
+
+    def __init__(self) -> None:
+        self.log: Any = None
+        self.node: Any = None
+
+    def on_reject(self, msg: can.Message, reason: str) -> None:
+        if self.node is not None:
+            self.node.rx_frames += 1  # handed to the node's log, not to the node
+        if self.log is not None:
+            self.log.log_frame(msg, "rx", f"auth_{reason}")
+
+    def on_alarm(self, kind: str, fields: dict[str, Any]) -> None:
+        event = kind != "auth_reject" or int(fields.get("count", 1)) % 100 == 1
+        if self.node is not None:
+            self.node.note_intruder(kind, event, **fields)
+
+
+def guard_bus(bus: Any, codec: Codec, key: AuthKey | None, hooks: GuardHooks | None = None
+              ) -> GuardBus:
+    """``bus`` behind the authentication and the second-talker watch of ``codec.node``."""
+    assert codec.node is not None
+    return GuardBus(bus, codec.node, key, fd=codec.fd,
+                    on_reject=None if hooks is None else hooks.on_reject,
+                    on_alarm=None if hooks is None else hooks.on_alarm)
 
 
 class FaultRecorder:
@@ -79,10 +116,13 @@ class FaultRecorder:
 
 
 def faulty_of(bus: Any) -> FaultyBus | None:
-    """The :class:`FaultyBus` inside a NodeBus (or the bus itself), if any."""
-    for b in (bus, getattr(bus, "bus", None)):
-        if isinstance(b, FaultyBus):
-            return b
+    """The :class:`FaultyBus` inside a GuardBus or NodeBus (or the bus itself), if any."""
+    for _ in range(4):
+        if isinstance(bus, FaultyBus):
+            return bus
+        bus = bus.__dict__.get("bus") if hasattr(bus, "__dict__") else None
+        if bus is None:
+            return None
     return None
 
 
@@ -105,54 +145,10 @@ def codec_verdicts(codec: Codec) -> dict[str, Any]:
     return {"messages": out, "unknown_ids": int(sum(codec.stats.unknown_ids.values()))}
 
 
-class ActSigner:
-    """Controller side: protects each ``ACT_*`` frame with its own freshness counter."""
-
-    def __init__(self, key: bytes, codec: Codec) -> None:
-        self._by_id = {codec.frame_id(n): SecOcSigner(key, codec.frame_id(n), SECOC_PROFILE)
-                       for n in ACT}
-        self.signed = 0
-
-    def __call__(self, msg: can.Message) -> can.Message:
-        signer = self._by_id.get(msg.arbitration_id)
-        if signer is None:
-            return msg
-        self.signed += 1
-        return protect_message(msg, signer)
-
-
-class ActVerifier:
-    """Plant side: :meth:`check` returns the frame to decode (trailer zeroed) or None."""
-
-    def __init__(self, key: bytes, codec: Codec, names: Iterable[str] = ACT) -> None:
-        self._by_id = {codec.frame_id(n): (n, SecOcVerifier(key, codec.frame_id(n),
-                                                            SECOC_PROFILE)) for n in names}
-
-    def check(self, msg: can.Message) -> tuple[can.Message | None, str, str | None]:
-        """``(message or None, reason, name)``; frames of other IDs pass with reason ``"ok"``."""
-        entry = self._by_id.get(msg.arbitration_id)
-        if entry is None or msg.is_extended_id:
-            return msg, "ok", None
-        name, verifier = entry
-        ok, plain, reason = verify_message(msg, verifier)
-        return (plain if ok else None), reason, name
-
-    def stats(self) -> dict[str, Any]:
-        """Verdict counts per actuator frame and in total."""
-        per = {name: dict(v.counts) for name, v in self._by_id.values()}
-        total = {k: sum(c[k] for c in per.values()) for k in ("ok", "length", "freshness", "mac")}
-        return {"profile": SECOC_PROFILE, "total": total, "messages": per}
-
-
-def guard_stats(bus: Any, codec: Codec, secoc: ActVerifier | ActSigner | None) -> dict[str, Any]:
-    """What the ``--stats`` JSON gets from this module: faults, verdicts, SecOC."""
+def guard_stats(bus: Any, codec: Codec) -> dict[str, Any]:
+    """What the ``--stats`` JSON gets from this module: faults, verdicts, authentication."""
     out: dict[str, Any] = {"faults": fault_stats(bus), "verdicts": codec_verdicts(codec)}
-    if isinstance(secoc, ActVerifier):
-        out["secoc"] = secoc.stats()
-    elif isinstance(secoc, ActSigner):
-        out["secoc"] = {"profile": SECOC_PROFILE, "signed": secoc.signed}
-    else:
-        out["secoc"] = None
+    out["auth"] = bus.stats() if isinstance(bus, GuardBus) else None
     return out
 
 

@@ -1,20 +1,22 @@
-"""``--faults`` / ``--secoc`` options of the nodes, ``bench faults`` option errors, the SecOC
-actuator-frame path (tools.nodeguard) and the campaign's figure helpers, without a bus."""
+"""``--faults`` / ``--auth-key-file`` options of the nodes, ``bench faults`` option errors, the
+authenticated bus of a node (tools.nodeguard) and the campaign's figure helpers, on virtual
+buses."""
 
 from __future__ import annotations
 
-import random
 from pathlib import Path
+from typing import Any
 
 import can
 import pytest
 
+from bridge.auth import AuthKey
 from bridge.codec import Codec
 from bridge.faults import FaultEvent, FaultyBus
 from tools.cli import main
 from tools.faults_campaign import cases
 from tools.faults_figures import LogView, commands_after_plant, held_ticks, markdown
-from tools.nodeguard import ActSigner, ActVerifier, FaultRecorder
+from tools.nodeguard import FaultRecorder, GuardHooks, guard_bus
 
 KEY_HEX = "00112233445566778899aabbccddeeff"
 
@@ -32,7 +34,7 @@ def _one_line_error(capsys: pytest.CaptureFixture[str], argv: list[str], *needle
     (["faults", "--duration", "0"], ("--duration", "1 .. 120")),
     (["faults", "--duration", "nan"], ("--duration",)),
     (["faults", "--jobs", "9"], ("--jobs", "1 .. 4")),
-    (["faults", "--cases", "imu-drop-50%"], ("--cases", "imu-drop-5%", "rogue-secoc")),
+    (["faults", "--cases", "imu-drop-50%"], ("--cases", "imu-drop-5%", "rogue-auth")),
     (["faults", "--cases", ","], ("--cases",)),
     (["faults", "--model", "/nonexistent/model.npz"], ("model.npz",)),
     (["faults", "--port", "80"], ("--port",)),
@@ -46,18 +48,18 @@ def test_bad_options_are_one_line_errors(capsys: pytest.CaptureFixture[str], arg
     _one_line_error(capsys, argv, *needles)
 
 
-def test_secoc_key_errors_name_the_source_and_never_echo_the_key(
+def test_key_errors_name_the_source_and_never_echo_the_key(
         capsys: pytest.CaptureFixture[str], tmp_path: Path,
         monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.delenv("SUSPENSION_BENCH_SECOC_KEY", raising=False)
-    _one_line_error(capsys, ["control", "--secoc"], "SUSPENSION_BENCH_SECOC_KEY")
     short = tmp_path / "short.key"
     short.write_text("a1b2c3d4e5f6\n")
-    err = _one_line_error(capsys, ["sim", "--secoc-key-file", str(short)], "16 bytes")
+    err = _one_line_error(capsys, ["sim", "--auth-key-file", str(short)], "16 bytes")
     assert "a1b2c3d4e5f6" not in err
-    _one_line_error(capsys, ["sim", "--secoc-key-file", str(tmp_path / "none.key")], "none.key")
-    monkeypatch.setenv("SUSPENSION_BENCH_SECOC_KEY", "zz" * 16)
-    _one_line_error(capsys, ["run", "--secoc"], "not hex")
+    _one_line_error(capsys, ["sim", "--auth-key-file", str(tmp_path / "none.key")], "none.key")
+    monkeypatch.setenv("SUSPENSION_BENCH_AUTH_KEY", "zz" * 16)
+    _one_line_error(capsys, ["run", "--roads", ""], "not hex")
+    _one_line_error(capsys, ["control", "--no-auth", "--auth-key-file", str(short)],
+                    "--no-auth and --auth-key-file")
 
 
 def test_faults_list_names_every_case_of_the_issue(capsys: pytest.CaptureFixture[str]) -> None:
@@ -66,7 +68,7 @@ def test_faults_list_names_every_case_of_the_issue(capsys: pytest.CaptureFixture
     assert names == [c.name for c in cases()]
     for needed in ("baseline", "imu-drop-1%", "imu-drop-5%", "imu-drop-20%", "imu-burst-50ms",
                    "imu-delay-2ticks", "imu-dup", "imu-corrupt", "imu-stale", "imu-wrong-dlc",
-                   "unknown-ids", "rogue-e2e", "rogue-secoc", "controller-killed",
+                   "unknown-ids", "rogue-e2e", "rogue-auth", "controller-killed",
                    "plant-killed", "bus-gone-controller", "bus-gone-plant"):
         assert needed in names
 
@@ -75,30 +77,42 @@ def _act(codec: Codec, name: str, seq: int, force: float) -> can.Message:
     return codec.encode(name, {"ReplySeq": seq, "Force": force, "Mode": 1})
 
 
-def test_signed_actuator_frames_pass_and_decode_forgeries_and_replays_do_not() -> None:
-    key = bytes.fromhex(KEY_HEX)
+class _Node:
+    def __init__(self) -> None:
+        self.rx_frames = 0
+        self.alarms: list[tuple[str, bool, dict[str, Any]]] = []
+
+    def note_intruder(self, kind: str, event: bool, **fields: Any) -> None:
+        self.alarms.append((kind, event, fields))
+
+
+def test_a_guarded_bus_signs_and_refuses_forged_and_unsigned_frames() -> None:
+    key = AuthKey(bytes.fromhex(KEY_HEX), b"12345678")
     ctrl, plant = Codec(node="CONTROLLER"), Codec(node="PLANT")
-    signer, verifier = ActSigner(key, ctrl), ActVerifier(key, plant)
-    rng = random.Random(7)
-    for seq in range(200):
-        msg = signer(_act(ctrl, "ACT_RL", seq, 12.5 * seq))
-        plain, reason, name = verifier.check(msg)
-        assert reason == "ok" and name == "ACT_RL" and plain is not None
-        d = plant.decode(plain)
-        assert d.valid and d.signals["Force"] == 12.5 * seq
-        forged = _act(Codec(node="CONTROLLER"), "ACT_RL", seq, 1500.0)
-        forged.data[5] = (signer._by_id[0x12].freshness + 1) & 0xFF
-        forged.data[6], forged.data[7] = rng.getrandbits(8), rng.getrandbits(8)
-        assert verifier.check(forged)[0] is None
-        assert verifier.check(msg) == (None, "freshness", "ACT_RL")  # replay
-    unsigned = _act(ctrl, "ACT_FL", 1, 5.0)  # an E2E-only controller: rejected, not decoded
-    assert verifier.check(unsigned)[0] is None
-    other = plant.encode("PLANT_Status", {"Mode": 1, "FaultFlags": 0, "DeadlineMisses": 0,
-                                          "Tick": 0, "SimTime": 0.0})
-    assert verifier.check(other) == (other, "ok", None)
-    st = verifier.stats()
-    assert st["total"]["ok"] == 200 and st["total"]["mac"] + st["total"]["freshness"] == 401
-    assert signer.signed == 200
+    chan = "faults-cli-guard"
+    tx = guard_bus(can.Bus(interface="virtual", channel=chan), ctrl, key)
+    rogue = can.Bus(interface="virtual", channel=chan)
+    hooks, node = GuardHooks(), _Node()
+    hooks.node = node
+    rx = guard_bus(can.Bus(interface="virtual", channel=chan), plant, key, hooks)
+    try:
+        rogue_codec = Codec(node="CONTROLLER")
+        for seq in range(50):
+            tx.send(_act(ctrl, "ACT_RL", seq, 12.5 * seq))
+            rogue.send(_act(rogue_codec, "ACT_RL", seq, 1500.0))  # E2E right, no MAC
+        got = []
+        while (m := rx.recv(0.05)) is not None:
+            got.append(m)
+        acts = [plant.decode(m) for m in got if m.arbitration_id == 0x12]
+        assert [d.signals["Force"] for d in acts] == [12.5 * s for s in range(50)]
+        st = rx.stats()
+        assert st["verified"]["mac"] == 50 and node.rx_frames == 50  # refused, still logged
+        kinds = [a[0] for a in node.alarms]
+        assert kinds.count("auth_reject") == 50 and "second_talker" in kinds
+        assert [a[1] for a in node.alarms if a[0] == "auth_reject"].count(True) == 1  # 1 in 100
+    finally:
+        for b in (tx, rogue, rx):
+            b.shutdown()
 
 
 class _Log:

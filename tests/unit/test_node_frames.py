@@ -3,8 +3,6 @@ nodes' safety rules with the CAN FD profile (in process, a list for a bus)."""
 
 from __future__ import annotations
 
-import argparse
-
 import can
 import numpy as np
 import pytest
@@ -18,8 +16,6 @@ from controller.session import SessionConfig
 from sim.frames import PlantFrames, Status, result_frames
 from sim.node import PlantNode, PlantNodeConfig
 from sim.vehicle import resolve_vehicle
-from tools.errors import BenchError
-from tools.nodeguard import secoc_key
 
 RNG = np.random.default_rng(7)
 Y = np.array([1.234, -2.5, 9.81, 0.3, -0.02, 1.1])  # m/s^2, rad/s
@@ -127,12 +123,6 @@ def test_receive_filters_follow_the_profile() -> None:
         assert (0x14 in plant_ids) == fd and (0x10 in plant_ids) != fd  # CTRL_FD / ACT_FL
         assert (0x1C in ctrl_ids) == fd and (0x18 in ctrl_ids) != fd  # PLANT_FD / IMU_X
         assert 0x30 in plant_ids and 0x30 in ctrl_ids  # BENCH_Command in both profiles
-
-
-def test_secoc_with_fd_is_refused() -> None:
-    args = argparse.Namespace(secoc=True, secoc_key_file=None, fd=True)
-    with pytest.raises(BenchError, match="--secoc: not supported with --fd"):
-        secoc_key(args)
 
 
 # -- the nodes with the FD profile ------------------------------------------------------------
