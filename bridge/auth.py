@@ -21,13 +21,15 @@ Freshness (64 bits) = the sender's *epoch* (32 bits: seconds since 2025-01-01 UT
 clock) and a per-frame count (32 bits) that restarts at 0 in every epoch. A frame carries only
 the count's low 4 bits, and those are its E2E ``Counter``: no extra bits. The sender moves to a
 new epoch at its first frame in each new second and announces it first in a sync frame (Kind 1:
-the epoch's low 8 bits, the receiver takes the full value nearest its own clock, so the hosts'
-clocks must agree within 2 minutes), repeated every 100 ms. The receiver accepts a sync only
-for a newer epoch, and a frame only with the smallest count above the last one accepted whose
+the epoch's low 8 bits, the receiver takes the full value nearest its own clock), repeated every
+100 ms. The receiver accepts a sync only for a newer epoch within :data:`MAX_SKEW_S` (2 s) of
+its own clock (so the hosts' clocks must agree that well: one host, or NTP), and a frame only
+with the smallest count above the last one accepted whose
 low bits are its Counter (up to 15 frames lost in a row; more costs the ID its frames until the
-next epoch, at most 1 s). So a frame replayed from an older epoch, a run with another key or
-session, or a frame already seen fails; and a restarted sender, whose epoch is newer, is
-admitted again at its first sync (within 1 s) without restarting the receiver.
+next epoch, at most 1 s). So a frame replayed from an older epoch (another run, even with the
+same key and session, or seconds earlier in this one), a run with another key or session, or a
+frame already seen fails; and a restarted sender, whose epoch is newer, is admitted again at
+its first sync (within 1 s) without restarting the receiver.
 
 Strength: a guess passes with probability 2^-24 (8-byte ``mac`` frames), 2^-40 (tags, syncs),
 2^-64 (FD). A flood of forgeries at the 8,000 frames/s a classic 1 Mbit/s bus carries finds one
@@ -59,6 +61,8 @@ ENV_KEY = "SUSPENSION_BENCH_AUTH_KEY"
 ENV_SESSION = "SUSPENSION_BENCH_AUTH_SESSION"
 EPOCH0 = 1_735_689_600  # 2025-01-01T00:00:00Z, s
 SYNC_EVERY_S = 0.1
+#: A sync is fresh only when its epoch is this close to the receiver's clock, s.
+MAX_SKEW_S = 2
 MAX_HELD = 8  # tagged frames held per sender before the oldest is dropped (a flood)
 
 
@@ -282,9 +286,10 @@ def _covered(frames: Iterable[can.Message]) -> list[bytes]:
             for m in frames]
 
 
-#: Reasons a frame is refused; the first three are what a forger or a second sender causes.
-FORGED = ("mac", "untagged", "sync_mac")
-REASONS = (*FORGED, "unsynced", "incomplete")
+#: Reasons a frame is refused; the first four are what a forger, a replay or a second sender
+#: causes (``stale``: a genuine sync replayed more than :data:`MAX_SKEW_S` late).
+FORGED = ("mac", "untagged", "sync_mac", "stale")
+REASONS = (*FORGED, "stale", "unsynced", "incomplete")
 
 
 class AuthVerifier:
@@ -346,6 +351,8 @@ class AuthVerifier:
                                     data[1:3]), 5)
             if not hmac.compare_digest(mac, data[3:]):
                 return self._no("sync_mac")
+            if abs(full - now) > MAX_SKEW_S:  # a genuine sync replayed later: stale
+                return self._no("stale")
             if epoch is None or full > epoch:
                 self.epoch[f.auth_id] = full
                 start = (full << 32) - 1

@@ -226,9 +226,12 @@ def _common_args(args: argparse.Namespace) -> list[str]:
 
 
 def run_key(args: argparse.Namespace) -> AuthKey | None:
-    """The run's key: ``--auth-key-file`` (or ``$SUSPENSION_BENCH_AUTH_KEY``) when given, a new
-    random one when both nodes are ours, None with ``--no-auth`` or a device under test."""
+    """The run's key: ``--auth-key-file`` (or ``$SUSPENSION_BENCH_AUTH_KEY``) when given (with a
+    new session unless a device under test shares it), a new random one when both nodes are
+    ours, None with ``--no-auth`` or a device under test without a key."""
     shared = auth_key(args)
+    if shared is not None and not args.dut:  # our two nodes: a new session all the same
+        return AuthKey(shared.key, AuthKey.generate().session)
     if shared is not None or getattr(args, "no_auth", False) or args.dut:
         return shared
     return AuthKey.generate()

@@ -106,7 +106,7 @@ def test_older_epoch_replayed_later_fails() -> None:
     got, why = deliver(ver, new)
     assert why == []
     got, why = deliver(ver, old)  # its sync is older, its frames are of the old epoch
-    assert [m for m in got if m.arbitration_id == 0x10] == [] and why == ["mac"] * 3
+    assert [m for m in got if m.arbitration_id == 0x10] == [] and why == ["stale", *["mac"] * 3]
 
 
 def test_a_restarted_sender_is_admitted_at_its_next_epoch() -> None:
@@ -191,3 +191,12 @@ def test_key_loading(tmp_path, monkeypatch) -> None:
         load_auth_key(f, {})
     with pytest.raises(FileNotFoundError, match="no such key file"):
         load_auth_key(tmp_path / "none", {})
+
+
+def test_a_genuine_sync_replayed_seconds_later_is_stale() -> None:
+    sig, _, codec, clock = pair()
+    old = [m for f in act(codec, 3) for m in sig.outgoing(f)]
+    clock.t += 3.0  # same key, same session: only the time tells
+    ver = AuthVerifier(KEY, AuthPlan(), "PLANT", clock)  # it never saw the sender
+    got, why = deliver(ver, old)
+    assert got == [] and why == ["stale", "unsynced", "unsynced", "unsynced"]
