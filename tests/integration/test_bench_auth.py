@@ -1,6 +1,7 @@
 """The authenticated control plane against rogue nodes: real processes on the udp bus.
 
-Each test runs ``bench run --clock lockstep --model`` (passive and active on the bumpy road)
+Each test runs ``bench run --model`` (passive and active on the bumpy road, lockstep unless the
+attack needs real time)
 beside a rogue process (``_rogue.py``). Findings of the issue: 1, a rogue that follows every
 actuator frame with counter + 1 and 5 kN; 2, forged plant status, bench commands and post
 frames; 3, frames recorded in an earlier run with the same key file replayed; and a restarted
@@ -59,7 +60,8 @@ def test_a_rogue_actuator_sender_moves_nothing_and_the_tests_are_invalid(
     r = rogue("act", PORT)
     try:
         time.sleep(1.0)  # the lone-bench probe must not hear it: it only answers ACT frames
-        rc, summary = bench_run(tmp_path / "run", PORT, model)
+        # real time, as in the issue: under lockstep a slow rogue's copy comes too late
+        rc, summary = bench_run(tmp_path / "run", PORT, model, "--clock", "realtime")
     finally:
         stop(r)
     passive = summary["roads"]["bumpy"]["passive"]

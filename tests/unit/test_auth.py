@@ -200,3 +200,14 @@ def test_a_genuine_sync_replayed_seconds_later_is_stale() -> None:
     ver = AuthVerifier(KEY, AuthPlan(), "PLANT", clock)  # it never saw the sender
     got, why = deliver(ver, old)
     assert got == [] and why == ["stale", "unsynced", "unsynced", "unsynced"]
+
+
+def test_the_hmac_is_hmac_sha256() -> None:
+    import hmac as std
+
+    from bridge.auth import Hmac
+    rng = random.Random(5)
+    for klen in (16, 32, 64, 65, 100):
+        key = rng.randbytes(klen)
+        msg = rng.randbytes(rng.randrange(0, 80))
+        assert Hmac(key)((msg[:3], msg[3:]), 32) == std.digest(key, msg, "sha256")
