@@ -33,7 +33,7 @@ LOG_FIELDS = ("timestamp", "level", "message", "name", "file", "line")
 EVENT_LEVELS: dict[str, int] = {
     # the plant's safety reactions and bad input
     "actuator_timeout": 3, "force_limited": 3, "post_limited": 3, "e2e_error": 3,
-    "secoc_reject": 3, "bad_command": 3,
+    "auth_reject": 3, "second_talker": 3, "bad_command": 3,
     # the controller's
     "imu_timeout": 3, "imu_e2e_error": 3, "closed_loop_restart": 3,
     # injected faults (bench faults, --faults) and a node losing its bus or its peer

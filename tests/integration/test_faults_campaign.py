@@ -1,7 +1,7 @@
 """``bench faults`` on a small subset: real figures from two processes on the udp bus.
 
 The baseline, corrupted IMU frames (every corruption caught by the CRC, none used) and a rogue
-node against SecOC-authenticated actuator frames (none of its frames accepted, the plant stays
+node against authenticated actuator frames (none of its frames accepted, the plant stays
 on the legitimate controller), with 1 s lockstep road tests.
 """
 
@@ -24,11 +24,11 @@ def test_quick_subset_catches_every_corruption_and_rejects_every_forgery(tmp_pat
     out = tmp_path / "faults"
     proc = subprocess.run(
         [sys.executable, "-m", "tools.cli", "faults", "--quick", "--duration", "1",
-         "--cases", "imu-corrupt,rogue-secoc", "--jobs", "1", "--port", str(PORT),
+         "--cases", "imu-corrupt,rogue-auth", "--jobs", "1", "--port", str(PORT),
          "--seed", "2", "--out", str(out), "--json", "-"],
         cwd=ROOT, capture_output=True, text=True, timeout=300)
     rows = {r["case"]: r for r in json.loads(proc.stdout)["cases"]}
-    assert list(rows) == ["baseline", "imu-corrupt", "rogue-secoc"], proc.stderr[-2000:]
+    assert list(rows) == ["baseline", "imu-corrupt", "rogue-auth"], proc.stderr[-2000:]
     assert proc.returncode == (0 if all(r["passed"] for r in rows.values()) else 1)
     assert (out / "faults.json").is_file() and "| imu-corrupt |" in (out / "faults.md").read_text()
 
@@ -43,8 +43,8 @@ def test_quick_subset_catches_every_corruption_and_rejects_every_forgery(tmp_pat
     assert corrupt["frames_lost_from_logs"] == {"plant": 0, "controller": 0}
     assert corrupt["stable"] is True and corrupt["passed"], corrupt
 
-    rogue = rows["rogue-secoc"]
+    rogue = rows["rogue-auth"]
     assert rogue["rogue_sent"] > 100
     assert rogue["forged_accepted"] == 0
-    assert rogue["secoc_rejected"] > 100  # verified and rejected (a stopping plant drops some)
+    assert rogue["auth_rejected"] > 100  # verified and rejected (a stopping plant drops some)
     assert rogue["passed"], rogue
