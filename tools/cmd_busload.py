@@ -1,9 +1,10 @@
 """``bench busload``: the bus load the bench's traffic puts on a real CAN bus.
 
 For each loop rate and bitrate: the periodic frames of the DBC (IMU, actuators, posts during the
-campaign, status) encoded with representative values, their exact bits on the wire (stuffing
-included, :mod:`bridge.busload`) and the worst case (every stuffable bit stuffed). A real bench
-should stay under ~70% so that event frames and retransmissions still fit.
+campaign and their authentication tag, status, the authentication syncs) encoded with
+representative values, their exact bits on the wire (stuffing included, :mod:`bridge.busload`)
+and the worst case (every stuffable bit stuffed). A real bench should stay under ~70% so that
+event frames and retransmissions still fit.
 """
 
 from __future__ import annotations
@@ -25,10 +26,14 @@ from tools.checks import number
 TICK_FRAMES = {
     "closed loop": ("IMU_X", "IMU_Y", "IMU_Z", "ACT_FL", "ACT_FR", "ACT_RL", "ACT_RR"),
     "campaign": ("IMU_X", "IMU_Y", "IMU_Z", "ACT_FL", "ACT_FR", "ACT_RL", "ACT_RR",
-                 "POST_FL", "POST_FR", "POST_RL", "POST_RR"),
+                 "POST_FL", "POST_FR", "POST_RL", "POST_RR", "AUTH_CTRL"),  # the posts' tag
 }
 FD_TICK_FRAMES = {"closed loop": ("PLANT_FD", "CTRL_FD"), "campaign": ("PLANT_FD", "CTRL_FD")}
 STATUS = {"classic": ("PLANT_Status", "CTRL_Status"), "fd": ("PLANT_FD", "CTRL_Status")}
+#: Authentication frames besides the posts' tags, Hz: each node's sync at 10 Hz, and the
+#: plant's PLANT_Status tag (bridge.auth).
+AUTH_HZ = {"classic": {"AUTH_PLANT": 20.0, "AUTH_CTRL": 10.0},
+           "fd": {"AUTH_PLANT": 10.0, "AUTH_CTRL": 10.0}}
 
 
 def add_subparser(subparsers: Any) -> None:
@@ -66,12 +71,13 @@ def load_rows(rates: list[float], bitrates: list[int], data_bitrate: int) -> lis
     for profile, codec, per_tick in (("classic", Codec(), TICK_FRAMES),
                                      ("fd", Codec(fd=True), FD_TICK_FRAMES)):
         frames = {n: _sample(codec, n, rng) for names in per_tick.values() for n in names}
-        status = {n: _sample(codec, n, rng) for n in STATUS[profile]}
+        status = {n: _sample(codec, n, rng) for n in (*STATUS[profile], *AUTH_HZ[profile])}
         for phase, names in per_tick.items():
             for rate in rates:
                 for bitrate in bitrates:
                     sent = [(frames[n], rate) for n in names]
                     sent += [(status[n], 10.0) for n in STATUS[profile] if n not in names]
+                    sent += [(status[n], hz) for n, hz in AUTH_HZ[profile].items()]
                     exact = sum(r * frame_bits(m).time_s(bitrate, data_bitrate) for m, r in sent)
                     worst = (sum(r * worst_case_classic_bits(len(m.data)) / bitrate
                                  for m, r in sent) if profile == "classic" else None)

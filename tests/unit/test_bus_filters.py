@@ -25,13 +25,14 @@ def _ids(codec: Codec, *names: str) -> set[int]:
 def test_node_receive_ids_follow_the_dbc_receivers() -> None:
     ctrl, plant, rig = Codec(node="CONTROLLER"), Codec(node="PLANT"), Codec(node="RIG")
     assert node_receive_ids(ctrl) == _ids(ctrl, "IMU_X", "IMU_Y", "IMU_Z", "BENCH_Command",
-                                          "PLANT_Status")
+                                          "PLANT_Status", "AUTH_RIG", "AUTH_PLANT")
     assert node_receive_ids(plant) == _ids(plant, "ACT_FL", "ACT_FR", "ACT_RL", "ACT_RR",
                                            "POST_FL", "POST_FR", "POST_RL", "POST_RR",
-                                           "BENCH_Command", "CTRL_Status")
+                                           "BENCH_Command", "CTRL_Status", "AUTH_CTRL",
+                                           "AUTH_RIG")
     assert _ids(rig, "PLANT_Result", "CTRL_Status", "IMU_X") <= node_receive_ids(rig)
     fd = Codec(node="CONTROLLER", fd=True)
-    assert node_receive_ids(fd) == _ids(fd, "PLANT_FD", "BENCH_Command")
+    assert node_receive_ids(fd) == _ids(fd, "PLANT_FD", "BENCH_Command", "AUTH_RIG", "AUTH_PLANT")
     assert node_receive_ids(Codec()) == frozenset()  # a passive codec (monitor) takes all
 
 
@@ -100,7 +101,8 @@ def test_open_node_bus_subscribes_the_controller_on_udp() -> None:
             ctrl.decode(can.Message(arbitration_id=key & 0x1FFF_FFFF,
                                     is_extended_id=bool(key & EXT), data=bytes(8)))
         assert sum(ctrl.stats.unknown_ids.values()) == 0
-        assert _keys(rig, 0.05) == []  # the console asked for CTRL_Status only
+        status = ctrl.frame_id("CTRL_Status")  # the console asked for CTRL_Status only
+        assert _keys(rig, 0.05) == [k for k in sent if k == status]
     finally:
         for b in (node, rig, tx):
             b.shutdown()
