@@ -33,7 +33,7 @@ from bridge import e2e
 from bridge.auth import load_auth_key
 from bridge.bus import NodeBus, open_bus
 from bridge.codec import Codec
-from bridge.protocol import ACT, ROAD_NAMES, BenchCommand, ControllerMode, FrameId, PlantMode
+from bridge.protocol import ACT, POST, ROAD_NAMES, BenchCommand, ControllerMode, FrameId, PlantMode
 from tools.cmd_run import Rig, stop_nodes
 from tools.errors import BenchError
 from tools.nodeguard import guard_bus
@@ -55,6 +55,7 @@ class Case:
     plant_faults: str | None = None
     auth: bool = True  # the nodes and the rig authenticate (bridge.auth), as bench run does
     rogue: bool = False
+    rogue_kind: str = "act"  # act: forged ACT_*; plane: forged status, posts, bench commands
     kill: str | None = None  # "controller" | "plant": SIGKILL mid road test
     gone: str | None = None  # "controller" | "plant": its bus fails mid road test (fail=)
     writer: str | None = None  # "controller" | "plant": its MCAP writer SIGKILLed mid test
@@ -93,6 +94,8 @@ def cases(seed: int = 0) -> list[Case]:
         imu_case("unknown-ids", "5 %", "unknown=0.05", ("unknown_ids",), seed=seed),
         Case("rogue-e2e", "1 per sample per actuator", rogue=True, auth=False),
         Case("rogue-auth", "1 per sample per actuator", rogue=True),
+        Case("rogue-plane", "status + 4 posts at 10 Hz, a command at 1 Hz", rogue=True,
+             rogue_kind="plane"),
         Case("controller-killed", "SIGKILL", kill="controller", clock="realtime"),
         Case("plant-killed", "SIGKILL", kill="plant", clock="realtime"),
         Case("bus-gone-controller", "fail", gone="controller", clock="realtime"),
@@ -140,7 +143,7 @@ class Rogue(threading.Thread):
     against an authenticated plant guesses the 24-bit MAC (random, seeded; CRC made right).
     """
 
-    def __init__(self, port: int, auth: bool, seed: int) -> None:
+    def __init__(self, port: int, auth: bool, seed: int, kind: str = "act") -> None:
         super().__init__(name="rogue", daemon=True)
         # NodeBus drops the echo of its own frames (the legitimate ACT_* still come through)
         raw = open_bus("udp_multicast", port=port)
@@ -149,10 +152,13 @@ class Rogue(threading.Thread):
         self.codec = Codec(node="CONTROLLER")
         self.watch = Codec()
         self.auth = auth
+        self.kind = kind
+        self.plant_codec, self.rig_codec = Codec(node="PLANT"), Codec(node="RIG")
         self.rng = random.Random(f"rogue:{seed}")
         self.stop = threading.Event()
         self.active = threading.Event()
         self.sent = 0
+        self._n = 0  # IMU samples seen while active (plane: forges every 50th and 500th)
         self._act_ids = {self.codec.frame_id(n) for n in ACT}
 
     def run(self) -> None:
@@ -169,12 +175,32 @@ class Rogue(threading.Thread):
             self.bus.shutdown()
 
     def _forge(self, seq: int) -> None:
+        if self.kind == "plane":
+            self._forge_plane(seq)
+            return
         for name in ACT:
             msg = self.codec.encode(name, {"ReplySeq": seq, "Force": ROGUE_FORCE, "Mode": 1})
             if self.auth:
                 msg.data[5:] = self.rng.randbytes(3)
                 msg.data[0] = e2e.e2e_crc(msg.data, self.codec._entry(name).state)
             self.bus.send(msg)
+            self.sent += 1
+
+
+    def _forge_plane(self, seq: int) -> None:
+        """A plant status that restarts the sequence, four post commands, a campaign start."""
+        self._n += 1
+        if self._n % 50 == 0:
+            self.bus.send(self.plant_codec.encode("PLANT_Status", {
+                "Mode": PlantMode.road_test, "FaultFlags": 0, "DeadlineMisses": 0, "Tick": 0,
+                "SimTime": 0.0}))
+            for name in POST:
+                self.bus.send(self.codec.encode(name, {"ReplySeq": seq, "Disp": 0.0, "Vel": 0.5}))
+            self.sent += 5
+        if self._n % 500 == 0:
+            self.bus.send(self.rig_codec.encode("BENCH_Command", {
+                "Command": BenchCommand.start_campaign, "RoadId": 0, "Speed": 0.0,
+                "Duration": 0.0, "Seed": 0, "ControllerMode": 0}))
             self.sent += 1
 
 
@@ -217,7 +243,7 @@ def run_case(ctx: Context, case: Case, port: int) -> CaseRun:
     bus = guard_bus(NodeBus.for_node(raw, codec), codec, key)  # the rig signs its commands
     rig = Rig(bus, codec, {}, {}, StopFlag(), lambda s: None)
     procs: dict[str, subprocess.Popen[bytes]] = {}
-    rogue = Rogue(port, case.auth, ctx.seed) if case.rogue else None
+    rogue = Rogue(port, case.auth, ctx.seed, case.rogue_kind) if case.rogue else None
     try:
         # kill/gone cases start one node after the other: the node whose bus will fail last,
         # so its fail= time falls in the road test

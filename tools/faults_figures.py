@@ -242,7 +242,14 @@ def _case_checks(run: CaseRun, row: dict[str, Any], checks: dict[str, bool],
     if case.rogue:
         flagged = _verdicts(ps, ACT, ("counter_jump", "repeated", "crc_error"))
         row["rogue_sent"] = run.rogue_sent
-        if case.auth:
+        if case.rogue_kind == "plane":
+            held = {n: int((((st.get("auth") or {}).get("verified")) or {}).get("untagged", 0))
+                    for n, st in (("plant", ps), ("controller", cs))}
+            row.update(e2e_detections=sum(held.values()), auth_rejected=held)
+            # forged status / posts / commands were held for a tag that never came: refused;
+            # the result, stability and exit checks below say nothing was restarted or aborted
+            checks["forged_all_refused"] = all(v > 0 for v in held.values())
+        elif case.auth:
             verified = ((ps.get("auth") or {}).get("verified")) or {}
             rejected = sum(int(verified.get(k, 0)) for k in ("mac", "untagged", "sync_mac"))
             signed = sum(int(v) for v in ((cs.get("auth") or {}).get("signed") or {}).values())

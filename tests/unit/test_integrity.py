@@ -169,3 +169,18 @@ def test_a_host_stall_of_both_nodes_is_the_plants_lateness_not_the_controllers()
     assert _tick(w, 12, 12 * DT) == [False] * 4
     rec = w.close()
     assert rec is not None and rec["fallbacks"] == 0 and rec["late_answers"] == 1
+
+
+def test_another_sender_makes_the_test_invalid() -> None:
+    from sim.integrity import AnswerWatch
+
+    for kind, key in (("auth_reject", "auth_rejected"), ("second_talker", "second_talker")):
+        w = AnswerWatch(500.0, 3, wall=False)
+        w.new_sequence("road_test")
+        w.start_tick("road_test", 0.0)
+        w.intruder(kind)
+        rec = w.close()
+        assert rec is not None and rec[key] == 1 and rec["valid"] is False
+    w = AnswerWatch(500.0, 3, wall=False)
+    w.intruder("second_talker")  # no open test: nothing to mark
+    assert w.records == []
