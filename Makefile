@@ -6,7 +6,7 @@ STAMP := $(VENV)/.installed
 HOSTLOCAL := scripts/hostlocal
 PYTEST_ARGS ?=
 
-.PHONY: run test lint bench test-vcan fuzz soak clean venv
+.PHONY: run test lint docs bench test-vcan fuzz soak clean venv
 
 $(STAMP): pyproject.toml
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -31,11 +31,18 @@ lint: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/mypy
 
+# The docs site (mkdocs, API reference from the docstrings) into site/; any warning fails.
+docs: $(STAMP)
+	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict
+
 bench: $(STAMP)
 	$(HOSTLOCAL) $(BIN)/python -m bench_suite
 
+# The SocketCAN suite, then a user's ECU test (examples/test_my_ecu.py, the pytest plugin) on vcan0.
 test-vcan: $(STAMP)
 	scripts/vcan-run $(BIN)/python -m pytest tests/vcan -m vcan -rA
+	PYTEST_DISABLE_PLUGIN_AUTOLOAD=1 scripts/vcan-run $(BIN)/python -m pytest -p tools.pytest_plugin \
+	  -q -p no:cacheprovider examples/test_my_ecu.py --bench-interface socketcan --bench-channel vcan0
 
 # atheris (coverage-guided) is optional: installed here if it can be, else hypothesis only.
 fuzz: $(STAMP)
@@ -49,4 +56,4 @@ soak: $(STAMP)
 	SOAK_SECONDS=$(SOAK_SECONDS) $(HOSTLOCAL) $(BIN)/python -m bench_suite soak
 
 clean:
-	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache
+	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache site
