@@ -18,7 +18,8 @@ EXIT_INVALID = 3
 
 COLUMNS = (("valid", "valid"), ("ticks", "ticks"), ("deadline_misses", "misses"),
            ("overruns", "overruns"), ("late_answers", "late"), ("missing_answers", "missing"),
-           ("fallbacks", "fallbacks"), ("max_start_jitter_us", "max jitter us"))
+           ("fallbacks", "fallbacks"), ("auth_rejected", "forged"),
+           ("second_talker", "2nd talker"), ("max_start_jitter_us", "max jitter us"))
 
 
 def _checked(record: Any) -> dict[str, Any] | None:
