@@ -25,10 +25,11 @@ from collections.abc import Iterable
 WINDOW = 16
 MIN_RESUMED = 10
 QUIET = 256  # frames without a finding before a new episode is reported
+REPORT_EVERY = 250  # frames of an ID between reports while its episode lasts
 
 
 class _Id:
-    __slots__ = ("episode", "hits", "last", "prev", "quiet", "recent", "used")
+    __slots__ = ("episode", "hits", "last", "prev", "quiet", "recent", "since", "used")
 
     def __init__(self) -> None:
         self.last: list[int | None] = [None, None]
@@ -38,6 +39,7 @@ class _Id:
         self.recent: deque[int] = deque(maxlen=WINDOW)  # 1: the frame resumed a track
         self.episode = False
         self.quiet = 0
+        self.since = 0  # frames since the last report
 
 
 class TalkerWatch:
@@ -49,7 +51,9 @@ class TalkerWatch:
         self._n = 0
 
     def feed(self, frame_id: int, counter: int) -> bool:
-        """One E2E-valid frame; True when it starts a second-talker episode on its ID."""
+        """One E2E-valid frame; True when it starts a second-talker episode on its ID, and
+        every :data:`REPORT_EVERY` frames of the ID while the episode lasts (so each test it
+        spans is told)."""
         st = self._ids.get(frame_id)
         if st is None:
             return False
@@ -73,11 +77,16 @@ class TalkerWatch:
         if sum(st.recent) >= MIN_RESUMED:
             st.quiet = 0
             if not st.episode:
-                st.episode = True
+                st.episode, st.since = True, 0
                 self.found[frame_id] = self.found.get(frame_id, 0) + 1
                 return True
         elif st.episode:
             st.quiet += 1
             if st.quiet >= QUIET:
                 st.episode = False
+        if st.episode:
+            st.since += 1
+            if st.since >= REPORT_EVERY:
+                st.since = 0
+                return True
         return False

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import random
 
 import pytest
@@ -33,7 +34,9 @@ def two_senders(n: int, offset: int, rate: float) -> list[int]:
 
 def episodes(seq: list[int]) -> int:
     w = TalkerWatch([0x10])
-    return sum(w.feed(0x10, c) for c in seq)
+    reports = sum(w.feed(0x10, c) for c in seq)
+    assert reports >= w.found.get(0x10, 0)
+    return w.found.get(0x10, 0) if reports else 0
 
 
 @pytest.mark.parametrize("kw", [{}, {"drop": 0.2}, {"drop": 0.5}, {"dup": 0.05},
@@ -56,3 +59,10 @@ def test_a_rogue_that_follows_each_frame_with_counter_plus_one_is_found() -> Non
 def test_other_ids_are_not_watched() -> None:
     w = TalkerWatch([0x10])
     assert not any(w.feed(0x11, c) for c in two_senders(200, 3, 1.0))
+
+
+def test_a_lasting_second_talker_is_reported_again_so_every_test_is_told() -> None:
+    w = TalkerWatch([0x10])
+    reports = [i for i, c in enumerate(two_senders(2000, 3, 1.0)) if w.feed(0x10, c)]
+    assert w.found == {0x10: 1} and len(reports) >= 10  # one episode, told every 250 frames
+    assert all(b - a <= 260 for a, b in itertools.pairwise(reports))
