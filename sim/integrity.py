@@ -42,8 +42,9 @@ arrived after the tick they should act on started), ``missing_answers`` (samples
 apart from the last sample's, never came complete), ``fallbacks`` (actuator onsets),
 ``fallback_ticks`` (actuators: a post without an answer holds still, and the controller stops
 commanding posts after its excitation), ``forces_held_ticks``, ``max_start_jitter_us``,
-``auth_rejected`` (frames refused as forged: wrong MAC, untagged), ``second_talker`` (episodes of
-a second sender on one ID, the plant's or the controller's finding), and ``valid``: no
+``auth_rejected`` (frames refused as forged: wrong MAC, untagged), ``second_talker`` (reports of
+a second sender on one ID, at its onset and every 250 frames while it lasts, the plant's or
+the controller's finding), and ``valid``: no
 fallback, nobody else on the bench's IDs, and at most :data:`MAX_MISS_SHARE` of the ticks missed
 their deadline.
 
