@@ -32,6 +32,16 @@ plant runs its ticks closer together than the wall clock (its unanswered samples
 knows how late each tick started. A controller that dies while the plant overruns keeps its
 last forces for the overrun's ticks and gets its fallback once the plant is back on schedule.
 
+Re-admission (both clocks): an actuator is *engaged* (its commands are applied) only after
+fresh answers came in :data:`RESYNC_TICKS` consecutive ticks with no out-of-window answer
+(stale, from the future, from before the sequence) between them; it starts every sequence
+disengaged and is disengaged by every fallback. A controller that wakes from a stall drains its
+queue of old samples in a burst whose ``ReplySeq`` walks through all 256 values: the few that
+look fresh modulo 256 sit between stale ones, within one tick, and never re-admit it; a live
+controller answers one sample a tick and is back after two. An engaged actuator is not
+disengaged by a stray out-of-window frame (a flood's frame that passed the CRC by chance is
+dropped and counted, it does not switch a working loop off).
+
 Lockstep clock (``wall=False``): ticks have no wall time; the rule is in ticks, as it always
 was: a channel falls back when no fresh answer came in the last ``timeout_ticks`` ticks, and an
 answer is fresh when it answers one of the last ``timeout_ticks`` samples.
@@ -41,8 +51,13 @@ Integrity record of a road test or a campaign (one dict, JSON ready): ``ticks``,
 arrived after the tick they should act on started), ``missing_answers`` (samples whose answer,
 apart from the last sample's, never came complete), ``fallbacks`` (actuator onsets),
 ``fallback_ticks`` (actuators: a post without an answer holds still, and the controller stops
-commanding posts after its excitation), ``forces_held_ticks``, ``max_start_jitter_us``, and
-``valid``: no fallback and at most :data:`MAX_MISS_SHARE` of the ticks missed their deadline.
+commanding posts after its excitation), ``forces_held_ticks``, ``max_start_jitter_us``,
+``stale_answers`` (valid command frames outside the answer window: old, lookalike or forged),
+``rejected_frames`` (command frames dropped before use: bad CRC, length, unknown ID,
+authentication; counted by the node), ``suspect_frames`` (command frames with a valid CRC but an
+alive counter out of step: a second sender's, e.g. a flood's frame that passed CRC-8 by chance),
+and ``valid``: no fallback, no suspect frame and at most :data:`MAX_MISS_SHARE` of the ticks
+missed their deadline.
 
 Written by hand: bookkeeping of this node's own protocol, no library has it.
 """
@@ -52,22 +67,38 @@ from __future__ import annotations
 from typing import Any
 
 MAX_MISS_SHARE = 0.001  # a test with more deadline misses than 0.1 % of its ticks is invalid
+RESYNC_TICKS = 2  # consecutive ticks with fresh answers before an actuator is engaged again
 N_CHANNELS = 8  # actuators 0..3, posts 4..7
 _NEVER = -(10**9)
 
 
-def integrity_valid(record: dict[str, Any]) -> bool:
-    """No fallback and deadline misses within :data:`MAX_MISS_SHARE` of the ticks."""
+def invalid_reasons(record: dict[str, Any]) -> list[str]:
+    """Why a record is not valid (empty: valid): fallbacks, deadline misses over
+    :data:`MAX_MISS_SHARE` of the ticks, suspect command frames."""
     ticks = max(1, int(record.get("ticks", 0)))
-    return (int(record.get("fallbacks", 0)) == 0
-            and int(record.get("deadline_misses", 0)) <= MAX_MISS_SHARE * ticks)
+    out = []
+    if int(record.get("fallbacks", 0)):
+        out.append(f"{record['fallbacks']} actuator fallbacks")
+    if int(record.get("deadline_misses", 0)) > MAX_MISS_SHARE * ticks:
+        out.append(f"{record['deadline_misses']} deadline misses in {ticks} ticks")
+    if int(record.get("suspect_frames", 0)):
+        out.append(f"{record['suspect_frames']} command frames out of counter step"
+                   f" (a second sender; {record.get('rejected_frames', 0)} frames rejected)")
+    return out
+
+
+def integrity_valid(record: dict[str, Any]) -> bool:
+    """No fallback, no suspect frame, deadline misses within :data:`MAX_MISS_SHARE` of the
+    ticks."""
+    return not invalid_reasons(record)
 
 
 def new_record(mode: str) -> dict[str, Any]:
     """An empty integrity record of a ``"road_test"`` or ``"campaign"`` sequence."""
     return {"mode": mode, "ticks": 0, "deadline_misses": 0, "overruns": 0, "late_answers": 0,
             "missing_answers": 0, "fallbacks": 0, "fallback_ticks": 0, "forces_held_ticks": 0,
-            "max_start_jitter_us": 0.0, "valid": True}
+            "max_start_jitter_us": 0.0, "stale_answers": 0, "rejected_frames": 0,
+            "suspect_frames": 0, "valid": True}
 
 
 class AnswerWatch:
@@ -99,6 +130,10 @@ class AnswerWatch:
         self._answered = 0
         self._fell = self._held = False  # this tick: a channel fell back / was held
         self._late = 0.0  # this tick's start lateness, s
+        self.engaged = [False] * 4  # actuators whose commands are applied
+        self._run = [0] * 4  # consecutive ticks with a fresh answer (re-admission)
+        self._run_k = [_NEVER] * 4  # node tick of the last of them
+        self._fell_seq = [False] * 4  # fallen back in this sequence (not the start's wait)
 
     # -- sequences ---------------------------------------------------------------------------
     def new_sequence(self, mode: str) -> None:
@@ -109,6 +144,10 @@ class AnswerWatch:
         self._got = [0] * 4 + [_NEVER] * 4  # actuators: the first answers are due after tick 0
         self._mask = [0] * 256
         self._answered = 0
+        self.engaged = [False] * 4
+        self._run = [0] * 4
+        self._run_k = [_NEVER] * 4
+        self._fell_seq = [False] * 4
         if mode in ("road_test", "campaign"):
             self.record = new_record(mode)
 
@@ -168,10 +207,12 @@ class AnswerWatch:
         ``node_k`` is the tick the node will run next; ``now`` the wall time, s.
         """
         if self.k_sent < 0:  # nothing sent in this sequence yet: any answer is old
+            self._stale(actuators)
             return None
         age = ((self.k_sent & 0xFF) - int(reply_seq)) & 0xFF
         j = self.k_sent - age
         if age > 128 or j < 0:  # from the future, or from before this sequence
+            self._stale(actuators)
             return None
         if actuators:
             slot = j & 0xFF
@@ -187,6 +228,7 @@ class AnswerWatch:
         else:
             fresh = self.wall and now - self._t_sent[j & 0xFF] <= self.allow_s
         if not fresh:
+            self._stale(actuators)
             return None
         for i in actuators:
             self._take(i, j, node_k)
@@ -194,10 +236,43 @@ class AnswerWatch:
             self._take(4 + i, j, node_k)
         return j
 
+    def _stale(self, actuators: tuple[int, ...]) -> None:
+        """An answer outside the window: counted; it breaks a re-admission run."""
+        if self.record is not None:
+            self.record["stale_answers"] += 1
+        for i in actuators:
+            self._run[i], self._run_k[i] = 0, _NEVER
+
     def _take(self, ch: int, j: int, node_k: int) -> None:
         if j > self.newest[ch]:
             self.newest[ch] = j
         self._got[ch] = node_k
+        if ch < 4:
+            last = self._run_k[ch]
+            if node_k == last + 1:
+                self._run[ch] += 1
+            elif node_k != last:
+                self._run[ch] = 1
+            self._run_k[ch] = node_k
+
+    def count(self, key: str, n: int = 1) -> None:
+        """Add ``n`` to counter ``key`` of the open record (frames the node rejected)."""
+        if self.record is not None:
+            self.record[key] += n
+
+    def engage(self, k: int, out: list[bool]) -> list[bool]:
+        """Which actuators are engaged at tick ``k``, given their fallback state ``out``
+        (:meth:`timed_out` of channels 0..3 this tick); see the module docstring."""
+        eng = self.engaged
+        for i in range(4):
+            if out[i]:
+                eng[i] = False
+                self._fell_seq[i] = True
+            elif not eng[i] and self._run[i] >= RESYNC_TICKS and self._run_k[i] >= k - 1:
+                eng[i] = True
+        if any(not e and f for e, f in zip(eng, self._fell_seq, strict=True)):
+            self._fell = True  # still out after a fallback: a fallback tick
+        return list(eng)
 
     def applies(self, ch: int, j: int) -> bool:
         """Whether an answer to sample ``j`` on channel ``ch`` is the newest (to be applied)."""

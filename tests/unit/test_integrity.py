@@ -4,7 +4,7 @@ Times are given explicitly (the watch takes them as arguments), so these are exa
 
 from __future__ import annotations
 
-from sim.integrity import AnswerWatch, integrity_valid
+from sim.integrity import RESYNC_TICKS, AnswerWatch, integrity_valid, invalid_reasons
 from tools.run_integrity import EXIT_INVALID, final_exit_code, integrity_rows, run_valid
 
 DT = 1.0 / 500.0
@@ -169,3 +169,89 @@ def test_a_host_stall_of_both_nodes_is_the_plants_lateness_not_the_controllers()
     assert _tick(w, 12, 12 * DT) == [False] * 4
     rec = w.close()
     assert rec is not None and rec["fallbacks"] == 0 and rec["late_answers"] == 1
+
+
+def _run(w: AnswerWatch, k: int, t: float) -> list[bool]:
+    """Tick ``k`` at wall time ``t``: which actuators are engaged; then the sample is sent."""
+    w.start_tick("road_test", 0.0)
+    eng = w.engage(k, w.timed_out(0, k, t))
+    w.sent(k, t + 1e-4)
+    w.end_tick(False)
+    return eng
+
+
+def test_an_actuator_is_engaged_after_answers_in_two_consecutive_ticks() -> None:
+    assert RESYNC_TICKS == 2
+    w = AnswerWatch(500.0, 3, wall=True)
+    w.new_sequence("road_test")
+    eng = []
+    for k in range(5):
+        eng.append(_run(w, k, k * DT)[0])
+        w.answer(k, ALL, (), k + 1, k * DT + 5e-4)
+    assert eng == [False, False, True, True, True]  # answers during ticks 1 and 2's waits
+    rec = w.close()
+    assert rec is not None and rec["fallback_ticks"] == 0 and rec["fallbacks"] == 0
+
+
+def test_stale_lookalikes_after_a_stall_never_re_engage() -> None:
+    """A controller stopped for 2 s drains its queue at 10 samples a tick: 1,000 old answers
+    whose ReplySeq walks through all 256 values, some of them fresh modulo 256."""
+    w = AnswerWatch(500.0, 3, wall=True)
+    w.new_sequence("road_test")
+    for k in range(10):
+        _run(w, k, k * DT)
+        w.answer(k, ALL, (), k + 1, k * DT + 5e-4)
+    for k in range(10, 1010):  # the stall: no answer; out at the 3rd tick
+        assert _run(w, k, k * DT) == ([True] * 4 if k < 13 else [False] * 4)
+    fresh_lookalikes = 0
+    for n, k in enumerate(range(1010, 1110)):
+        assert _run(w, k, k * DT) == [False] * 4, f"re-engaged at tick {k} by an old answer"
+        for old in range(10 + 10 * n, 20 + 10 * n):  # samples 10.., in order
+            t = k * DT + 1e-4 + (old % 10) * 1e-4
+            fresh_lookalikes += w.answer(old & 0xFF, ALL, (), k + 1, t) is not None
+    assert fresh_lookalikes > 0  # the modulo-256 lookalikes the old rule applied
+    rec = w.record
+    assert rec is not None and rec["stale_answers"] > 900  # of 1,000 frames
+    # caught up: answering each sample as it comes, engaged after two ticks
+    eng = []
+    for k in range(1110, 1115):
+        eng.append(_run(w, k, k * DT)[0])
+        w.answer(k & 0xFF, ALL, (), k + 1, k * DT + 5e-4)
+    assert eng == [False, False, True, True, True]
+
+
+def test_a_stray_frame_does_not_switch_an_engaged_actuator_off() -> None:
+    w = AnswerWatch(500.0, 3, wall=True)
+    w.new_sequence("road_test")
+    for k in range(6):
+        _run(w, k, k * DT)
+        w.answer(k, ALL, (), k + 1, k * DT + 5e-4)
+        if k == 4:
+            assert w.answer((k + 100) & 0xFF, ALL, (), k + 1, k * DT + 6e-4) is None  # future
+    assert _run(w, 6, 6 * DT) == [True] * 4
+
+
+def test_a_previous_sequence_cannot_engage_the_next() -> None:
+    w = AnswerWatch(500.0, 3, wall=False)
+    w.new_sequence("road_test")
+    for k in range(20):
+        _run(w, k, 0.0)
+        w.answer(k, ALL, (), k + 1, 0.0)
+    w.new_sequence("road_test")
+    assert w.answer(19, ALL, (), 0, 0.0) is None  # before sample 0: old
+    assert _run(w, 0, 0.0) == [False] * 4
+    assert w.answer(0, ALL, (), 1, 0.0) == 0  # a lookalike of sample 0, alone...
+    assert _run(w, 1, 0.0) == [False] * 4  # ...does not engage
+
+
+def test_suspect_frames_make_a_record_invalid_and_say_why() -> None:
+    w = AnswerWatch(500.0, 3, wall=False)
+    w.new_sequence("road_test")
+    w.start_tick("road_test", 0.0)
+    w.count("rejected_frames", 250)
+    w.count("suspect_frames")
+    rec = w.close()
+    assert rec is not None and not rec["valid"] and not integrity_valid(rec)
+    assert invalid_reasons(rec) == ["1 command frames out of counter step (a second sender; "
+                                    "250 frames rejected)"]
+    assert integrity_valid({"ticks": 100, "rejected_frames": 8000})  # dropped cleanly: valid
