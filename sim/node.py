@@ -9,34 +9,24 @@ IMU_Z`` (``Seq = k mod 256``), integrate. Between ticks the clock polls the bus.
 profile (codec ``fd=True``) one ``PLANT_FD`` a tick carries sample and status and one ``CTRL_FD``
 brings all forces and posts; the mapping is :mod:`sim.frames`.
 
-Safety (each event logged on ``/events``):
+Safety (each event logged on ``/events``): an actuator whose controller is late
+(:class:`sim.integrity.AnswerWatch`: within 3 ticks of a silent controller) raises its FaultFlags
+bit (0..3) and ramps to zero force; it re-engages, under a ramp, once answers come again in
+consecutive ticks; forces are clipped and rate limited (:class:`sim.actuation.Actuation`, bit 5);
+a passive road test applies zero force whatever is commanded; E2E errors set bit 4; post
+velocity and travel are clipped (bit 6) and posts without a valid frame hold still.
 
-- an actuator whose controller is late falls back to zero force at once and raises its
-  FaultFlags bit (0..3); E2E errors set bit 4. Late is judged by :class:`sim.integrity.AnswerWatch`:
-  under the real-time clock, an answer is late when it has not come ``timeout_ticks - 1``
-  tick periods of wall time after its sample was sent plus the current tick's own start
-  lateness (so a silent controller on an on-time plant gives zero force within 3 ticks); when
-  the plant itself ran late (a stall, catch-up ticks back to back) its samples are young in
-  wall time and its lateness is its own, so it keeps the last valid forces and counts an
-  overrun, no fallback. Under lockstep the rule is in ticks: no fresh answer in the last
-  ``timeout_ticks``;
-- forces are clipped to ``force_limit`` and rate limited to ``force_rate_limit`` (bit 5);
-- post velocity is clipped to ``post_vel_limit`` and the post travel to ``post_disp_limit``
-  (bit 6); posts without a valid frame hold still.
-
-Sequences: ``start_campaign`` and ``start_road_test`` reset the plant to rest, tick 0, forces
-zero. Under the real-time clock a road test starts at the first tick after its road is built,
-off the loop (:mod:`sim.road_builder`, tens of ms); under lockstep, in the tick of the command.
-A road test ends after its ticks: the true metrics (:func:`sim.metrics.trace_metrics`) go to the
-MCAP (``road_test_result`` event) and out as ``PLANT_Result`` frames; the plant goes idle.
-Truth per tick is logged on ``/plant/truth`` during campaigns and road tests (named fields:
-:mod:`sim.truth`). Each road test
-and campaign has an integrity record (:mod:`sim.integrity`): deadline misses, overruns, late and
-missing answers, fallbacks, start jitter, ``valid``; a road test's goes with its result, all of
-them in :meth:`PlantNode.stats`. A campaign's record ends at the next sequence or ``stop``.
-
-Latency: round trip = last IMU frame sent (``time.time``) to the fourth ``ACT_*`` frame answering
-it (its receive timestamp, the receiver's kernel time on udp_multicast).
+Sequences: ``start_campaign`` and ``start_road_test`` reset the plant to rest, tick 0, forces zero.
+Under the real-time clock a road test starts at the first tick after its road is built, off the
+loop (:mod:`sim.road_builder`, tens of ms); under lockstep, in the tick of the command. A road test
+ends after its ticks: the true metrics (:func:`sim.metrics.trace_metrics`) go to the MCAP
+(``road_test_result`` event) and out as ``PLANT_Result`` frames; the plant goes idle. Truth per
+tick is logged on ``/plant/truth`` during campaigns and road tests (named fields:
+:mod:`sim.truth`). Each road test and campaign has an integrity record (:mod:`sim.integrity`):
+deadline misses, overruns, late and missing answers, fallbacks, start jitter, ``valid``; a road
+test's goes with its result, all of them in :meth:`PlantNode.stats`. A campaign's record ends at
+the next sequence or ``stop``. Round trip: last IMU frame sent (``time.time``) to the receive time
+of the fourth ``ACT_*``.
 """
 
 from __future__ import annotations
@@ -50,24 +40,27 @@ import can
 import numpy as np
 
 from bridge.clock import Clock, percentiles_us
-from bridge.codec import Codec, Decoded
+from bridge.codec import Codec, Decoded, Verdict
 from bridge.fastenc import fast_encoders
 from bridge.gcwatch import GcPacer
 from bridge.latency import Durations
 from bridge.mcap_log import McapLogger
 from bridge.mcap_proc import ProcessLog
-from bridge.protocol import ACT, ROAD_NAMES, BenchCommand, ControllerMode, PlantMode
+from bridge.protocol import ACT, BenchCommand, PlantMode
+from sim.actuation import Actuation, Posts
 from sim.api import PlantModel
 from sim.frames import PlantFrames, Status
 from sim.integrity import AnswerWatch
 from sim.node_config import BIT_CLIP, BIT_E2E, BIT_POST, PlantNodeConfig
 from sim.plant import Plant
-from sim.results import RoadResults
-from sim.road_builder import RoadBuilder
-from sim.roads import Road, make_road
+from sim.results import RoadResults, frame_stats
+from sim.road_builder import RoadBuilder, road_request
+from sim.roads import Road
 from sim.truth import TOPIC as TRUTH_TOPIC
 from sim.truth import declare as declare_truth
 from sim.vehicle import VehicleParams
+
+_SUSPECT = frozenset({Verdict.COUNTER_JUMP, Verdict.REPEATED})
 
 
 class PlantNode:
@@ -108,10 +101,13 @@ class PlantNode:
         self.applied = np.zeros(4)
         self.watch = AnswerWatch(config.rate_hz, config.timeout_ticks, clock.kind != "lockstep")
         self.post_vel = np.zeros(4)
-        self.post_z = np.zeros(4)
+        self.posts = Posts(config.rate_hz, config.post_vel_limit, config.post_disp_limit)
         self.faults = 0
         self._fault_seen = 0  # bits raised since the last status
         self._timed_out = [False] * 4
+        self._engaged = [False] * 4
+        self.act = Actuation(config.rate_hz, config.force_limit, config.force_rate_limit,
+                             config.force_ramp_s)
         self.answered = [False] * 4  # ACTs in for the last IMU sent
         self._seq_sent = -1
         self._t_sent = 0.0
@@ -173,8 +169,11 @@ class PlantNode:
             self._pending.append(d.signals)
 
     def _on_command(self, name: str, d: Decoded) -> None:
+        verdict = d.verdict
+        if verdict is not Verdict.OK:  # out of counter step: a second sender (or a lost frame)
+            self.watch.count("suspect_frames" if verdict in _SUSPECT else "rejected_frames")
         if not d.valid:
-            self._raise(BIT_E2E, "e2e_error", frame=name, verdict=d.verdict.value)
+            self._raise(BIT_E2E, "e2e_error", frame=name, verdict=verdict.value)
             return
         cmd = self.frames.command(name, d.signals)
         if cmd is None:
@@ -200,14 +199,13 @@ class PlantNode:
         new = not (self.faults & bit)
         self.faults |= bit
         self._fault_seen |= bit
-        if new and self.log is not None:
-            self.log.log_event(kind, tick=self.k, mode=self.mode, **fields)
+        if new:
+            self._event(kind, **fields)
 
     def _clear(self, bit: int, kind: str, **fields: Any) -> None:
         if self.faults & bit:
             self.faults &= ~bit
-            if self.log is not None:
-                self.log.log_event(kind, tick=self.k, mode=self.mode, **fields)
+            self._event(kind, **fields)
 
     # -- bench commands ----------------------------------------------------------------------
     def _apply_pending(self) -> None:
@@ -249,51 +247,42 @@ class PlantNode:
         self.plant.reset()
         self.mode, self.k = mode, 0
         self.cmd_force[:] = 0.0
-        self.applied[:] = 0.0
+        self.act.reset()
         self.post_vel[:] = 0.0
-        self.post_z[:] = 0.0
+        self.posts.reset()
         self.watch.new_sequence(mode)
         self._seq_sent = -1
         self.answered = [False] * 4
 
     def _start_road(self, road_id: int, speed: float, duration: float, seed: int,
                     controller_mode: int) -> None:
-        if not 0 <= road_id < len(ROAD_NAMES) or speed <= 0 or duration <= 0:
+        req = road_request(road_id, speed, duration, seed, controller_mode,
+                           self.vehicle.params.wheelbase, self.cfg.rate_hz, self.test_id + 1)
+        if req is None:
             self._event("bad_command", road_id=road_id, speed=speed, duration=duration)
-            return
-        name, wheelbase, rate = ROAD_NAMES[road_id], self.vehicle.params.wheelbase, self.cfg.rate_hz
-        info = {"road": name, "speed_mps": speed, "duration_s": duration, "seed": seed,
-                "controller": ControllerMode(controller_mode).name,
-                "test_id": (self.test_id + 1) & 0xFF}
-        self.roads.request(lambda: make_road(name, speed, duration, wheelbase, rate, seed), info)
+        else:
+            self.roads.request(*req)
 
     # -- one tick ----------------------------------------------------------------------------
     def _forces(self) -> np.ndarray:
-        """The forces applied this tick: commanded, zero when timed out, clipped to the force
-        and rate limits. Plain floats: for 4 values numpy's clip/any cost ~30 us a tick."""
-        cfg = self.cfg
-        lim, step = cfg.force_limit, cfg.force_rate_limit * self.dt
-        timed_out = self.watch.timed_out(0, self.k, time.perf_counter())
-        target = self.cmd_force.tolist()
-        applied = self.applied.tolist()
-        res = [0.0] * 4
-        clipped = False
+        """This tick's forces (:mod:`sim.actuation`; zero commanded in a passive road test)."""
+        watch = self.watch
+        timed_out = watch.timed_out(0, self.k, time.perf_counter())
+        engaged = watch.engage(self.k, timed_out)
+        passive = self.mode == "road_test" and self.test_info.get("controller") == "passive"
+        target = [0.0] * 4 if passive else self.cmd_force.tolist()
         for i in range(4):
             out = timed_out[i]
             if out != self._timed_out[i]:
                 self._timed_out[i] = out
                 if out:
                     self._raise(1 << i, "actuator_timeout", actuator=ACT[i][4:])
-                else:
+            if engaged[i] != self._engaged[i]:
+                self._engaged[i] = engaged[i]
+                if engaged[i] and self.faults & (1 << i):
                     self._clear(1 << i, "actuator_recovered", actuator=ACT[i][4:])
-            if out:
-                target[i] = 0.0
-                continue  # the safe state comes at once
-            a = applied[i]
-            v = min(max(min(max(target[i], -lim), lim), a - step), a + step)
-            res[i] = v
-            clipped = clipped or abs(v - target[i]) > 1e-9
-        if clipped:
+        res, limited = self.act.step(target, [not e for e in engaged])
+        if limited:
             self._raise(BIT_CLIP, "force_limited", requested=target, applied=res)
         else:
             self._clear(BIT_CLIP, "force_unlimited")
@@ -301,22 +290,17 @@ class PlantNode:
         return self.applied
 
     def _road_input(self) -> np.ndarray:
-        cfg = self.cfg
         if self.mode == "road_test" and self.road is not None:
             return self.road.v[self.k] if self.k < self.road.v.shape[0] else np.zeros(4)
         if self.mode != "campaign":
             return np.zeros(4)
-        live = ~np.array(self.watch.timed_out(4, self.k, time.perf_counter()))
-        v = np.where(live, self.post_vel, 0.0)
-        v = np.clip(v, -cfg.post_vel_limit, cfg.post_vel_limit)
-        z_next = np.clip(self.post_z + v * self.dt, -cfg.post_disp_limit, cfg.post_disp_limit)
-        v_ok = (z_next - self.post_z) / self.dt
-        if np.any(np.abs(v_ok - np.where(live, self.post_vel, 0.0)) > 1e-9):
+        live = [not out for out in self.watch.timed_out(4, self.k, time.perf_counter())]
+        v, limited = self.posts.step(self.post_vel, live)
+        if limited:
             self._raise(BIT_POST, "post_limited", requested=self.post_vel.tolist())
         else:
             self._clear(BIT_POST, "post_unlimited")
-        self.post_z = z_next
-        return np.asarray(v_ok)
+        return v
 
     def _send(self, name: str, signals: dict[str, float]) -> None:
         enc = self._fast.get(name)
@@ -408,15 +392,9 @@ class PlantNode:
 
     def stats(self) -> dict[str, Any]:
         """Frames, latency, clock and results for the run summary."""
-        st = self.codec.stats
-        received = {n: s.frames for n, s in st.messages.items() if s.frames}
-        errors = {n: s.crc_error + s.repeated + s.wrong_length + s.decode_error
-                  for n, s in st.messages.items() if s.frames}
         return {"node": "plant", "clock": self.clock.summary(), "rx_frames": self.rx_frames,
                 "misses_by_mode": self.misses_by_mode, "miss_ticks": self.miss_ticks,
                 "lockstep_timeouts_by_mode": self.timeouts_by_mode,
                 "round_trip_us": percentiles_us(self.round_trip, (50, 99, 99.9)),
-                "frames": {"sent": dict(self.sent), "received": received,
-                           "e2e_errors": errors, "lost": {n: s.lost for n, s in
-                                                          st.messages.items() if s.lost}},
+                "frames": frame_stats(self.codec.stats, self.sent),
                 "integrity": self.watch.records, "results": self.road_results.results}

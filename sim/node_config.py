@@ -16,7 +16,10 @@ class PlantNodeConfig:
     seed: int = 0
     cg_shift: float = 0.0
     force_limit: float = 5000.0
-    force_rate_limit: float = 2.5e6  # N/s
+    #: N/s: 5 kN in 20 ms, an electro-hydraulic active-suspension actuator's order (a 2 kN
+    #: amplitude at 20 Hz); the built-in LQG commands at most ~220 kN/s, the skyhook ~60 kN/s
+    force_rate_limit: float = 2.5e5
+    force_ramp_s: float = 0.04  # fallback to zero and re-engagement, s
     post_disp_limit: float = 0.15
     post_vel_limit: float = 6.5
     timeout_ticks: int = 3

@@ -103,3 +103,13 @@ class RoadResults:
         loads = np.asarray(plant.params.static_wheel_loads()) * np.asarray(m["rms_eta"])
         for signals in result_frames(m, loads, test_id):
             self._send("PLANT_Result", signals)
+
+
+def frame_stats(st: Any, sent: dict[str, int]) -> dict[str, Any]:
+    """The node's frame counters for its stats: ``sent``, ``received``, ``e2e_errors``, ``lost``
+    per message, from the codec's :class:`bridge.codec.CodecStats` ``st``."""
+    msgs = st.messages.items()
+    return {"sent": dict(sent), "received": {n: s.frames for n, s in msgs if s.frames},
+            "e2e_errors": {n: s.crc_error + s.repeated + s.wrong_length + s.decode_error
+                           for n, s in msgs if s.frames},
+            "lost": {n: s.lost for n, s in msgs if s.lost}}

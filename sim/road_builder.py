@@ -22,7 +22,8 @@ from collections.abc import Callable
 from typing import Any
 
 from bridge.clock import follow_main_priority
-from sim.roads import Road
+from bridge.protocol import ROAD_NAMES, ControllerMode
+from sim.roads import Road, make_road
 
 
 class RoadBuilder:
@@ -95,3 +96,17 @@ class RoadBuilder:
         if isinstance(out, BaseException):
             raise out
         return out, info, took
+
+
+def road_request(road_id: int, speed: float, duration: float, seed: int, controller_mode: int,
+                 wheelbase: float, rate_hz: float, test_id: int,
+                 ) -> tuple[Callable[[], Road], dict[str, Any]] | None:
+    """What a ``start_road_test`` command asks for: the road's builder and the test's info
+    (``road``, ``speed_mps`` m/s, ``duration_s`` s, ``seed``, ``controller``, ``test_id``);
+    None for a command out of range (unknown road, speed or duration <= 0)."""
+    if not 0 <= road_id < len(ROAD_NAMES) or speed <= 0 or duration <= 0:
+        return None
+    name = ROAD_NAMES[road_id]
+    info = {"road": name, "speed_mps": speed, "duration_s": duration, "seed": seed,
+            "controller": ControllerMode(controller_mode).name, "test_id": test_id & 0xFF}
+    return (lambda: make_road(name, speed, duration, wheelbase, rate_hz, seed)), info
