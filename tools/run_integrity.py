@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from sim.integrity import integrity_valid
+from sim.integrity import integrity_valid, invalid_reasons
 
 #: ``bench run``'s exit code when a road test or the campaign is not valid (``--allow-invalid``:
 #: 0); 1 is a failed run, 2 a bad input, 130 an interrupt.
@@ -18,13 +18,14 @@ EXIT_INVALID = 3
 
 COLUMNS = (("valid", "valid"), ("ticks", "ticks"), ("deadline_misses", "misses"),
            ("overruns", "overruns"), ("late_answers", "late"), ("missing_answers", "missing"),
-           ("fallbacks", "fallbacks"), ("max_start_jitter_us", "max jitter us"))
+           ("fallbacks", "fallbacks"), ("max_start_jitter_us", "max jitter us"),
+           ("rejected_frames", "rejected"), ("suspect_frames", "suspect"))
 
 
 def _checked(record: Any) -> dict[str, Any] | None:
     if not isinstance(record, dict):
         return None
-    return {**record, "valid": integrity_valid(record)}
+    return {**record, "valid": integrity_valid(record), "why": invalid_reasons(record)}
 
 
 def campaign_integrity(plant: dict[str, Any]) -> dict[str, Any] | None:
@@ -67,23 +68,24 @@ def mode_valid(summary: dict[str, Any], road: str, mode: str) -> bool | None:
 
 
 def integrity_rows(summary: dict[str, Any]) -> list[list[str]]:
-    """Rows ``test, valid, ticks, misses, ...`` (labels of :data:`COLUMNS`)."""
+    """Rows ``test, valid, ticks, misses, ..., why`` (labels of :data:`COLUMNS`)."""
     rows = []
     for label, rec in records(summary):
         if rec is None:
-            rows.append([label, "INVALID (no record)"] + ["-"] * (len(COLUMNS) - 1))
+            rows.append([label, "INVALID (no record)"] + ["-"] * len(COLUMNS))
             continue
         row = [label]
         for key, _ in COLUMNS:
             v = rec.get(key)
             row.append(("yes" if v else "INVALID") if key == "valid"
                        else "-" if v is None else f"{v:g}" if isinstance(v, float) else str(v))
+        row.append("; ".join(invalid_reasons(rec)) or "-")
         rows.append(row)
     return rows
 
 
 def integrity_header() -> list[str]:
-    return ["test", *(label for _, label in COLUMNS)]
+    return ["test", *(label for _, label in COLUMNS), "why"]
 
 
 def final_exit_code(summary: dict[str, Any], rc: int, allow_invalid: bool) -> int:

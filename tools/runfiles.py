@@ -444,8 +444,9 @@ def write_markdown(path: Path, summary: dict[str, Any]) -> None:
         out += ["| " + " | ".join(row) + " |" for row in table2_rows(summary, road)]
     head = integrity_header()
     out += ["", "## Integrity", "",
-            "A test is valid when no actuator fell back and at most 0.1 % of its ticks missed "
-            "their deadline (docs/bench.md).", "",
+            "A test is valid when no actuator fell back, no command frame came out of its "
+            "counter step (a second sender) and at most 0.1 % of its ticks missed their "
+            "deadline; *why* says which (docs/bench.md).", "",
             "| " + " | ".join(head) + " |", "|---|" + "---:|" * (len(head) - 1)]
     out += ["| " + " | ".join(row) + " |" for row in integrity_rows(summary)]
     write_atomic(path, ("\n".join(out) + "\n").encode("utf-8"))

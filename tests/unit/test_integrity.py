@@ -255,3 +255,13 @@ def test_suspect_frames_make_a_record_invalid_and_say_why() -> None:
     assert invalid_reasons(rec) == ["1 command frames out of counter step (a second sender; "
                                     "250 frames rejected)"]
     assert integrity_valid({"ticks": 100, "rejected_frames": 8000})  # dropped cleanly: valid
+
+
+def test_the_integrity_table_says_why_a_test_is_invalid() -> None:
+    rec = {"ticks": 1000, "deadline_misses": 0, "fallbacks": 2, "suspect_frames": 3,
+           "rejected_frames": 900}
+    summary = {"roads": {"bumpy": {"active": {"integrity": {**rec, "valid": False}}}}}
+    row = integrity_rows(summary)[0]
+    assert row[1] == "INVALID" and row[-3:-1] == ["900", "3"]
+    assert row[-1] == ("2 actuator fallbacks; 3 command frames out of counter step "
+                       "(a second sender; 900 frames rejected)")
