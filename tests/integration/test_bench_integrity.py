@@ -3,8 +3,9 @@ bumpy road) with the plant stopped for 20 ms in the passive test and the control
 0.3 s in the active test (SIGSTOP, then SIGCONT), asserted by several tests.
 
 The plant's stall makes it run catch-up ticks back to back: overruns, no fallback. The
-controller's stall is a silent controller: zero force within 3 ticks, the test invalid, and
-``bench run`` exits 3 (no ``--allow-invalid``)."""
+controller's stall is a silent controller: its last force held at most 3 ticks, then a ramp to
+zero in the ramp time (40 ms), the test invalid, and ``bench run`` exits 3 (no
+``--allow-invalid``)."""
 
 from __future__ import annotations
 
@@ -20,6 +21,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from _ramps import fallback_at, ramp_ticks
 from mcap.reader import make_reader
 
 from controller.excitation import multisine_plan
@@ -129,17 +131,18 @@ def test_a_stalled_controller_falls_back_within_3_ticks(stall_run: StallRun) -> 
     active = [(t, r) for t, r in rows[starts[-1]:] if r["mode"] == 2]
     forces = np.array([[r[f] for f in FORCE_FIELDS] for _, r in active])
     zero = np.all(forces == 0.0, axis=1)
-    first = int(np.argmax(zero[100:])) + 100  # the fallback (the first ticks may start at 0)
-    assert zero[first:first + 50].all() and np.abs(forces[first - 1]).max() > 1.0
-    held = 1
-    while held < 10 and np.array_equal(forces[first - 1 - held], forces[first - 1]):
-        held += 1
+    first = int(np.argmax(zero[100:])) + 100  # the fallback reached zero (the first ticks may
+    assert zero[first:first + 50].all()       # start at 0)
+    fbs = [fallback_at(forces[:, i], first) for i in range(4)]
+    fb = max(fbs, key=lambda f: abs(f.onset_force))
+    assert abs(fb.onset_force) > 1.0 and fb.ramp == ramp_ticks(), fbs  # a ramp, not a step
+    held, onset = fb.held, first - fb.ramp  # onset: the last row of the held force
     # the oldest unanswered sample is the one of the first held tick; a truth row is logged
     # right after its sample is sent. The rule gives the controller 2 periods of wall time from
     # the send: a 4th held tick only when that sample left a whole period after its due time
     dt = 1.0 / 500.0
     sent = np.array([t * 1e-9 for t, _ in active]) - dt * np.array([r["tick"] for _, r in active])
-    left_late = sent[first - held] - np.percentile(sent, 1)
+    left_late = sent[onset + 1 - held] - np.percentile(sent, 1)
     assert held <= 3 or (held == 4 and left_late >= 0.75 * dt), (
         f"stale force held {held} ticks before the fallback; its sample left "
         f"{left_late * 1e3:.2f} ms late")

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from _ramps import fallback_at, ramp_ticks
 from mcap.reader import make_reader
 
 from bridge.bus import NodeBus, open_bus
@@ -92,12 +93,18 @@ def test_plant_goes_passive_within_3_cycles_when_controller_killed(tmp_path: Pat
     forces = np.array([[r[f] for f in FORCE_FIELDS] for r in rows if r["mode"] == 2])
     assert np.abs(forces[:500]).max() > 1.0  # the loop was active before the kill
     nonzero = np.flatnonzero(np.any(forces != 0.0, axis=1))
-    last = nonzero[-1]
-    assert last < len(forces) - 100  # passive to the end
-    held = 1
-    while held < 10 and np.array_equal(forces[last - held], forces[last]):
-        held += 1
-    assert held <= 3, f"stale force held {held} ticks"
+    assert nonzero[-1] < len(forces) - 100  # passive to the end
+    # each actuator: its last command held at most 3 ticks (the fallback begins by the third
+    # tick after the controller's last answer), then a linear ramp to zero in the ramp time
+    for i in range(4):
+        col = forces[:, i]
+        zero = int(np.flatnonzero(col != 0.0)[-1]) + 1
+        fb = fallback_at(col, zero)
+        assert fb.held <= 3, f"actuator {i}: stale force held {fb.held} ticks"
+        if abs(fb.onset_force) > 1.0:
+            assert fb.ramp == ramp_ticks(), f"actuator {i}: ramp of {fb.ramp} ticks"
+        assert np.abs(np.diff(col[zero - fb.ramp:zero + 1])).max() <= (
+            abs(fb.onset_force) / ramp_ticks() + 1e-6)  # no step on the way down
 
 
 @pytest.mark.bus
