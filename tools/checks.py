@@ -141,7 +141,8 @@ def node_options(args: object) -> None:
     """
     opts: dict[str, Any] = vars(args)
     get = opts.get
-    for name, unit in (("duration", "s"), ("force_limit", "N"), ("lockstep_timeout", "s"),
+    for name, unit in (("duration", "s"), ("force_limit", "N"), ("force_rate_limit", "N/s"),
+                       ("force_ramp", "s"), ("lockstep_timeout", "s"),
                        ("plant_timeout", "s"), ("start_timeout", "s")):
         if get(name) is not None:
             number(get(name), "--" + name.replace("_", "-"), lo=0.0, unit=unit)

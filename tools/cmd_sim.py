@@ -63,6 +63,12 @@ def add_subparser(subparsers: Any) -> None:
                    help="true CG moved FRACTION*a forward and FRACTION*w left (default 0)")
     p.add_argument("--force-limit", type=float, default=5000.0, metavar="N",
                    help="actuator force limit (default 5000 N)")
+    p.add_argument("--force-rate-limit", type=float, default=PlantNodeConfig.force_rate_limit,
+                   metavar="N/S", help="largest force change per second (default 250000 N/s: "
+                   "5 kN in 20 ms)")
+    p.add_argument("--force-ramp", type=float, default=PlantNodeConfig.force_ramp_s,
+                   metavar="S", help="fallback ramp to zero and re-engagement ramp (default "
+                   "0.04 s)")
     p.add_argument("--lockstep-timeout", type=float, default=1.0, metavar="S",
                    help="lockstep: longest wait for the answer (default 1 s: long enough that a "
                    "loaded host still answers every tick, so runs repeat exactly)")
@@ -95,6 +101,7 @@ def run(args: argparse.Namespace) -> int:
     vehicle = build_vehicle(args.vehicle, args.imu_noise)
     cfg = PlantNodeConfig(rate_hz=rate, imu_noise=args.imu_noise, seed=args.seed,
                           cg_shift=args.cg_shift, force_limit=args.force_limit,
+                          force_rate_limit=args.force_rate_limit, force_ramp_s=args.force_ramp,
                           log_truth=not args.no_truth)
     check_faults(args.faults)  # bad options fail before any signal handler or bus
     plant = None if args.plant is None else load_plant(args.plant, vehicle, cfg)

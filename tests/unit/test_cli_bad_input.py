@@ -153,6 +153,8 @@ CASES: list[tuple[list[str], tuple[str, ...]]] = [
     ([*SIM, "--rate", "1e9"], ("--rate", "10 .. 2000")),
     (["sim", "-i", "virtual", "--duration", "nan"], ("--duration", "nan")),
     ([*SIM, "--force-limit", "-5"], ("--force-limit", "> 0")),
+    ([*SIM, "--force-rate-limit", "0"], ("--force-rate-limit", "> 0 N/s")),
+    ([*SIM, "--force-ramp", "nan"], ("--force-ramp", "s")),
     ([*SIM, "--cg-shift", "3"], ("--cg-shift", "(-1, 1)")),
     ([*SIM, "--clock", "lockstep", "--lockstep-timeout", "-1"], ("--lockstep-timeout",)),
     ([*SIM, "--vehicle", "{d}/neg_mass.toml"], ("'ms'",)),
