@@ -144,7 +144,10 @@ def run(args: argparse.Namespace) -> int:
         write_json(args.json, report)
     if not quiet:
         print(table, end="")
-    failed = [r["case"] for r in rows if not r["passed"]]
-    show(f"bench faults: {len(rows) - len(failed)}/{len(rows)} passed in {report['wall_s']} s"
-         + (f"; failed: {', '.join(failed)}" if failed else "") + f"; {out / 'faults.json'}")
+    failed = [r["case"] for r in rows if r["passed"] is False]
+    skipped = [f"{r['case']} ({r['skipped']})" for r in rows if r["passed"] is None]
+    ran = len(rows) - len(skipped)
+    show(f"bench faults: {ran - len(failed)}/{ran} passed in {report['wall_s']} s"
+         + (f"; failed: {', '.join(failed)}" if failed else "")
+         + (f"; skipped: {', '.join(skipped)}" if skipped else "") + f"; {out / 'faults.json'}")
     return 1 if failed else 0

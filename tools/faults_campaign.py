@@ -11,13 +11,15 @@ Faults on IMU frames are injected on the controller's receive side (``direction=
 0x18-0x1A), so every frame the injector lets through reached the node and must be in its log.
 Clock: lockstep (the plant ticks on the answer, at most 30 ms wait), so the figures do not
 depend on the host's load and repeat run to run; a sample the controller cannot answer costs
-the wait. The kill, bus-gone and writer-killed cases run in real time, where reacting in wall
-time is the point (a node whose MCAP writer dies must stop safely: :mod:`tools.nodelog`).
+the wait. The kill, bus-gone, writer-killed, disk-full and flood cases run in real time, where
+reacting in wall time is the point (a node whose MCAP writer dies must stop safely:
+:mod:`tools.nodelog`).
 """
 
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import random
 import signal
@@ -34,12 +36,15 @@ from bridge.codec import Codec
 from bridge.protocol import ACT, ROAD_NAMES, BenchCommand, ControllerMode, FrameId, PlantMode
 from tools.cmd_run import Rig, stop_nodes
 from tools.errors import BenchError
+from tools.faults_actions import fill_disk, kill_writer, mount_small_disk
 from tools.runfiles import StopFlag, enlarge_receive_buffer
 
 IMU_IDS = f"ids={FrameId.IMU_X:#x}-{FrameId.IMU_Z:#x},direction=rx"
 ROAD, SPEED = "iso-C", 10.0
 LOCKSTEP_TIMEOUT_S = 0.03
 ROGUE_FORCE = 1500.0  # N on every actuator: a harmful, plausible command
+FLOOD_HZ = 8000.0  # classic CAN at 1 Mbit/s: ~120 us an 8-byte frame
+FLOOD_IDS = ",".join(hex(FrameId[n]) for n in (*ACT, "IMU_X", "IMU_Y", "IMU_Z"))
 
 
 @dataclass(frozen=True)
@@ -55,6 +60,8 @@ class Case:
     kill: str | None = None  # "controller" | "plant": SIGKILL mid road test
     gone: str | None = None  # "controller" | "plant": its bus fails mid road test (fail=)
     writer: str | None = None  # "controller" | "plant": its MCAP writer SIGKILLed mid test
+    disk: str | None = None  # "plant": its MCAP on a small tmpfs, filled mid test
+    flood: bool = False  # random frames at the bus's rate (tools.flood) during the test
     detect: tuple[str, ...] = ()  # controller IMU verdict counters that see the fault
     exact: bool = False  # detections must equal the injected count
     min_share: float = 0.0  # else at least this share of the injected frames is detected
@@ -96,6 +103,8 @@ def cases(seed: int = 0) -> list[Case]:
         Case("bus-gone-plant", "fail", gone="plant", clock="realtime"),
         Case("controller-writer-killed", "SIGKILL", writer="controller", clock="realtime"),
         Case("plant-writer-killed", "SIGKILL", writer="plant", clock="realtime"),
+        Case("plant-disk-full", "tmpfs filled", disk="plant", clock="realtime"),
+        Case("flood", f"{FLOOD_HZ:g} Hz asked, random", flood=True, clock="realtime"),
     ]
 
 
@@ -126,6 +135,8 @@ class CaseRun:
     retries: int = 0
     first_error: str | None = None
     error: str | None = None
+    skipped: str | None = None  # why the case could not run here (not a failure)
+    flood: dict[str, Any] = field(default_factory=dict)  # tools.flood's report
     wall_s: float = 0.0
 
 
@@ -185,7 +196,8 @@ def _node(cmd: str, argv: list[str], log: Path) -> subprocess.Popen[bytes]:
 
 
 def _argv(ctx: Context, case: Case, name: str, folder: Path, port: int) -> list[str]:
-    argv = ["--port", str(port), "--mcap", str(folder / f"{name}.mcap"),
+    log_dir = folder / "disk" if case.disk == name else folder
+    argv = ["--port", str(port), "--mcap", str(log_dir / f"{name}.mcap"),
             "--stats", str(folder / f"{name}.json"), "--clock", case.clock]
     if ctx.realtime:
         argv.append("--realtime")
@@ -201,7 +213,7 @@ def _argv(ctx: Context, case: Case, name: str, folder: Path, port: int) -> list[
         return [*argv, "--seed", str(ctx.seed), "--lockstep-timeout", str(LOCKSTEP_TIMEOUT_S)]
     # lockstep: either node may pause for seconds on MCAP back-pressure (ProcessLog.throttle)
     # on a loaded host, so only the plant-killed case relies on this timeout
-    timeout = "2" if "plant" in (case.kill, case.writer) else "30"
+    timeout = "2" if "plant" in (case.kill, case.writer, case.disk) else "30"
     return [*argv, "--model", str(ctx.model), "--no-progress", "--plant-timeout", timeout]
 
 
@@ -211,6 +223,10 @@ def run_case(ctx: Context, case: Case, port: int) -> CaseRun:
     folder.mkdir(parents=True, exist_ok=True)
     run = CaseRun(case, folder)
     t0 = time.monotonic()
+    if case.disk:
+        run.skipped = mount_small_disk(folder / "disk")
+        if run.skipped:
+            return run
     codec = Codec(node="RIG")
     raw = open_bus("udp_multicast", port=port)
     enlarge_receive_buffer(raw)  # lockstep floods the bus: the rig must not miss a result
@@ -225,7 +241,7 @@ def run_case(ctx: Context, case: Case, port: int) -> CaseRun:
         for name in order:
             procs[name] = _node("sim" if name == "plant" else "control",
                                 _argv(ctx, case, name, folder, port), folder / f"{name}.log")
-            if (case.gone or case.kill or case.writer) and name == order[0]:
+            if (case.gone or case.kill or case.writer or case.disk) and name == order[0]:
                 seen = (lambda: rig.plant_mode is not None) if name == "plant" else (
                     lambda: rig.phase is not None)
                 _wait(rig, procs, seen, f"the {name} to appear")
@@ -234,6 +250,17 @@ def run_case(ctx: Context, case: Case, port: int) -> CaseRun:
         run.timeline["ready"] = round(time.monotonic() - t0, 2)
         if rogue is not None:
             rogue.start()
+        if case.flood:  # flooding before the road test is commanded
+            procs["flood"] = flood = subprocess.Popen(
+                [sys.executable, "-m", "tools.flood", "--port", str(port), "--rate",
+                 str(FLOOD_HZ), "--ids", FLOOD_IDS, "--seconds", "600", "--seed",
+                 str(ctx.seed)], stdout=subprocess.PIPE)
+            assert flood.stdout is not None
+            if not flood.stdout.readline():
+                raise BenchError(f"the flood ended (exit {flood.wait()}) before it began")
+        if case.disk:  # another process takes the space: the plant's next chunk fails
+            fill_disk(folder / "disk")
+            run.timeline["disk_filled"] = round(time.monotonic() - t0, 2)
         modes = ["passive", "active"] if case.passive_too else ["active"]
         for mode in modes:
             if mode == "active" and rogue is not None:
@@ -255,7 +282,14 @@ def run_case(ctx: Context, case: Case, port: int) -> CaseRun:
                 rogue.bus.shutdown()
             run.rogue_sent = rogue.sent
         bus.shutdown()  # nobody reads it any more: do not let it fill up meanwhile
+        flood = procs.pop("flood", None)
+        if flood is not None:
+            flood.terminate()
+            with contextlib.suppress(ValueError, subprocess.TimeoutExpired):
+                run.flood = json.loads(flood.communicate(timeout=20)[0] or b"{}")  # the rest
         run.codes = stop_nodes(procs, timeout=40.0)  # a loaded host drains MCAP slowly
+        if case.disk:
+            subprocess.run(["umount", "-l", str(folder / "disk")], check=False)
         run.timeline["stopped"] = round(time.monotonic() - t0, 2)
     run.wall_s = time.monotonic() - t0
     return run
@@ -292,7 +326,7 @@ def _road_test(ctx: Context, case: Case, rig: Rig, procs: dict[str, subprocess.P
                 ctx.seed, ControllerMode[mode])
     t_start = time.monotonic()
     killed = False
-    victim = case.kill or case.gone or case.writer
+    victim = case.kill or case.gone or case.writer or case.disk
     limit = 60.0 + 10.0 * ctx.duration
     end = t_start + limit
     rig.plant_mode = None
@@ -309,7 +343,8 @@ def _road_test(ctx: Context, case: Case, rig: Rig, procs: dict[str, subprocess.P
             if not seen_road:
                 t_road = time.monotonic()
             seen_road = True
-        elif seen_road and rig.plant_mode == PlantMode.idle and case.writer != "plant":
+        elif seen_road and rig.plant_mode == PlantMode.idle and "plant" not in (case.writer,
+                                                                                 case.disk):
             # (a plant stopping on its dead writer says idle too: wait for it to exit)
             if idle_since is None:
                 idle_since = time.monotonic()
@@ -328,7 +363,7 @@ def _road_test(ctx: Context, case: Case, rig: Rig, procs: dict[str, subprocess.P
             if killed:
                 run.timeline["writer_killed"] = round(time.monotonic() - t_start, 2)
         if victim == "plant" and procs["plant"].poll() is not None:
-            if case.kill or case.writer:  # the controller gives up by itself (--plant-timeout)
+            if case.kill or case.writer or case.disk:  # the controller gives up by itself
                 _exit_within(procs["controller"], 8.0)
             else:
                 time.sleep(0.5)  # let the controller react, then stop it
@@ -336,21 +371,6 @@ def _road_test(ctx: Context, case: Case, rig: Rig, procs: dict[str, subprocess.P
         if victim == "controller" and procs["controller"].poll() is not None:
             victim = None  # the plant finishes the road test passive: wait for its result
     raise BenchError(f"case {case.name}: no {mode} road-test result within {limit:g} s")
-
-
-def kill_writer(proc: subprocess.Popen[bytes]) -> bool:
-    """SIGKILL the MCAP writer process (``python -m bridge.mcap_proc``) of node ``proc``."""
-    try:
-        children = Path(f"/proc/{proc.pid}/task/{proc.pid}/children").read_text().split()
-    except OSError:
-        return False
-    for child in children:
-        with contextlib.suppress(OSError):
-            cmd = Path(f"/proc/{child}/cmdline").read_bytes()
-            if b"bridge.mcap_proc" in cmd:
-                os.kill(int(child), signal.SIGKILL)
-                return True
-    return False
 
 
 def _exit_within(proc: subprocess.Popen[bytes], timeout: float) -> None:

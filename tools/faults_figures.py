@@ -11,6 +11,7 @@ MCAP files are read with the tolerant scan of :mod:`bridge.mcap_io` (a killed no
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 from dataclasses import dataclass, field
@@ -22,6 +23,8 @@ from mcap.reader import make_reader
 from bridge.codec import Codec
 from bridge.fault_spec import RATE_KINDS, FaultSpec
 from bridge.mcap_io import McapScan, scan_mcap
+from sim.integrity import invalid_reasons
+from sim.node_config import PlantNodeConfig
 from sim.truth import FORCE_FIELDS
 from tools.faults_campaign import ACT, CaseRun
 from tools.nodelog import EXIT_LOG_FAILED
@@ -30,6 +33,8 @@ IMU = ("IMU_X", "IMU_Y", "IMU_Z")
 IMU_IDS = (0x18, 0x19, 0x1A)
 INJECTED = (*RATE_KINDS, "burst", "delay", "fail")
 DT_NS = 2_000_000  # one tick at 500 Hz
+#: ticks of the plant's default fallback ramp at 500 Hz
+RAMP_TICKS = max(1, math.ceil(PlantNodeConfig().force_ramp_s * 500.0 - 1e-9))
 DROP_TOLERANCE = 3  # the last frame of each IMU ID has no successor to reveal its loss
 _ACT_MSG = {i: Codec().spec(n).message for i, n in zip(range(0x10, 0x14), ACT, strict=True)}
 
@@ -133,16 +138,29 @@ def _result(stats: dict[str, Any], mode: str) -> dict[str, Any] | None:
 
 
 def held_ticks(truth: list[tuple[int, list[float]]]) -> dict[str, Any]:
-    """After the last tick with a non-zero force: how long that force was held, and whether
-    every later tick of the road test is passive."""
+    """After the last tick with a non-zero force: per actuator, how long its last command was
+    held before its fallback ramp began (``held``, the worst actuator), the ramp's ticks down to
+    zero (``ramp``, the longest; 1 is a one-tick drop), and whether every later tick of the road
+    test is passive."""
     nonzero = [i for i, (_, f) in enumerate(truth) if any(x != 0.0 for x in f)]
     if not nonzero:
-        return {"held": None, "passive_after": None}
+        return {"held": None, "ramp": None, "passive_after": None}
     last = nonzero[-1]
-    held = 1
-    while held < 10 and last - held >= 0 and truth[last - held][1] == truth[last][1]:
-        held += 1
-    return {"held": held, "passive_after": len(truth) - 1 - last,
+    held = ramp = 0
+    for i in range(len(truth[last][1])):
+        col = [f[i] for _, f in truth[:last + 1]]
+        nz = [k for k, x in enumerate(col) if x != 0.0]
+        if not nz:
+            continue
+        j = end = nz[-1]
+        step = col[end]  # a linear ramp from a0 in n ticks ends at a0 / n
+        while j > 0 and math.isclose(col[j - 1] - col[j], step, rel_tol=1e-6, abs_tol=1e-6):
+            j -= 1
+        h = 1
+        while h < 10 and j - h >= 0 and col[j - h] == col[j]:
+            h += 1
+        held, ramp = max(held, h), max(ramp, end + 1 - j)
+    return {"held": held, "ramp": ramp, "passive_after": len(truth) - 1 - last,
             "last_force_tick": truth[last][0]}
 
 
@@ -170,9 +188,11 @@ def _ratio(a: float | None, b: float | None) -> float | None:
 def figures(run: CaseRun, base: dict[str, Any] | None) -> dict[str, Any]:
     """The row of ``faults.json`` for ``run``; ``base`` is the baseline's row (or None)."""
     case, folder = run.case, run.folder
+    if run.skipped:
+        return skipped_row(run)
     ps, cs = _json(folder / "plant.json"), _json(folder / "controller.json")
-    victim = case.kill or case.gone or case.writer
-    pv = read_log(folder / "plant.mcap", frames=victim == "controller")
+    victim = case.kill or case.gone or case.writer or case.disk
+    pv = read_log(folder / "plant.mcap", frames=victim == "controller" or case.flood)
     cv = read_log(folder / "controller.mcap", frames=victim == "plant")
     injected = _injected(ps, cs)
     active = _result(ps, "active")
@@ -214,13 +234,46 @@ def figures(run: CaseRun, base: dict[str, Any] | None) -> dict[str, Any]:
             "passive_rms_zddot": None if passive is None else float(passive["rms_zddot_m"]),
             "passive_peak_zddot": None if passive is None else float(passive["peak_zddot_m"])}
     _case_checks(run, row, checks, ps, cs, pv, cv)
-    if case.kill is None and case.gone is None and case.writer is None:
+    if victim is None:
         checks["result"] = active is not None
         checks["stable"] = bool(stable)
         checks["exit_codes_0"] = run.codes == {"plant": 0, "controller": 0}
     row["checks"] = checks
     row["passed"] = run.error is None and all(checks.values())
     return row
+
+
+def skipped_row(run: CaseRun) -> dict[str, Any]:
+    """The row of a case that could not run on this host (``passed`` None, not a failure)."""
+    return {"case": run.case.name, "rate": run.case.rate, "skipped": run.skipped,
+            "injected": {}, "frames_affected": 0, "e2e_detections": 0, "safe_state_entries": 0,
+            "peak_zddot_m": None, "peak_zddot_vs_fault_free": None, "peak_mu": None,
+            "peak_mu_vs_fault_free": None, "stable": None, "frames_lost_from_logs": {},
+            "checks": {}, "passed": None}
+
+
+def _flood_checks(run: CaseRun, row: dict[str, Any], checks: dict[str, bool],
+                  ps: dict[str, Any], pv: LogView) -> None:
+    """A flood: rejected frames counted, no force step over the rate limit, a test that
+    let a lucky frame through says it is invalid."""
+    recs = [r.get("integrity") or {} for r in ps.get("results", [])
+            if r.get("controller") == "active"]
+    rec = recs[-1] if recs else {}
+    sent, secs = run.flood.get("sent", 0), run.flood.get("seconds") or 0.0
+    row.update(flood_rate_hz=round(sent / secs) if secs else None, frames_affected=sent,
+               e2e_detections=rec.get("rejected_frames", 0) + rec.get("suspect_frames", 0),
+               **{k: rec.get(k) for k in ("rejected_frames", "suspect_frames", "stale_answers",
+                                          "deadline_misses", "fallbacks", "valid")})
+    forces = [f for _, f in pv.truth]
+    steps = [abs(b - a) for f0, f1 in itertools.pairwise(forces)
+             for a, b in zip(f0, f1, strict=True)]
+    cfg = PlantNodeConfig()
+    row["max_force_step_n"] = max(steps) if steps else None
+    checks["rejected_counted"] = int(rec.get("rejected_frames", 0)) > 0 and sent > 0
+    checks["force_steps_within_rate_limit"] = bool(steps) and max(steps) <= (
+        cfg.force_rate_limit / cfg.rate_hz + 1e-6)
+    checks["invalid_says_why"] = bool(rec) and (
+        rec.get("valid") is not True if invalid_reasons(rec) else rec.get("valid") is True)
 
 
 def _case_checks(run: CaseRun, row: dict[str, Any], checks: dict[str, bool],
@@ -255,12 +308,16 @@ def _case_checks(run: CaseRun, row: dict[str, Any], checks: dict[str, bool],
         else:
             row["e2e_detections"] = flagged
             checks["rogue_flagged"] = flagged > 0 and run.rogue_sent > 0
-    victim = case.kill or case.gone or case.writer
+    if case.flood:
+        _flood_checks(run, row, checks, ps, pv)
+    victim = case.kill or case.gone or case.writer or case.disk
     if victim == "controller":
         h = held_ticks(pv.truth)
         row.update(h)
         acts = {e.get("actuator") for e in _kinds(pv, "actuator_timeout")}
-        checks["plant_passive_within_3_cycles"] = h["held"] is not None and h["held"] <= 3
+        # the fallback begins by the 3rd tick and ramps to zero within the ramp time
+        checks["fallback_within_3_ticks"] = h["held"] is not None and h["held"] <= 3
+        checks["ramp_within_ramp_time"] = h["ramp"] is not None and h["ramp"] <= RAMP_TICKS
         checks["plant_passive_to_the_end"] = (h["passive_after"] or 0) > 50
         checks["plant_log_says_so"] = acts == {"FL", "FR", "RL", "RR"}
         checks["plant_exit_0"] = run.codes.get("plant") == 0
@@ -270,17 +327,19 @@ def _case_checks(run: CaseRun, row: dict[str, Any], checks: dict[str, bool],
         checks["controller_stopped_force"] = c["nonzero_after"] is not None and c[
             "nonzero_after"] <= 4 and (
             case.clock == "lockstep" or (c["zero_after"] or 0) > 0)
-        if case.kill or case.writer:
+        if case.kill or case.writer or case.disk:
             log = _text(run.folder / "controller.log")
             checks["controller_exit_3"] = run.codes.get("controller") == 3
             checks["clear_message"] = "no IMU frame" in log
-    if case.writer:
-        log = _text(run.folder / f"{case.writer}.log")
+    if case.writer or case.disk:
+        node = str(case.writer or case.disk)
+        log = _text(run.folder / f"{node}.log")
         lines = [ln for ln in log.splitlines() if "MCAP writer" in ln and "failed" in ln]
         row["message"] = lines[-1] if lines else None
-        checks["exit_5"] = run.codes.get(case.writer) == EXIT_LOG_FAILED
-        checks["clear_message"] = len(lines) == 1 and "Traceback" not in log
-        checks["stats_written"] = bool((ps if case.writer == "plant" else cs).get("mcap"))
+        checks["exit_5"] = run.codes.get(node) == EXIT_LOG_FAILED
+        checks["clear_message"] = len(lines) == 1 and "Traceback" not in log and (
+            case.disk is None or "No space left on device" in log)  # the writer's line
+        checks["stats_written"] = bool((ps if node == "plant" else cs).get("mcap"))
     if case.gone:
         log = _text(run.folder / f"{case.gone}.log")
         view = pv if case.gone == "plant" else cv
@@ -306,5 +365,5 @@ def markdown(rows: list[dict[str, Any]]) -> str:
             f"{r['safe_state_entries']} | {f(r['peak_zddot_m'])} "
             f"({f(r['peak_zddot_vs_fault_free'], '{:.2f}x')}) | {f(r['peak_mu'])} "
             f"({f(r['peak_mu_vs_fault_free'], '{:.2f}x')}) | {f(r['stable'])} | {lost} | "
-            f"{'yes' if r['passed'] else '**no**'} |")
+            f"{'skipped' if r['passed'] is None else 'yes' if r['passed'] else '**no**'} |")
     return "\n".join(out) + "\n"

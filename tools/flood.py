@@ -2,11 +2,11 @@
 
 ``python -m tools.flood --port P --rate HZ --ids 0x100,0x18 --seconds S --seed N`` sends ``HZ``
 frames a second (round robin over the IDs, random payloads from ``seed``) on the
-``udp_multicast`` bus of port ``P`` until ``S`` seconds passed or SIGTERM/SIGINT, then prints
-``{"sent": n, "seconds": s}`` on stdout (fewer than ``HZ * s`` when the host gave it no CPU). 8
-kHz is what classic CAN at 1 Mbit/s carries of 8-byte frames (~120 us each). The payloads are
-random, so about one frame in 256 passes a CRC-8 by chance: the nodes must drop the rest early
-and bound what a lucky one can do.
+``udp_multicast`` bus of port ``P`` until ``S`` seconds passed or SIGTERM/SIGINT; it prints
+``flooding`` once its bus is open and at the end ``{"sent": n, "seconds": s}`` on stdout (fewer
+than ``HZ * s`` when the host gave it no CPU). 8 kHz is what classic CAN at 1 Mbit/s carries of
+8-byte frames (~120 us each). The payloads are random, so about one frame in 256 passes a CRC-8
+by chance: the nodes must drop the rest early and bound what a lucky one can do.
 
 Written by hand: a paced send loop of python-can, a dozen lines.
 """
@@ -78,6 +78,7 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGTERM, _stop)
     signal.signal(signal.SIGINT, _stop)
     bus = open_bus("udp_multicast", port=args.port)
+    print("flooding", flush=True)  # a caller may wait for this line
     t0 = time.perf_counter()
     try:
         sent = flood(bus, args.rate, ids, args.seconds, args.seed, stop)

@@ -66,6 +66,7 @@ def flood_run(tmp_path_factory: pytest.TempPathFactory, model: Path) -> dict[str
             rogue.terminate()
     assert rogue is not None, "".join(lines[-20:])
     flood_out, _ = rogue.communicate(timeout=20)
+    flood_out = flood_out.splitlines()[-1]  # after the "flooding" line
     flood = json.loads(flood_out)
     (base / "flood.json").write_text(flood_out)
     return {"code": code, "out": out, "rate": flood["sent"] / flood["seconds"],

@@ -139,7 +139,11 @@ def test_held_ticks_and_commands_after_plant() -> None:
     truth = [(k, [100.0] * 4) for k in range(10)] + [(10, [7.0] * 4)] * 3 + [
         (13 + k, [0.0] * 4) for k in range(60)]
     h = held_ticks(truth)
-    assert h["held"] == 3 and h["passive_after"] == 60
+    assert h["held"] == 3 and h["ramp"] == 1 and h["passive_after"] == 60  # a one-tick drop
+    ramped = truth[:13] + [(13 + m, [7.0 * (1 - m / 4)] * 4) for m in range(1, 4)] + [
+        (16 + k, [0.0] * 4) for k in range(60)]
+    h = held_ticks(ramped)  # 7 N held 3 ticks, then 5.25, 3.5, 1.75, 0
+    assert (h["held"], h["ramp"], h["passive_after"]) == (3, 4, 60)
     view = LogView(last_imu_rx_ns=10_000_000, act_tx=[(9_000_000, 5.0), (10_100_000, 5.0),
                                                       (14_000_000, 0.0), (16_000_000, 0.0)])
     c = commands_after_plant(view)
