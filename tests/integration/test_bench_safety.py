@@ -180,3 +180,59 @@ def test_ctrl_c_on_bench_run_leaves_readable_mcap_files(tmp_path: Path) -> None:
     assert kinds[-1] == "plant_stop"
     ckinds = [e.get("phase") for e in _events(out / "controller.mcap") if e["kind"] == "phase"]
     assert ckinds[-1] == "stopped"
+
+
+@pytest.mark.bus
+def test_a_controller_stopped_for_2_s_comes_back_under_the_ramp(tmp_path: Path,
+                                                                model: Path) -> None:
+    """After a 2 s SIGSTOP the controller drains ~1,000 queued samples, whose ReplySeq walks
+    through all 256 values: the modulo-256 lookalikes must not be applied (they were, from zero
+    to +-5 kN in one tick); the forces come back only under the re-engagement ramp."""
+    port = BASE_PORT + 3
+    common = ["--port", str(port), "--realtime"]
+    plant = _node("sim", *common, "--mcap", str(tmp_path / "plant.mcap"), "--stats",
+                  str(tmp_path / "plant.json"), log=tmp_path / "p.log")
+    ctrl = _node("control", *common, "--model", str(model), "--no-progress",
+                 log=tmp_path / "c.log")
+    bus, codec = _rig(port)
+    try:
+        _wait(bus, codec, lambda d: d.name == "CTRL_Status" and d.signals["Phase"] == 5, 60)
+        bus.send(codec.encode("BENCH_Command", {"Command": 1, "RoadId": 3, "Speed": 10.0,
+                                                "Duration": 30.0, "Seed": 0,
+                                                "ControllerMode": 1}))
+        time.sleep(1.5)
+        ctrl.send_signal(signal.SIGSTOP)
+        time.sleep(2.0)
+        ctrl.send_signal(signal.SIGCONT)
+        time.sleep(2.0)
+    finally:
+        plant.send_signal(signal.SIGINT)
+        assert plant.wait(10) == 0
+        ctrl.kill()
+        ctrl.wait(5)
+        bus.shutdown()
+    with (tmp_path / "plant.mcap").open("rb") as fh:
+        rows = [json.loads(m.data) for _, _, m in make_reader(fh).iter_messages(
+            topics=["/plant/truth"])]
+    road = [r for r in rows if r["mode"] == 2]
+    assert [r["tick"] for r in road] == list(range(len(road)))  # one row a tick
+    forces = np.array([[r[f] for f in FORCE_FIELDS] for r in road])
+    zero = np.flatnonzero(np.all(forces == 0.0, axis=1)[100:]) + 100
+    assert len(zero) > 500, "no fallback during the stall"  # ~1,000 ticks at zero
+    assert np.abs(forces[int(zero[-1]) + 1:]).max() > 100.0  # and back after it
+    steps = np.abs(np.diff(forces, axis=0))
+    assert steps.max() <= 500.0 + 1e-6, f"a force step of {steps.max():.0f} N"
+    # every re-engagement (a controller on a loaded host may lag and fall back again while it
+    # catches up) opens under the envelope: |F| <= 250 N more each tick from zero
+    n = ramp_ticks()
+    envelope = 5000.0 / n * np.arange(1, n + 1)
+    recovered = [e for e in _events(tmp_path / "plant.mcap")
+                 if e["kind"] == "actuator_recovered" and e["mode"] == "road_test"
+                 and e["tick"] > 100]
+    assert {e["actuator"] for e in recovered} == {"FL", "FR", "RL", "RR"}
+    for e in recovered:
+        i = ["FL", "FR", "RL", "RR"].index(e["actuator"])
+        got = np.abs(forces[e["tick"]:e["tick"] + n, i])
+        assert np.all(got <= envelope[:len(got)] + 1e-6), (e, got)
+    rec = json.loads((tmp_path / "plant.json").read_text())["integrity"][-1]
+    assert rec["stale_answers"] > 256, rec  # the drained queue, counted and not applied
