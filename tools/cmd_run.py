@@ -46,7 +46,7 @@ from tools.errors import BenchError
 from tools.nodeguard import check_faults, secoc_key
 from tools.nodemcap import add_foxglove_argument, foxglove_node_args
 from tools.rigwait import ResultWait
-from tools.run_integrity import EXIT_INVALID, final_exit_code
+from tools.run_integrity import EXIT_INVALID, final_exit_code, run_valid
 from tools.runfiles import (
     SpaceReserve,
     StopFlag,
@@ -128,6 +128,7 @@ class Rig:
         self.plant_flags = 0
         self.results: dict[int, dict[str, float]] = {}
         self.sent = 0
+        self.campaigns = 0  # start_campaign commands sent
         self.watch = WATCH_FD if codec.fd else WATCH
 
     def pump(self, timeout: float) -> None:
@@ -185,6 +186,8 @@ class Rig:
             "Command": command, "RoadId": road, "Speed": speed, "Duration": duration,
             "Seed": seed & 0xFFFF, "ControllerMode": active}))
         self.sent += 1
+        if command == BenchCommand.start_campaign:
+            self.campaigns += 1
 
 
 def tail(path: Path, n: int = 3) -> str:
@@ -232,6 +235,8 @@ def start_nodes(args: argparse.Namespace, folder: Path) -> tuple[dict[str, subpr
         cmds["controller"] += ["--model", args.model]
     if args.controller:
         cmds["controller"] += ["--controller", args.controller]
+    for option in getattr(args, "controller_option", None) or []:
+        cmds["controller"] += ["--controller-option", option]
     if args.campaign_periods is not None:
         cmds["controller"] += ["--campaign-periods", str(args.campaign_periods)]
     for name, spec in (("plant", args.plant_faults), ("controller", args.controller_faults)):
@@ -252,8 +257,13 @@ def start_nodes(args: argparse.Namespace, folder: Path) -> tuple[dict[str, subpr
     return procs, logs
 
 
-def stop_nodes(procs: dict[str, subprocess.Popen[bytes]], timeout: float = 15.0) -> dict[str, int]:
-    """SIGINT each live child, wait, SIGKILL what is left; return the exit codes."""
+STOP_TIMEOUT_S = 60.0  # a node's MCAP writer drains its queue first: tens of s on a busy host
+
+
+def stop_nodes(procs: dict[str, subprocess.Popen[bytes]],
+               timeout: float = STOP_TIMEOUT_S) -> dict[str, int]:
+    """SIGINT each live child, wait up to ``timeout`` s, SIGKILL what is left; return the exit
+    codes."""
     for proc in procs.values():
         if proc.poll() is None:
             proc.send_signal(signal.SIGINT)
@@ -395,10 +405,11 @@ def run_alone(args: argparse.Namespace) -> int:
     if error:
         log(f"bench run: {error}")
     summary = build_summary(args, folder, rig.results, codes, bus_info,
-                            time.monotonic() - t_start, error)
+                            time.monotonic() - t_start, error, campaign_ran=rig.campaigns > 0)
     if args.dut == "plant":  # the external plant's PLANT_Result frames are the metrics
         summary["roads"] = roads_from_rig(ids, rig.results,
                                           resolve_vehicle(args.vehicle).params)
+        summary["valid"] = run_valid(summary)  # no integrity records: not vouched for
     summary["dut"] = args.dut
     reserve.release()
     try:

@@ -287,7 +287,7 @@ def run_case(ctx: Context, case: Case, port: int) -> CaseRun:
             flood.terminate()
             with contextlib.suppress(ValueError, subprocess.TimeoutExpired):
                 run.flood = json.loads(flood.communicate(timeout=20)[0] or b"{}")  # the rest
-        run.codes = stop_nodes(procs, timeout=40.0)  # a loaded host drains MCAP slowly
+        run.codes = stop_nodes(procs)
         if case.disk:
             subprocess.run(["umount", "-l", str(folder / "disk")], check=False)
         run.timeline["stopped"] = round(time.monotonic() - t0, 2)
