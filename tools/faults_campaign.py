@@ -282,11 +282,11 @@ def run_case(ctx: Context, case: Case, port: int) -> CaseRun:
                 rogue.bus.shutdown()
             run.rogue_sent = rogue.sent
         bus.shutdown()  # nobody reads it any more: do not let it fill up meanwhile
-        flood = procs.pop("flood", None)
-        if flood is not None:
-            flood.terminate()
+        flooder = procs.pop("flood", None)
+        if flooder is not None:
+            flooder.terminate()
             with contextlib.suppress(ValueError, subprocess.TimeoutExpired):
-                run.flood = json.loads(flood.communicate(timeout=20)[0] or b"{}")  # the rest
+                run.flood = json.loads(flooder.communicate(timeout=20)[0] or b"{}")  # the rest
         run.codes = stop_nodes(procs)
         if case.disk:
             subprocess.run(["umount", "-l", str(folder / "disk")], check=False)
