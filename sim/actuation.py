@@ -13,8 +13,9 @@ Each tick :meth:`Actuation.step` turns the commanded forces into the applied one
   a tick. The fallback ramp is the one exception: it reaches zero in time even when the rate
   limit is set slower than the ramp (the safe state comes first).
 
-A new sequence (:meth:`reset`) starts from zero force with the envelope open: the plant is at
-rest and the rate limit alone bounds the first commands.
+A new sequence (:meth:`reset`) starts from zero force with the envelope open; the plant node
+starts each sequence with its actuators not yet engaged (:class:`sim.integrity.AnswerWatch`),
+so its first commands also come in under the re-engagement ramp.
 
 Written by hand: four numbers and three rules a tick; plain floats for the forces, since
 numpy's clip costs more than the whole rule for four values (the posts run in campaigns only).

@@ -210,3 +210,42 @@ def test_result_frames_round_trip(fd: bool) -> None:
     assert got["HeaveAccRms"] == pytest.approx(1.49, abs=1e-4)
     assert got["TyreLoadRms3"] == pytest.approx(900.25, abs=0.05)
     assert got["PeakMu4"] == pytest.approx(0.78, abs=1e-5)
+
+
+# -- the plant's force path through the node (classic profile, lockstep) -----------------------
+def _road_test(mode: int, answer_ticks: int, ticks: int) -> list[list[float]]:
+    """A plant node in a road test (ControllerMode ``mode``: 0 passive, 1 active) whose
+    controller answers every sample with 1000 N for ``answer_ticks`` ticks, then falls silent;
+    the applied forces of each of ``ticks`` ticks."""
+    bus, codec = ListBus(), Codec(node="PLANT")
+    node = PlantNode(bus, codec, LockstepClock(500.0, 0.1), resolve_vehicle(None),
+                     PlantNodeConfig(imu_noise="none"))
+    rig, ctrl = Codec(node="RIG"), Codec(node="CONTROLLER")
+    node._handle(rig.encode("BENCH_Command", {"Command": 1, "RoadId": 0, "Speed": 10.0,
+                                              "Duration": 5.0, "Seed": 0,
+                                              "ControllerMode": mode}))
+    out = []
+    for k in range(ticks):
+        node.tick()
+        assert node.mode == "road_test" and node.k == k + 1
+        out.append(node.applied.tolist())
+        if k < answer_ticks:
+            for name in ("ACT_FL", "ACT_FR", "ACT_RL", "ACT_RR"):
+                node._handle(ctrl.encode(name, {"ReplySeq": k & 0xFF, "Force": 1000.0,
+                                                "Mode": 1}))
+    return out
+
+
+def test_the_node_engages_rate_limits_and_ramps_down() -> None:
+    f = [row[0] for row in _road_test(1, answer_ticks=20, ticks=50)]
+    # ticks 0, 1: not engaged (answers came in 1 tick only); then under the envelope that
+    # opens 250 N a tick (5 kN in 20 ticks), inside the 500 N a tick of the rate limit
+    assert f[:7] == [0.0, 0.0, 250.0, 500.0, 750.0, 1000.0, 1000.0]
+    # answers to samples 0..19; the 3rd tick without one (23) starts the ramp: 50 N a tick
+    assert f[20:23] == [1000.0] * 3
+    assert f[23:26] == pytest.approx([950.0, 900.0, 850.0])
+    assert f[42] == 0.0 and f[41] > 0.0 and all(x == 0.0 for x in f[42:])
+
+
+def test_a_passive_road_test_applies_zero_whatever_is_commanded() -> None:
+    assert all(row == [0.0] * 4 for row in _road_test(0, answer_ticks=30, ticks=30))
