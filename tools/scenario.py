@@ -42,6 +42,7 @@ from typing import Any
 from xml.etree import ElementTree as ET
 
 from bridge.protocol import ROAD_NAMES
+from sim.integrity import invalid_reasons
 from sim.roads import road_defaults
 from tools.errors import BenchError
 
@@ -175,11 +176,10 @@ def _values(v: Any) -> list[float]:
 
 
 def _integrity_check(record: dict[str, Any]) -> tuple[bool, str]:
-    if record.get("valid"):
+    why = invalid_reasons(record)
+    if not why:
         return True, "integrity: valid pass"
-    ticks = max(1, int(record.get("ticks", 0)))
-    return False, (f"integrity: INVALID (fallbacks {record.get('fallbacks', 0)}, deadline "
-                   f"misses {100.0 * record.get('deadline_misses', 0) / ticks:.2f} %) FAIL")
+    return False, f"integrity: INVALID ({'; '.join(why)}) FAIL"
 
 
 def verdicts(scenario: Scenario, metrics: list[dict[str, Any] | None],

@@ -113,7 +113,8 @@ def test_an_invalid_integrity_record_fails_the_test_unless_the_step_waives_it(
     res = verdicts(s, [passive, good], [valid, late])
     assert [r["passed"] for r in res] == [True, False]
     assert res[0]["checks"] == ["integrity: valid pass"]
-    assert res[1]["checks"][0] == "integrity: INVALID (fallbacks 4, deadline misses 0.50 %) FAIL"
+    assert res[1]["checks"][0] == ("integrity: INVALID (4 actuator fallbacks; 10 deadline "
+                                   "misses in 2000 ticks) FAIL")
     assert res[1]["integrity"] == late
     # our plant kept no record of a test: not vouched for; the plant is the device: not judged
     assert verdicts(s, [passive, good], [valid, None])[1]["passed"] is False
