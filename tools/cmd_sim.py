@@ -2,8 +2,9 @@
 
 Road tests and campaigns are commanded over the bus (``BENCH_Command`` from the rig, e.g.
 ``bench run``). On exit: forces to zero, a last status, the MCAP closed, ``--stats`` written.
-``--faults`` / ``--secoc``: :mod:`tools.nodeguard`. Exit code 4 when the bus fails while running,
-5 when the MCAP writer dies or the stats cannot be written (:mod:`tools.nodelog`).
+``--faults``, authentication (``--auth-key-file``, ``--no-auth``): :mod:`tools.nodeguard`.
+Exit code 4 when the bus fails while running, 5 when the MCAP writer dies or the stats cannot be
+written (:mod:`tools.nodelog`).
 """
 
 from __future__ import annotations
@@ -28,13 +29,15 @@ from tools.errors import BenchError
 from tools.lookahead_args import add_lookahead_options, lookahead_config
 from tools.nodeguard import (
     EXIT_BUS_GONE,
-    ActVerifier,
     FaultRecorder,
+    GuardHooks,
     add_guard_arguments,
+    auth_key,
     bus_gone_message,
     check_faults,
+    guard_bus,
     guard_stats,
-    secoc_key,
+    unauthenticated_warning,
 )
 from tools.nodelog import EXIT_LOG_FAILED, LogWatch, close_log, say, write_stats
 from tools.nodemcap import add_foxglove_argument, node_logger
@@ -64,6 +67,12 @@ def add_subparser(subparsers: Any) -> None:
                    help="true CG moved FRACTION*a forward and FRACTION*w left (default 0)")
     p.add_argument("--force-limit", type=float, default=5000.0, metavar="N",
                    help="actuator force limit (default 5000 N)")
+    p.add_argument("--force-rate-limit", type=float, default=PlantNodeConfig.force_rate_limit,
+                   metavar="N/S", help="largest force change per second (default 250000 N/s: "
+                   "5 kN in 20 ms)")
+    p.add_argument("--force-ramp", type=float, default=PlantNodeConfig.force_ramp_s,
+                   metavar="S", help="fallback ramp to zero and re-engagement ramp (default "
+                   "0.04 s)")
     p.add_argument("--lockstep-timeout", type=float, default=1.0, metavar="S",
                    help="lockstep: longest wait for the answer (default 1 s: long enough that a "
                    "loaded host still answers every tick, so runs repeat exactly)")
@@ -97,22 +106,25 @@ def run(args: argparse.Namespace) -> int:
     vehicle = build_vehicle(args.vehicle, args.imu_noise)
     cfg = PlantNodeConfig(rate_hz=rate, imu_noise=args.imu_noise, seed=args.seed,
                           cg_shift=args.cg_shift, force_limit=args.force_limit,
+                          force_rate_limit=args.force_rate_limit, force_ramp_s=args.force_ramp,
                           log_truth=not args.no_truth,
                           lookahead=lookahead_config(args) if args.lookahead else None)
     check_faults(args.faults)  # bad options fail before any signal handler or bus
     plant = None if args.plant is None else load_plant(args.plant, vehicle, cfg)
-    key = secoc_key(args)
+    key = auth_key(args)
     stop = StopFlag().install()
     codec = Codec(node="PLANT", fd=args.fd)  # --fd: the CAN FD frame profile
     recorder = FaultRecorder()
-    bus = open_node_bus(args, codec, recorder)
+    hooks = GuardHooks()
+    bus = guard_bus(open_node_bus(args, codec, recorder), codec, key, hooks)
     clock = (LockstepClock(rate, args.lockstep_timeout) if args.clock == "lockstep"
              else RealTimeClock(rate))
     log = node_logger(args, "plant")
     node = PlantNode(bus, codec, clock, vehicle, cfg, log, plant=plant)
-    recorder.log = log
-    if key is not None:
-        node.secoc = ActVerifier(key, codec)
+    recorder.log = hooks.log = log
+    hooks.node = node
+    if key is None:
+        print(unauthenticated_warning("sim"), file=sys.stderr, flush=True)
     t_end = None if args.duration is None else time.monotonic() + args.duration
 
     def stop_asked() -> bool:
@@ -128,7 +140,7 @@ def run(args: argparse.Namespace) -> int:
                                    "seed": str(args.seed), "clock": args.clock,
                                    "cg_shift": str(args.cg_shift),
                                    "imu_noise": str(args.imu_noise),
-                                   "faults": str(args.faults), "secoc": str(key is not None)})
+                                   "faults": str(args.faults), "auth": str(key is not None)})
         print(f"bench sim: plant at {rate:g} Hz ({args.clock}) on {bus_description(bus)}",
               file=sys.stderr, flush=True)
         with realtime(args.realtime) as rt:
@@ -149,7 +161,7 @@ def run(args: argparse.Namespace) -> int:
                 rc = EXIT_LOG_FAILED
     finally:
         stats = node.stats()
-        stats.update(guard_stats(bus, codec, node.secoc))
+        stats.update(guard_stats(bus, codec))
         stats["bus"] = bus_description(bus)
         stats["signal"] = stop.signal
         if node is not None and node.gc is not None:

@@ -11,13 +11,15 @@ Faults on IMU frames are injected on the controller's receive side (``direction=
 0x18-0x1A), so every frame the injector lets through reached the node and must be in its log.
 Clock: lockstep (the plant ticks on the answer, at most 30 ms wait), so the figures do not
 depend on the host's load and repeat run to run; a sample the controller cannot answer costs
-the wait. The kill, bus-gone and writer-killed cases run in real time, where reacting in wall
-time is the point (a node whose MCAP writer dies must stop safely: :mod:`tools.nodelog`).
+the wait. The kill, bus-gone, writer-killed, disk-full and flood cases run in real time, where
+reacting in wall time is the point (a node whose MCAP writer dies must stop safely:
+:mod:`tools.nodelog`).
 """
 
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import random
 import signal
@@ -29,17 +31,23 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from bridge import e2e
+from bridge.auth import load_auth_key
 from bridge.bus import NodeBus, open_bus
 from bridge.codec import Codec
-from bridge.protocol import ACT, ROAD_NAMES, BenchCommand, ControllerMode, FrameId, PlantMode
+from bridge.protocol import ACT, POST, ROAD_NAMES, BenchCommand, ControllerMode, FrameId, PlantMode
 from tools.cmd_run import Rig, stop_nodes
 from tools.errors import BenchError
+from tools.faults_actions import fill_disk, kill_writer, mount_small_disk
+from tools.nodeguard import guard_bus
 from tools.runfiles import StopFlag, enlarge_receive_buffer
 
 IMU_IDS = f"ids={FrameId.IMU_X:#x}-{FrameId.IMU_Z:#x},direction=rx"
 ROAD, SPEED = "iso-C", 10.0
 LOCKSTEP_TIMEOUT_S = 0.03
 ROGUE_FORCE = 1500.0  # N on every actuator: a harmful, plausible command
+FLOOD_HZ = 8000.0  # classic CAN at 1 Mbit/s: ~120 us an 8-byte frame
+FLOOD_IDS = ",".join(hex(FrameId[n]) for n in (*ACT, "IMU_X", "IMU_Y", "IMU_Z"))
 
 
 @dataclass(frozen=True)
@@ -50,11 +58,14 @@ class Case:
     rate: str
     controller_faults: str | None = None
     plant_faults: str | None = None
-    secoc: bool = False
+    auth: bool = True  # the nodes and the rig authenticate (bridge.auth), as bench run does
     rogue: bool = False
+    rogue_kind: str = "act"  # act: forged ACT_*; plane: forged status, posts, bench commands
     kill: str | None = None  # "controller" | "plant": SIGKILL mid road test
     gone: str | None = None  # "controller" | "plant": its bus fails mid road test (fail=)
     writer: str | None = None  # "controller" | "plant": its MCAP writer SIGKILLed mid test
+    disk: str | None = None  # "plant": its MCAP on a small tmpfs, filled mid test
+    flood: bool = False  # random frames at the bus's rate (tools.flood) during the test
     detect: tuple[str, ...] = ()  # controller IMU verdict counters that see the fault
     exact: bool = False  # detections must equal the injected count
     min_share: float = 0.0  # else at least this share of the injected frames is detected
@@ -88,14 +99,18 @@ def cases(seed: int = 0) -> list[Case]:
                  min_share=0.9),
         imu_case("imu-wrong-dlc", "5 %", "dlc=0.05", ("wrong_length",), seed=seed),
         imu_case("unknown-ids", "5 %", "unknown=0.05", ("unknown_ids",), seed=seed),
-        Case("rogue-e2e", "1 per sample per actuator", rogue=True),
-        Case("rogue-secoc", "1 per sample per actuator", rogue=True, secoc=True),
+        Case("rogue-e2e", "1 per sample per actuator", rogue=True, auth=False),
+        Case("rogue-auth", "1 per sample per actuator", rogue=True),
+        Case("rogue-plane", "status + 4 posts at 10 Hz, a command at 1 Hz", rogue=True,
+             rogue_kind="plane"),
         Case("controller-killed", "SIGKILL", kill="controller", clock="realtime"),
         Case("plant-killed", "SIGKILL", kill="plant", clock="realtime"),
         Case("bus-gone-controller", "fail", gone="controller", clock="realtime"),
         Case("bus-gone-plant", "fail", gone="plant", clock="realtime"),
         Case("controller-writer-killed", "SIGKILL", writer="controller", clock="realtime"),
         Case("plant-writer-killed", "SIGKILL", writer="plant", clock="realtime"),
+        Case("plant-disk-full", "tmpfs filled", disk="plant", clock="realtime"),
+        Case("flood", f"{FLOOD_HZ:g} Hz asked, random", flood=True, clock="realtime"),
     ]
 
 
@@ -122,21 +137,24 @@ class CaseRun:
     codes: dict[str, int] = field(default_factory=dict)
     results: dict[str, dict[str, float]] = field(default_factory=dict)  # passive/active
     rogue_sent: int = 0
+    rig_auth: dict[str, Any] = field(default_factory=dict)  # the rig's signer counts
     timeline: dict[str, float] = field(default_factory=dict)  # wall s since the case began
     retries: int = 0
     first_error: str | None = None
     error: str | None = None
+    skipped: str | None = None  # why the case could not run here (not a failure)
+    flood: dict[str, Any] = field(default_factory=dict)  # tools.flood's report
     wall_s: float = 0.0
 
 
 class Rogue(threading.Thread):
     """A node that forges ``ACT_*`` frames with a valid E2E layout, one per IMU sample.
 
-    It follows the IMU ``Seq`` (so ReplySeq looks fresh), keeps its own E2E counters, and for
-    SecOC frames guesses the trailer: the legitimate freshness + 1 and a random MAC (seeded).
+    It follows the IMU ``Seq`` (so ReplySeq looks fresh), keeps its own E2E counters, and
+    against an authenticated plant guesses the 24-bit MAC (random, seeded; CRC made right).
     """
 
-    def __init__(self, port: int, secoc: bool, seed: int) -> None:
+    def __init__(self, port: int, auth: bool, seed: int, kind: str = "act") -> None:
         super().__init__(name="rogue", daemon=True)
         # NodeBus drops the echo of its own frames (the legitimate ACT_* still come through)
         raw = open_bus("udp_multicast", port=port)
@@ -144,12 +162,14 @@ class Rogue(threading.Thread):
         self.bus = NodeBus(raw, (), echoes=True)
         self.codec = Codec(node="CONTROLLER")
         self.watch = Codec()
-        self.secoc = secoc
+        self.auth = auth
+        self.kind = kind
+        self.plant_codec, self.rig_codec = Codec(node="PLANT"), Codec(node="RIG")
         self.rng = random.Random(f"rogue:{seed}")
         self.stop = threading.Event()
         self.active = threading.Event()
         self.sent = 0
-        self._fv: dict[int, int] = {}
+        self._n = 0  # IMU samples seen while active (plane: forges every 50th and 500th)
         self._act_ids = {self.codec.frame_id(n) for n in ACT}
 
     def run(self) -> None:
@@ -158,9 +178,7 @@ class Rogue(threading.Thread):
                 msg = self.bus.recv(0.05)
                 if msg is None:
                     continue
-                if msg.arbitration_id in self._act_ids and len(msg.data) == 8:
-                    self._fv[msg.arbitration_id] = msg.data[5]
-                elif msg.arbitration_id == 0x1A and self.active.is_set():
+                if msg.arbitration_id == 0x1A and self.active.is_set():
                     d = self.watch.decode(msg)
                     if d.valid:
                         self._forge(int(d.signals["Seq"]))
@@ -168,13 +186,32 @@ class Rogue(threading.Thread):
             self.bus.shutdown()
 
     def _forge(self, seq: int) -> None:
+        if self.kind == "plane":
+            self._forge_plane(seq)
+            return
         for name in ACT:
             msg = self.codec.encode(name, {"ReplySeq": seq, "Force": ROGUE_FORCE, "Mode": 1})
-            if self.secoc:
-                fv = (self._fv.get(msg.arbitration_id, 0) + 1) & 0xFF
-                msg.data[5] = fv
-                msg.data[6], msg.data[7] = self.rng.getrandbits(8), self.rng.getrandbits(8)
+            if self.auth:
+                msg.data[5:] = self.rng.randbytes(3)
+                msg.data[0] = e2e.e2e_crc(msg.data, self.codec._entry(name).state)
             self.bus.send(msg)
+            self.sent += 1
+
+
+    def _forge_plane(self, seq: int) -> None:
+        """A plant status that restarts the sequence, four post commands, a campaign start."""
+        self._n += 1
+        if self._n % 50 == 0:
+            self.bus.send(self.plant_codec.encode("PLANT_Status", {
+                "Mode": PlantMode.road_test, "FaultFlags": 0, "DeadlineMisses": 0, "Tick": 0,
+                "SimTime": 0.0}))
+            for name in POST:
+                self.bus.send(self.codec.encode(name, {"ReplySeq": seq, "Disp": 0.0, "Vel": 0.5}))
+            self.sent += 5
+        if self._n % 500 == 0:
+            self.bus.send(self.rig_codec.encode("BENCH_Command", {
+                "Command": BenchCommand.start_campaign, "RoadId": 0, "Speed": 0.0,
+                "Duration": 0.0, "Seed": 0, "ControllerMode": 0}))
             self.sent += 1
 
 
@@ -185,7 +222,8 @@ def _node(cmd: str, argv: list[str], log: Path) -> subprocess.Popen[bytes]:
 
 
 def _argv(ctx: Context, case: Case, name: str, folder: Path, port: int) -> list[str]:
-    argv = ["--port", str(port), "--mcap", str(folder / f"{name}.mcap"),
+    log_dir = folder / "disk" if case.disk == name else folder
+    argv = ["--port", str(port), "--mcap", str(log_dir / f"{name}.mcap"),
             "--stats", str(folder / f"{name}.json"), "--clock", case.clock]
     if ctx.realtime:
         argv.append("--realtime")
@@ -194,14 +232,13 @@ def _argv(ctx: Context, case: Case, name: str, folder: Path, port: int) -> list[
         faults = f"fail={ctx.duration / 2 + 0.3:g}s"
     if faults:
         argv += ["--faults", faults]
-    if case.secoc:
-        argv += ["--secoc-key-file", str(ctx.key_file)]
+    argv += ["--auth-key-file", str(ctx.key_file)] if case.auth else ["--no-auth"]
     if name == "plant":  # lockstep: a sample the controller cannot answer costs this wait;
         # shorter waits turn a loaded host's scheduling delays into actuator time-outs
         return [*argv, "--seed", str(ctx.seed), "--lockstep-timeout", str(LOCKSTEP_TIMEOUT_S)]
     # lockstep: either node may pause for seconds on MCAP back-pressure (ProcessLog.throttle)
     # on a loaded host, so only the plant-killed case relies on this timeout
-    timeout = "2" if "plant" in (case.kill, case.writer) else "30"
+    timeout = "2" if "plant" in (case.kill, case.writer, case.disk) else "30"
     return [*argv, "--model", str(ctx.model), "--no-progress", "--plant-timeout", timeout]
 
 
@@ -211,13 +248,18 @@ def run_case(ctx: Context, case: Case, port: int) -> CaseRun:
     folder.mkdir(parents=True, exist_ok=True)
     run = CaseRun(case, folder)
     t0 = time.monotonic()
+    if case.disk:
+        run.skipped = mount_small_disk(folder / "disk")
+        if run.skipped:
+            return run
     codec = Codec(node="RIG")
     raw = open_bus("udp_multicast", port=port)
     enlarge_receive_buffer(raw)  # lockstep floods the bus: the rig must not miss a result
-    bus = NodeBus.for_node(raw, codec)
+    key = load_auth_key(ctx.key_file) if case.auth else None
+    bus = guard_bus(NodeBus.for_node(raw, codec), codec, key)  # the rig signs its commands
     rig = Rig(bus, codec, {}, {}, StopFlag(), lambda s: None)
     procs: dict[str, subprocess.Popen[bytes]] = {}
-    rogue = Rogue(port, case.secoc, ctx.seed) if case.rogue else None
+    rogue = Rogue(port, case.auth, ctx.seed, case.rogue_kind) if case.rogue else None
     try:
         # kill/gone cases start one node after the other: the node whose bus will fail last,
         # so its fail= time falls in the road test
@@ -225,7 +267,7 @@ def run_case(ctx: Context, case: Case, port: int) -> CaseRun:
         for name in order:
             procs[name] = _node("sim" if name == "plant" else "control",
                                 _argv(ctx, case, name, folder, port), folder / f"{name}.log")
-            if (case.gone or case.kill or case.writer) and name == order[0]:
+            if (case.gone or case.kill or case.writer or case.disk) and name == order[0]:
                 seen = (lambda: rig.plant_mode is not None) if name == "plant" else (
                     lambda: rig.phase is not None)
                 _wait(rig, procs, seen, f"the {name} to appear")
@@ -234,6 +276,17 @@ def run_case(ctx: Context, case: Case, port: int) -> CaseRun:
         run.timeline["ready"] = round(time.monotonic() - t0, 2)
         if rogue is not None:
             rogue.start()
+        if case.flood:  # flooding before the road test is commanded
+            procs["flood"] = flood = subprocess.Popen(
+                [sys.executable, "-m", "tools.flood", "--port", str(port), "--rate",
+                 str(FLOOD_HZ), "--ids", FLOOD_IDS, "--seconds", "600", "--seed",
+                 str(ctx.seed)], stdout=subprocess.PIPE)
+            assert flood.stdout is not None
+            if not flood.stdout.readline():
+                raise BenchError(f"the flood ended (exit {flood.wait()}) before it began")
+        if case.disk:  # another process takes the space: the plant's next chunk fails
+            fill_disk(folder / "disk")
+            run.timeline["disk_filled"] = round(time.monotonic() - t0, 2)
         modes = ["passive", "active"] if case.passive_too else ["active"]
         for mode in modes:
             if mode == "active" and rogue is not None:
@@ -254,8 +307,16 @@ def run_case(ctx: Context, case: Case, port: int) -> CaseRun:
             else:
                 rogue.bus.shutdown()
             run.rogue_sent = rogue.sent
+        run.rig_auth = dict(bus.stats().get("signed") or {})
         bus.shutdown()  # nobody reads it any more: do not let it fill up meanwhile
+        flooder = procs.pop("flood", None)
+        if flooder is not None:
+            flooder.terminate()
+            with contextlib.suppress(ValueError, subprocess.TimeoutExpired):
+                run.flood = json.loads(flooder.communicate(timeout=20)[0] or b"{}")  # the rest
         run.codes = stop_nodes(procs)
+        if case.disk:
+            subprocess.run(["umount", "-l", str(folder / "disk")], check=False)
         run.timeline["stopped"] = round(time.monotonic() - t0, 2)
     run.wall_s = time.monotonic() - t0
     return run
@@ -292,7 +353,7 @@ def _road_test(ctx: Context, case: Case, rig: Rig, procs: dict[str, subprocess.P
                 ctx.seed, ControllerMode[mode])
     t_start = time.monotonic()
     killed = False
-    victim = case.kill or case.gone or case.writer
+    victim = case.kill or case.gone or case.writer or case.disk
     limit = 60.0 + 10.0 * ctx.duration
     end = t_start + limit
     rig.plant_mode = None
@@ -309,7 +370,8 @@ def _road_test(ctx: Context, case: Case, rig: Rig, procs: dict[str, subprocess.P
             if not seen_road:
                 t_road = time.monotonic()
             seen_road = True
-        elif seen_road and rig.plant_mode == PlantMode.idle and case.writer != "plant":
+        elif seen_road and rig.plant_mode == PlantMode.idle and "plant" not in (case.writer,
+                                                                                 case.disk):
             # (a plant stopping on its dead writer says idle too: wait for it to exit)
             if idle_since is None:
                 idle_since = time.monotonic()
@@ -328,7 +390,7 @@ def _road_test(ctx: Context, case: Case, rig: Rig, procs: dict[str, subprocess.P
             if killed:
                 run.timeline["writer_killed"] = round(time.monotonic() - t_start, 2)
         if victim == "plant" and procs["plant"].poll() is not None:
-            if case.kill or case.writer:  # the controller gives up by itself (--plant-timeout)
+            if case.kill or case.writer or case.disk:  # the controller gives up by itself
                 _exit_within(procs["controller"], 8.0)
             else:
                 time.sleep(0.5)  # let the controller react, then stop it
@@ -336,21 +398,6 @@ def _road_test(ctx: Context, case: Case, rig: Rig, procs: dict[str, subprocess.P
         if victim == "controller" and procs["controller"].poll() is not None:
             victim = None  # the plant finishes the road test passive: wait for its result
     raise BenchError(f"case {case.name}: no {mode} road-test result within {limit:g} s")
-
-
-def kill_writer(proc: subprocess.Popen[bytes]) -> bool:
-    """SIGKILL the MCAP writer process (``python -m bridge.mcap_proc``) of node ``proc``."""
-    try:
-        children = Path(f"/proc/{proc.pid}/task/{proc.pid}/children").read_text().split()
-    except OSError:
-        return False
-    for child in children:
-        with contextlib.suppress(OSError):
-            cmd = Path(f"/proc/{child}/cmdline").read_bytes()
-            if b"bridge.mcap_proc" in cmd:
-                os.kill(int(child), signal.SIGKILL)
-                return True
-    return False
 
 
 def _exit_within(proc: subprocess.Popen[bytes], timeout: float) -> None:
