@@ -27,6 +27,9 @@ deadline misses, overruns, late and missing answers, fallbacks, start jitter, ``
 test's goes with its result, all of them in :meth:`PlantNode.stats`. A campaign's record ends at
 the next sequence or ``stop``. Round trip: last IMU frame sent (``time.time``) to the receive time
 of the fourth ``ACT_*``.
+
+A plant with a look-ahead sensor (``config.lookahead``) sends ``LOOKAHEAD`` after the IMU
+frames in each road-test tick (:mod:`sim.lookahead`); its settings go with ``road_test_start``.
 """
 
 from __future__ import annotations
@@ -51,6 +54,7 @@ from sim.actuation import Actuation, Posts
 from sim.api import PlantModel
 from sim.frames import PlantFrames, Status
 from sim.integrity import AnswerWatch
+from sim.lookahead import LookaheadSensor, lookahead_sensor
 from sim.node_config import BIT_CLIP, BIT_CTRL_INTRUDER, BIT_E2E, BIT_POST, PlantNodeConfig
 from sim.plant import Plant
 from sim.results import RoadResults, frame_stats
@@ -125,6 +129,7 @@ class PlantNode:
         self.gc: GcPacer | None = None  # collections after a tick's work, not inside it
         self.frames = PlantFrames(codec.fd)  # the bus profile (classic or CAN FD)
         self._last_y = np.zeros(6)
+        self.lookahead: LookaheadSensor | None = None  # this road test's (sim/lookahead.py)
         if log is not None and config.log_truth:
             declare_truth(log)  # /plant/truth's field names (sim/truth.py)
 
@@ -233,7 +238,9 @@ class PlantNode:
             self.test_id = self.test_info["test_id"]
             self._new_sequence("road_test")
             self.plant.reserve(self.road.v.shape[0])  # the trace never grows in a tick
-            self._event("road_test_start", **self.test_info, build_s=round(build_s, 4))
+            self.lookahead = lookahead_sensor(self.cfg.lookahead, self.road, self.test_info)
+            self._event("road_test_start", **self.test_info, build_s=round(build_s, 4),
+                        **({} if self.lookahead is None else {"lookahead": self.lookahead.info()}))
 
     def _event(self, kind: str, **fields: Any) -> None:
         if self.log is not None:
@@ -337,6 +344,9 @@ class PlantNode:
             self._send(name, signals)
         self._t_sent = time.time()
         self.watch.sent(k, time.perf_counter())
+        if self.lookahead is not None and self.mode == "road_test":  # after the sample's time
+            for name, signals in self.lookahead.frames(k):
+                self._send(name, signals)
         if x is not None and self.log is not None:
             self.log.log_row(TRUTH_TOPIC, [k, k * self.dt, int(PlantMode[self.mode]), *x,
                                            *q.tolist(), *forces.tolist(), *y.tolist()],

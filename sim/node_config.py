@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from sim.lookahead import LookaheadConfig
+
 BIT_E2E, BIT_CLIP, BIT_POST = 1 << 4, 1 << 5, 1 << 6
 #: CTRL_Status FaultFlags bit 6: the controller saw a second talker or a forged frame.
 BIT_CTRL_INTRUDER = 1 << 6
@@ -27,3 +29,4 @@ class PlantNodeConfig:
     timeout_ticks: int = 3
     status_hz: float = 10.0
     log_truth: bool = True
+    lookahead: LookaheadConfig | None = None  # the look-ahead sensor (None: none fitted)

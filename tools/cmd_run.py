@@ -266,6 +266,8 @@ def start_nodes(args: argparse.Namespace, folder: Path, key: AuthKey | None = No
         cmds["controller"] += ["--model", args.model]
     if args.controller:
         cmds["controller"] += ["--controller", args.controller]
+    if args.controller == "lookahead":  # that controller comes with its road sensor
+        cmds["plant"].append("--lookahead")
     for option in getattr(args, "controller_option", None) or []:
         cmds["controller"] += ["--controller-option", option]
     if args.campaign_periods is not None:

@@ -26,6 +26,7 @@ from sim.vehicle import VehicleParams
 from tools.checks import node_options
 from tools.cmd_simulate import build_vehicle
 from tools.errors import BenchError
+from tools.lookahead_args import add_lookahead_options, lookahead_config
 from tools.nodeguard import (
     EXIT_BUS_GONE,
     FaultRecorder,
@@ -83,6 +84,7 @@ def add_subparser(subparsers: Any) -> None:
     p.add_argument("--stats", default=None, metavar="FILE|-", help="write the run stats JSON")
     p.add_argument("--duration", type=float, default=None, metavar="S",
                    help="stop after this many wall seconds (default: until Ctrl-C)")
+    add_lookahead_options(p)
     p.set_defaults(func=run)
 
 
@@ -105,7 +107,8 @@ def run(args: argparse.Namespace) -> int:
     cfg = PlantNodeConfig(rate_hz=rate, imu_noise=args.imu_noise, seed=args.seed,
                           cg_shift=args.cg_shift, force_limit=args.force_limit,
                           force_rate_limit=args.force_rate_limit, force_ramp_s=args.force_ramp,
-                          log_truth=not args.no_truth)
+                          log_truth=not args.no_truth,
+                          lookahead=lookahead_config(args) if args.lookahead else None)
     check_faults(args.faults)  # bad options fail before any signal handler or bus
     plant = None if args.plant is None else load_plant(args.plant, vehicle, cfg)
     key = auth_key(args)
