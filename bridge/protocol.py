@@ -65,6 +65,7 @@ RoadId: Any = _choice_enum("RoadId", "BENCH_Command", "RoadId")
 #: The actuator frames ``ACT_FL .. ACT_RR`` and the wheel-post frames, in frame-ID order.
 ACT: tuple[str, ...] = tuple(n for n in FrameId.__members__ if n.startswith("ACT_"))
 POST: tuple[str, ...] = tuple(n for n in FrameId.__members__ if n.startswith("POST_"))
+IMU: tuple[str, ...] = tuple(n for n in FrameId.__members__ if n.startswith("IMU_"))
 #: The corners in the order of :data:`ACT` (FL, FR, RL, RR).
 CORNERS: tuple[str, ...] = tuple(n.removeprefix("ACT_") for n in ACT)
 #: ``RoadId`` labels as road names (``iso_C`` -> ``iso-C``), index = the code.

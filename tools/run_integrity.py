@@ -97,6 +97,22 @@ def integrity_header() -> list[str]:
     return ["test", *(label for _, label in COLUMNS), "why"]
 
 
+#: Columns a terminal always shows; the others only when a row has something in them.
+CORE = ("test", "valid", "ticks", "misses", "fallbacks", "why")
+
+
+def integrity_table(summary: dict[str, Any], compact: bool = False
+                    ) -> tuple[list[str], list[list[str]]]:
+    """Header and rows of the integrity table; ``compact`` (a terminal) leaves out the columns
+    other than :data:`CORE` that are 0 or empty in every row."""
+    head, rows = integrity_header(), integrity_rows(summary)
+    if not compact:
+        return head, rows
+    keep = [i for i, name in enumerate(head)
+            if name in CORE or any(r[i] not in ("0", "-") for r in rows)]
+    return [head[i] for i in keep], [[r[i] for i in keep] for r in rows]
+
+
 def final_exit_code(summary: dict[str, Any], rc: int, allow_invalid: bool) -> int:
     """``bench run``'s exit code: ``rc`` when the run failed, else :data:`EXIT_INVALID` for a
     result that is not valid (0 with ``allow_invalid``), else 0."""

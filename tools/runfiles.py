@@ -37,8 +37,7 @@ from tools.errors import BenchError
 from tools.nodeguard import check_faults
 from tools.run_integrity import (
     campaign_integrity,
-    integrity_header,
-    integrity_rows,
+    integrity_table,
     mode_valid,
     road_entry,
     run_valid,
@@ -155,10 +154,15 @@ class BusInfo(dict[str, Any]):
 
 
 def bus_description(bus: Any) -> BusInfo:
-    """:class:`BusInfo` of an open bus (a python-can bus, or one wrapped in a
-    :class:`~bridge.bus.NodeBus` and/or a :class:`~bridge.faults.FaultyBus`)."""
-    inner = getattr(bus, "bus", bus)  # under a NodeBus
-    inner = getattr(inner, "inner", inner)  # under a FaultyBus
+    """:class:`BusInfo` of an open bus (a python-can bus, or one wrapped in any of
+    :class:`~bridge.guardbus.GuardBus`, :class:`~bridge.bus.NodeBus` and
+    :class:`~bridge.faults.FaultyBus`)."""
+    inner = bus
+    for _ in range(4):  # our wrappers keep the bus they wrap as .bus or .inner
+        wrapped = getattr(inner, "bus", None) or getattr(inner, "inner", None)
+        if wrapped is None or wrapped is inner:
+            break
+        inner = wrapped
     if type(inner).__name__ == "UdpMulticastBus":
         mc = getattr(inner, "_multicast", None)
         port, group = getattr(mc, "port", None), getattr(mc, "group", None)
@@ -424,9 +428,10 @@ def print_summary(summary: dict[str, Any]) -> None:
             t.add_row(*row)
         console.print(t)
     t = Table(title="Integrity: each result is the controller's (valid) or not")
-    for col in integrity_header():
-        t.add_column(col, justify="left" if col == "test" else "right")
-    for row in integrity_rows(summary):
+    head, rows = integrity_table(summary, compact=True)
+    for col in head:
+        t.add_column(col, justify="left" if col in ("test", "why") else "right")
+    for row in rows:
         t.add_row(*row)
     console.print(t)
     for line in _headline(summary):
@@ -447,11 +452,12 @@ def write_markdown(path: Path, summary: dict[str, Any]) -> None:
                 "| " + " | ".join(table2_header(summary, road)) + " |",
                 "|---|---:|---:|---:|---:|"]
         out += ["| " + " | ".join(row) + " |" for row in table2_rows(summary, road)]
-    head = integrity_header()
+    head, rows = integrity_table(summary)
     out += ["", "## Integrity", "",
-            "A test is valid when no actuator fell back, no command frame came out of its "
-            "counter step (a second sender) and at most 0.1 % of its ticks missed their "
-            "deadline; *why* says which (docs/bench.md).", "",
+            "A test is valid when no actuator fell back, no frame was refused as forged, no "
+            "second sender was on the bench's IDs (a second counter track, or a command frame "
+            "out of its counter step) and at most 0.1 % of its ticks missed their deadline; "
+            "*why* says which (docs/bench.md).", "",
             "| " + " | ".join(head) + " |", "|---|" + "---:|" * (len(head) - 1)]
-    out += ["| " + " | ".join(row) + " |" for row in integrity_rows(summary)]
+    out += ["| " + " | ".join(row) + " |" for row in rows]
     write_atomic(path, ("\n".join(out) + "\n").encode("utf-8"))

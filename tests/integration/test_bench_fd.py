@@ -20,11 +20,15 @@ import pytest
 from _lockstep import LockstepRun, lockstep_bench_run
 
 from bridge.logs import iter_frames
+from bridge.protocol import ACT, IMU, POST, FrameId
 
 ROOT = Path(__file__).resolve().parents[2]
-FD_IDS = {0x14: "CTRL_FD", 0x1C: "PLANT_FD"}
-BOTH_IDS = {0x30, 0x101, 0x200}  # BENCH_Command, CTRL_Status, PLANT_Result
-CLASSIC_IDS = {*range(0x10, 0x14), *range(0x18, 0x1B), *range(0x20, 0x24), 0x100}
+FD_IDS = {FrameId.CTRL_FD, FrameId.PLANT_FD}
+# frames of both profiles; the AUTH_* frames carry the signed syncs and the tags of the frames
+# without room for a MAC
+BOTH_IDS = {FrameId[n] for n in ("BENCH_Command", "CTRL_Status", "PLANT_Result", "AUTH_CTRL",
+                                 "AUTH_RIG", "AUTH_PLANT")}
+CLASSIC_IDS = {FrameId[n] for n in (*ACT, *IMU, *POST, "PLANT_Status")}
 
 
 @pytest.fixture(scope="module")

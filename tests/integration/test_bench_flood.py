@@ -1,6 +1,8 @@
 """A flood of random frames cannot hurt the car, and a result it touched says so.
 
-One real-time ``bench run`` (saved model, bumpy road) while a rogue process (:mod:`tools.flood`)
+One real-time ``bench run --no-auth`` (E2E only, as with a third-party ECU; with authentication,
+the default, no flood frame has a MAC and every one is refused) with a saved model on the bumpy
+road, while a rogue process (:mod:`tools.flood`)
 sends 8 kHz of random 8-byte frames on the four ``ACT_*`` and the three ``IMU_*`` IDs: what
 classic CAN at 1 Mbit/s carries. About one frame in 256 passes CRC-8 by chance. Asserted: the
 plant counted the frames it rejected, no force moved more than the rate limit in a tick, the
@@ -45,7 +47,7 @@ def flood_run(tmp_path_factory: pytest.TempPathFactory, model: Path) -> dict[str
     proc = subprocess.Popen(
         [sys.executable, "-m", "tools.cli", "run", "--model", str(model), "--roads", "bumpy",
          "--port", str(PORT), "--out", str(out), "--json", str(base / "summary.json"),
-         "--start-timeout", "120"],
+         "--start-timeout", "120", "--no-auth"],
         cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     rogue = None
     lines = []

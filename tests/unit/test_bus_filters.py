@@ -25,14 +25,15 @@ def _ids(codec: Codec, *names: str) -> set[int]:
 def test_node_receive_ids_follow_the_dbc_receivers() -> None:
     ctrl, plant, rig = Codec(node="CONTROLLER"), Codec(node="PLANT"), Codec(node="RIG")
     assert node_receive_ids(ctrl) == _ids(ctrl, "IMU_X", "IMU_Y", "IMU_Z", "BENCH_Command",
-                                          "PLANT_Status", "AUTH_RIG", "AUTH_PLANT")
+                                          "PLANT_Status", "AUTH_RIG", "AUTH_PLANT", "LOOKAHEAD")
     assert node_receive_ids(plant) == _ids(plant, "ACT_FL", "ACT_FR", "ACT_RL", "ACT_RR",
                                            "POST_FL", "POST_FR", "POST_RL", "POST_RR",
                                            "BENCH_Command", "CTRL_Status", "AUTH_CTRL",
                                            "AUTH_RIG")
     assert _ids(rig, "PLANT_Result", "CTRL_Status", "IMU_X") <= node_receive_ids(rig)
     fd = Codec(node="CONTROLLER", fd=True)
-    assert node_receive_ids(fd) == _ids(fd, "PLANT_FD", "BENCH_Command", "AUTH_RIG", "AUTH_PLANT")
+    assert node_receive_ids(fd) == _ids(fd, "PLANT_FD", "BENCH_Command", "AUTH_RIG", "AUTH_PLANT",
+                                        "LOOKAHEAD")
     assert node_receive_ids(Codec()) == frozenset()  # a passive codec (monitor) takes all
 
 

@@ -78,6 +78,17 @@ def test_bus_kwargs_reach_the_bus_and_the_bus_prints_on_one_line() -> None:
     assert str(udp) == "udp_multicast 239.74.163.2:43113"
 
 
+def test_a_wrapped_bus_is_described_by_the_bus_inside() -> None:
+    from bridge.bus import NodeBus
+    from bridge.faults import FaultyBus
+    from bridge.guardbus import GuardBus
+
+    with can.Bus(interface="virtual", channel="wrapped") as bus:
+        for outer in (NodeBus(bus), GuardBus(NodeBus(bus), "PLANT", None),
+                      GuardBus(NodeBus(FaultyBus(bus, "")), "PLANT", None)):
+            assert str(bus_description(outer)) == "virtual wrapped", type(outer)
+
+
 def test_the_bench_program_refuses_the_virtual_bus_in_one_line(tmp_path: Path) -> None:
     for argv in (["sim", "-i", "virtual", "--duration", "1"],
                  ["replay", str(ROOT / "tests" / "fixtures" / "real-logs" / "logfile.asc"),

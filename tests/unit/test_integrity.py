@@ -8,8 +8,15 @@ import argparse
 import json
 from pathlib import Path
 
-from sim.integrity import RESYNC_TICKS, AnswerWatch, integrity_valid, invalid_reasons
-from tools.run_integrity import EXIT_INVALID, final_exit_code, integrity_rows, run_valid
+from sim.integrity import RESYNC_TICKS, AnswerWatch, integrity_valid, invalid_reasons, new_record
+from tools.run_integrity import (
+    EXIT_INVALID,
+    final_exit_code,
+    integrity_header,
+    integrity_rows,
+    integrity_table,
+    run_valid,
+)
 from tools.runfiles import build_summary
 
 DT = 1.0 / 500.0
@@ -135,6 +142,19 @@ def test_lockstep_counts_in_ticks_whatever_the_wall_time() -> None:
     assert outs == [False] * 6 + [True] * 2
     # posts have no grace: not live until answered
     assert w.timed_out(4, 8, 800.0) == [True] * 4
+
+
+def test_a_terminal_shows_only_the_integrity_columns_with_something_in_them() -> None:
+    clean = {**new_record("road_test"), "ticks": 2150, "max_start_jitter_us": 0.0}
+    forged = {**clean, "auth_rejected": 7, "valid": False}
+    summary = {"roads": {"bumpy": {"passive": {"integrity": clean},
+                                   "active": {"integrity": forged}}}}
+    full_head, full_rows = integrity_table(summary)
+    head, rows = integrity_table(summary, compact=True)
+    assert full_head == integrity_header() and len(full_rows[0]) == len(full_head)
+    assert head == ["test", "valid", "ticks", "misses", "fallbacks", "forged", "why"]
+    assert rows[1][head.index("forged")] == "7" and rows[1][1] == "INVALID"
+    assert rows[1][-1] == "7 frames refused as forged"
 
 
 def test_record_validity_and_the_run_exit_code() -> None:

@@ -10,6 +10,7 @@ import pytest
 from bridge.bus import node_receive_ids
 from bridge.clock import LockstepClock
 from bridge.codec import Codec
+from bridge.protocol import ACT, IMU, POST, FrameId
 from controller.frames import ControllerFrames
 from controller.node import ControllerNode, ControllerNodeConfig
 from controller.session import SessionConfig
@@ -178,7 +179,7 @@ def test_fd_controller_answers_each_sample_with_one_ctrl_fd() -> None:
     assert len(answers) == 3 and all(m.is_fd and len(m.data) == 64 for m in answers)
     seqs = [int(Codec(node="PLANT", fd=True).decode(m).signals["ReplySeq"]) for m in answers]
     assert seqs == [0, 1, 2]
-    classic = {*range(0x10, 0x14), *range(0x18, 0x1B), *range(0x20, 0x24)}  # ACT_*, IMU_*, POST_*
+    classic = {FrameId[n] for n in (*ACT, *IMU, *POST)}
     assert not any(m.arbitration_id in classic for m in bus.sent)
     bad = plant.encode(*pf.tick(3, Y, STATUS)[0], clip=True)
     bad.data[9] ^= 0x80

@@ -35,7 +35,7 @@ pytestmark = pytest.mark.vcan
 ROOT = Path(__file__).resolve().parents[2]
 EXT = 0x8000_0000
 # no message of either DBC profile has these IDs (0x18 extended: IMU_X's number, other format)
-FOREIGN = (0x7FF, 0x555, 0x1B, 0x18 | EXT, 0x1ABCDEF | EXT)
+FOREIGN = (0x7FF, 0x555, 0x1D, 0x18 | EXT, 0x1ABCDEF | EXT)
 CONTROLLER_RX = {"IMU_X", "IMU_Y", "IMU_Z", "BENCH_Command", "PLANT_Status"}
 
 

@@ -17,11 +17,12 @@ import pytest
 from vcan_helpers import have_iface
 
 from bridge.logs import iter_frames
+from bridge.protocol import ACT, IMU, POST, FrameId
 
 pytestmark = pytest.mark.vcan
 
 ROOT = Path(__file__).resolve().parents[2]
-CLASSIC_IDS = {*range(0x10, 0x14), *range(0x18, 0x1B), *range(0x20, 0x24), 0x100}
+CLASSIC_IDS = {FrameId[n] for n in (*ACT, *IMU, *POST, "PLANT_Status")}
 
 
 @pytest.mark.timeout(900)  # minutes inside UML on a loaded 2-core host
@@ -52,4 +53,4 @@ def test_bench_run_fd_profile_on_vcan0(tmp_path: Path) -> None:
         ids.add(msg.arbitration_id)
         if msg.arbitration_id in (0x14, 0x1C):
             assert msg.is_fd and len(msg.data) == 64
-    assert {0x14, 0x1C} <= ids and not ids & CLASSIC_IDS
+    assert {FrameId.CTRL_FD, FrameId.PLANT_FD} <= ids and not ids & CLASSIC_IDS
