@@ -19,10 +19,13 @@ venv: $(STAMP)
 run: $(STAMP)
 	$(HOSTLOCAL) $(BIN)/bench run
 
-# The whole suite runs in the host-local namespace; then the SocketCAN suite runs where vcan exists
-# (directly, or under User-Mode Linux: scripts/vcan-run), or says in one line why it cannot.
+# The whole suite runs in the host-local namespace (unit tests on both cores; fuzz, with its
+# report, and the integration tests one at a time: most of them time real processes); then the SocketCAN suite
+# runs where vcan exists (directly, or under User-Mode Linux: scripts/vcan-run), or says in one
+# line why it cannot.
 test: $(STAMP)
-	$(HOSTLOCAL) $(BIN)/python -m pytest -m "not vcan" $(PYTEST_ARGS)
+	$(HOSTLOCAL) $(BIN)/python -m pytest -m "not vcan" -n 2 tests/unit $(PYTEST_ARGS)
+	$(HOSTLOCAL) $(BIN)/python -m pytest -m "not vcan" tests/fuzz tests/integration $(PYTEST_ARGS)
 	@scripts/vcan-run $(BIN)/python -m pytest tests/vcan -m vcan -q -rA; rc=$$?; \
 	if [ $$rc -eq 77 ]; then echo "make test: vcan suite skipped (reason on the vcan-run line above)"; \
 	else exit $$rc; fi
