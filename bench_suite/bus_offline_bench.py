@@ -35,7 +35,7 @@ def _cli(*argv: str, timeout: float) -> subprocess.CompletedProcess[str]:
 
 def compare_rows(bus: dict[str, Any], offline: dict[str, Any]) -> list[dict[str, Any]]:
     """Table 2 rows of one test: ``row, bus, offline, ratio, within_2pct``."""
-    from tools.runfiles import TABLE2_ROWS
+    from tools.summary import TABLE2_ROWS
 
     out = []
     for name, i in TABLE2_ROWS:

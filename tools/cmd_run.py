@@ -64,15 +64,13 @@ from tools.runfiles import (
     SpaceReserve,
     StopFlag,
     add_node_arguments,
-    build_summary,
     bus_description,
     check_rate,
     open_node_bus,
-    print_summary,
     run_folder,
     write_json,
-    write_markdown,
 )
+from tools.summary import build_summary, print_summary, write_markdown
 
 PAPER_ROADS = (("bumpy", 20.0, 4.3), ("iso-C", 10.0, 10.0))
 WATCH = frozenset({FrameId.PLANT_Status, FrameId.CTRL_Status, FrameId.PLANT_Result})

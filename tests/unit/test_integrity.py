@@ -17,7 +17,7 @@ from tools.run_integrity import (
     integrity_table,
     run_valid,
 )
-from tools.runfiles import build_summary
+from tools.summary import build_summary
 
 DT = 1.0 / 500.0
 ALL = (0, 1, 2, 3)

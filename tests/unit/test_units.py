@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from sim.metrics import METRIC_NAMES, PAPER_ACTIVE, PAPER_PASSIVE
-from tools.runfiles import table2_rows
+from tools.summary import table2_rows
 from tools.units import METRIC_LABELS, metric_label
 
 
