@@ -20,19 +20,10 @@ from bridge.codec import Codec
 from bridge.protocol import BenchCommand
 from sim.vehicle import resolve_vehicle
 from tools.checks import input_file, node_options, output_file
-from tools.cmd_run import (
-    ChildCrashError,
-    InterruptedRunError,
-    Rig,
-    bring_up,
-    rig_bus,
-    road_test,
-    run_key,
-    start_nodes,
-    stop_nodes,
-)
+from tools.cmd_run import rig_bus, run_key, start_nodes, stop_nodes
 from tools.dut import add_dut_arguments, result_metrics
 from tools.errors import BenchError
+from tools.rig import ChildCrashError, InterruptedRunError, Rig, bring_up, road_test
 from tools.run_integrity import test_records
 from tools.runfiles import (
     StopFlag,

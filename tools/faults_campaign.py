@@ -36,10 +36,11 @@ from bridge.auth import load_auth_key
 from bridge.bus import NodeBus, open_bus
 from bridge.codec import Codec
 from bridge.protocol import ACT, POST, ROAD_NAMES, BenchCommand, ControllerMode, FrameId, PlantMode
-from tools.cmd_run import Rig, stop_nodes
+from tools.cmd_run import stop_nodes
 from tools.errors import BenchError
 from tools.faults_actions import fill_disk, kill_writer, mount_small_disk
 from tools.nodeguard import guard_bus
+from tools.rig import Rig
 from tools.runfiles import StopFlag, enlarge_receive_buffer
 
 IMU_IDS = f"ids={FrameId.IMU_X:#x}-{FrameId.IMU_Z:#x},direction=rx"

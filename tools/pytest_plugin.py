@@ -100,7 +100,7 @@ class BenchPlant:
 
     def __init__(self, bus: BenchBus, start_timeout: float = 300.0) -> None:
         from bridge.codec import Codec
-        from tools.cmd_run import WATCH, Rig
+        from tools.rig import WATCH, Rig
         from tools.runfiles import StopFlag, open_node_bus
 
         self.bus_settings, self.start_timeout = bus, start_timeout
@@ -141,8 +141,8 @@ class BenchPlant:
         """
         from sim.roads import road_defaults
         from sim.vehicle import resolve_vehicle
-        from tools.cmd_run import road_test
         from tools.dut import result_metrics
+        from tools.rig import road_test
 
         if not self._ready:
             self.rig.wait_for(lambda: self.rig.plant_mode is not None, self.start_timeout,

@@ -20,12 +20,12 @@ RESULT_SIGNALS = 14
 
 
 class ResultWait:
-    """``pred()`` for :meth:`tools.cmd_run.Rig.wait_for`: True once a new test's result is
+    """``pred()`` for :meth:`tools.rig.Rig.wait_for`: True once a new test's result is
     whole; raises :class:`BenchError` when the plant finished and it is still not.
 
     Parameters
     ----------
-    rig : tools.cmd_run.Rig
+    rig : tools.rig.Rig
         Its ``results`` (TestId -> signals) and ``plant_mode``.
     before : set of int
         TestIds seen before the test was commanded.
