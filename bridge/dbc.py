@@ -75,26 +75,22 @@ def _attribute(message: Message, name: str, default: object) -> object:
     return attrs[name].value if name in attrs else default
 
 
-def _bench_bus(message: Message) -> str:
-    value = _attribute(message, "BenchBus", "classic")
+def _choice(message: Message, name: str, choices: tuple[str, ...]) -> str:
+    """Message attribute ``name``, an enumeration of ``choices`` (first: the default)."""
+    value = _attribute(message, name, choices[0])
     if isinstance(value, int):
-        value = _BENCH_BUS_CHOICES[value]
-    if value not in _BENCH_BUS_CHOICES:
-        raise ValueError(
-            f"DBC message {message.name}: BenchBus {value!r} is not one of {_BENCH_BUS_CHOICES}"
-        )
+        value = choices[value]
+    if value not in choices:
+        raise ValueError(f"DBC message {message.name}: {name} {value!r} is not one of {choices}")
     return str(value)
+
+
+def _bench_bus(message: Message) -> str:
+    return _choice(message, "BenchBus", _BENCH_BUS_CHOICES)
 
 
 def _bench_auth(message: Message) -> str:
-    value = _attribute(message, "BenchAuth", "none")
-    if isinstance(value, int):
-        value = _BENCH_AUTH_CHOICES[value]
-    if value not in _BENCH_AUTH_CHOICES:
-        raise ValueError(
-            f"DBC message {message.name}: BenchAuth {value!r} is not one of {_BENCH_AUTH_CHOICES}"
-        )
-    return str(value)
+    return _choice(message, "BenchAuth", _BENCH_AUTH_CHOICES)
 
 
 def _check_e2e_layout(message: Message) -> None:

@@ -6,6 +6,7 @@ Re-exported by :mod:`controller.design`. Only glue is written here; the physics 
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -143,3 +144,21 @@ def road_state_model(model: DesignModel, corr_s: float) -> DesignModel:
     return DesignModel(A=A, Bq=Bw, Bf=Bf, C=C, Dq=np.zeros_like(model.Dq), Df=model.Df,
                        Cz=Cz, Dz=model.Dz, z_names=model.z_names, dt=model.dt,
                        wheelbase=model.wheelbase)
+
+
+def closed_loop(model: DesignModel, q: FloatArray,
+                law: Callable[[int, FloatArray], FloatArray]) -> dict[str, FloatArray]:
+    """Closed loop of ``model`` over road velocities ``q`` (n, 4) from rest: the forces of
+    tick ``k+1`` are ``law(k, x_k+1)``. Returns ``z`` (n, r) performance outputs and ``F``
+    (n, 4) forces, N."""
+    n = q.shape[0]
+    x = np.zeros(model.n_states)
+    F = np.zeros(4)
+    zs = np.empty((n, model.Cz.shape[0]))
+    Fs = np.empty((n, 4))
+    for k in range(n):
+        zs[k] = model.Cz @ x + model.Dz @ F
+        Fs[k] = F
+        x = model.A @ x + model.Bq @ q[k] + model.Bf @ F
+        F = law(k, x)
+    return {"z": zs, "F": Fs}

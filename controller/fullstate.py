@@ -21,6 +21,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from controller.design import DesignModel, DesignWeights, _weights_vectors, box_project
+from controller.design_model import closed_loop
 from controller.design_road import bumpy_road
 from controller.lqr import LqrGain, dlqr_gain, output_cost
 
@@ -73,17 +74,7 @@ def simulate_full_state(model: DesignModel, K: FloatArray, H: FloatArray, force_
     """
     reg = FullStateLqr(K=K, H=H, force_limit=force_limit, weights=DesignWeights(),
                        peak_mu=float("nan"))
-    n = q.shape[0]
-    x = np.zeros(model.n_states)
-    F = np.zeros(4)
-    zs = np.empty((n, model.Cz.shape[0]))
-    Fs = np.empty((n, 4))
-    for k in range(n):
-        zs[k] = model.Cz @ x + model.Dz @ F
-        Fs[k] = F
-        x = model.A @ x + model.Bq @ q[k] + model.Bf @ F
-        F = reg.command(x)
-    return {"z": zs, "F": Fs}
+    return closed_loop(model, q, lambda _k, x: reg.command(x))
 
 
 def design_full_state(model: DesignModel, weights: DesignWeights | None = None,

@@ -33,7 +33,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 from numpy.typing import NDArray
 
-from controller.design_model import DesignModel
+from controller.design_model import DesignModel, closed_loop
 from controller.design_road import bumpy_road
 from controller.kalman import SteadyStateKalman, design_kalman
 from controller.lqr import dlqr_gain, output_cost
@@ -157,19 +157,11 @@ def simulate_preview(model: DesignModel, K: FloatArray, Kff: FloatArray,
                      q: FloatArray) -> dict[str, FloatArray]:
     """Full-state, full-preview closed loop on ``model`` over road velocities ``q`` (n, 4),
     unsaturated (what the design asks of the actuators). Returns ``z`` (n, r), ``F`` (n, 4)."""
-    n, J = q.shape[0], Kff.shape[0]
+    J = Kff.shape[0]
     qpad = np.vstack([q, np.zeros((J + 1, 4))])
     Kff_flat = Kff.transpose(1, 0, 2).reshape(4, -1)  # (4, J*4) against q[k:k+J].ravel()
-    x = np.zeros(model.n_states)
-    F = np.zeros(4)
-    zs = np.empty((n, model.Cz.shape[0]))
-    Fs = np.empty((n, 4))
-    for k in range(n):
-        zs[k] = model.Cz @ x + model.Dz @ F
-        Fs[k] = F
-        x = model.A @ x + model.Bq @ q[k] + model.Bf @ F
-        F = -K @ x - Kff_flat @ qpad[k + 1:k + 1 + J].ravel()
-    return {"z": zs, "F": Fs}
+    return closed_loop(model, q,
+                       lambda k, x: -K @ x - Kff_flat @ qpad[k + 1:k + 1 + J].ravel())
 
 
 def design_lookahead(model: DesignModel, noise_var: FloatArray,
