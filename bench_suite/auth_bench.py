@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import time
+import timeit
 from collections.abc import Callable
 from typing import Any
 
@@ -32,12 +33,8 @@ class _Clock:
 
 
 def _best_us(fn: Callable[[], object], n: int) -> float:
-    best = float("inf")
-    for _ in range(REPEATS):
-        t0 = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - t0)
-    return best / n * 1e6
+    """Microseconds per item of the fastest of REPEATS calls of ``fn`` (``n`` items each)."""
+    return min(timeit.repeat(fn, number=1, repeat=REPEATS)) / n * 1e6
 
 
 def _case(fd: bool, name: str, signals: dict[str, float]) -> dict[str, float]:

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import time
+import timeit
 from collections.abc import Callable
 from typing import Any
 
@@ -25,12 +26,8 @@ FRAMES_PER_MESSAGE = 300
 
 
 def _best_us(fn: Callable[[], object], n: int) -> float:
-    best = float("inf")
-    for _ in range(REPEATS):
-        t0 = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - t0)
-    return best / n * 1e6
+    """Microseconds per item of the fastest of REPEATS calls of ``fn`` (``n`` items each)."""
+    return min(timeit.repeat(fn, number=1, repeat=REPEATS)) / n * 1e6
 
 
 def _pair_us(a: Callable[[], object], b: Callable[[], object], n: int) -> tuple[float, float]:
