@@ -9,11 +9,12 @@ current road test or campaign.
 Real-time clock (``wall=True``), the rule:
 
 - a channel falls back at the start of a tick when the oldest sample it has not answered
-  (the one after the newest it answered) was sent more than ``timeout_ticks - 1`` tick
-  periods of wall time ago (3 ticks: 2 periods, 4 ms at 500 Hz) *plus this tick's own start
-  lateness*: at the third tick after that sample, unless the sample itself left a whole period
-  late. Judged on wall time since the send, the controller is blamed only for time it
-  really had; the plant's own lateness is time the host took from both nodes (measured here: a
+  (the one after the newest it answered) was sent more than ``timeout_ticks - 0.5`` tick
+  periods of wall time ago (3 ticks: 2.5 periods, 5 ms at 500 Hz) *plus this tick's own start
+  lateness*: at the third tick after that sample, or the fourth when the sample itself left
+  more than half a period after its due time (the plant's lateness, not the controller's).
+  Judged on wall time since the send, the controller is blamed only for time it really had;
+  the plant's own lateness is time the host took from both nodes (measured here: a
   whole-host stall of 4-6 ms freezes both processes at once), so it is not counted against the
   controller. Before the check the plant has read every frame that arrived (the real-time clock
   polls the bus once even when a tick starts late), so an answer that came while the plant was
@@ -23,7 +24,7 @@ Real-time clock (``wall=True``), the rule:
   rule above: the plant keeps the last valid forces (counted in ``forces_held_ticks``) and
   counts an ``overrun`` for each tick that started one period or more late; no fallback;
 - an answer is used (*fresh*) when it answers one of the last ``timeout_ticks`` samples sent,
-  or a sample sent at most ``timeout_ticks - 1`` periods ago (the catch-up burst), and is not
+  or a sample sent at most ``timeout_ticks - 0.5`` periods ago (the catch-up burst), and is not
   older than the newest answer already applied.
 
 A silent or dead controller is told apart by time: its samples stay unanswered while the wall
@@ -124,7 +125,7 @@ class AnswerWatch:
     def __init__(self, rate_hz: float, timeout_ticks: int, wall: bool) -> None:
         self.dt = 1.0 / float(rate_hz)
         self.timeout = int(timeout_ticks)
-        self.allow_s = max(1, self.timeout - 1) * self.dt
+        self.allow_s = (self.timeout - 0.5) * self.dt
         self.wall = wall
         self.k_sent = -1  # newest sample sent in this sequence
         self._t_sent = [0.0] * 256  # wall time (s) each sample of the ring was sent

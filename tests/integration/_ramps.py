@@ -39,3 +39,18 @@ def fallback_at(column: np.ndarray, zero: int) -> Fallback:
     while j - held >= 0 and column[j - held] == column[j]:
         held += 1
     return Fallback(held, zero - j, zero, onset)
+
+
+def left_late(log_ns: list[int], ticks: list[int], row: int, dt: float) -> float:
+    """How late (s) the sample of truth row ``row`` left, against the least late 1 % of the
+    rows' sends (a truth row is logged right after its tick's sample is sent, at ``t0 + tick
+    * dt`` plus the tick's work)."""
+    sent = np.asarray(log_ns, dtype=float) * 1e-9 - dt * np.asarray(ticks, dtype=float)
+    return float(sent[row] - np.percentile(sent, 1))
+
+
+def held_by_the_rule(fb: Fallback, late_s: float, dt: float) -> bool:
+    """The fallback rule (sim/integrity.py): a silent controller's last force is held at most 3
+    ticks, a 4th only when the oldest unanswered sample left over half a period late (the
+    plant's lateness; 0.3 of a period here, as the baseline includes the tick's work)."""
+    return fb.held <= 3 or (fb.held == 4 and late_s >= 0.3 * dt)

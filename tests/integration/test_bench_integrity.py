@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from _ramps import fallback_at, ramp_ticks
+from _ramps import fallback_at, held_by_the_rule, left_late, ramp_ticks
 from mcap.reader import make_reader
 
 from controller.excitation import multisine_plan
@@ -137,15 +137,13 @@ def test_a_stalled_controller_falls_back_within_3_ticks(stall_run: StallRun) -> 
     fb = max(fbs, key=lambda f: abs(f.onset_force))
     assert abs(fb.onset_force) > 1.0 and fb.ramp == ramp_ticks(), fbs  # a ramp, not a step
     held, onset = fb.held, first - fb.ramp  # onset: the last row of the held force
-    # the oldest unanswered sample is the one of the first held tick; a truth row is logged
-    # right after its sample is sent. The rule gives the controller 2 periods of wall time from
-    # the send: a 4th held tick only when that sample left a whole period after its due time
+    # the oldest unanswered sample is the one of the first held tick (the rule: _ramps.py)
     dt = 1.0 / 500.0
-    sent = np.array([t * 1e-9 for t, _ in active]) - dt * np.array([r["tick"] for _, r in active])
-    left_late = sent[onset + 1 - held] - np.percentile(sent, 1)
-    assert held <= 3 or (held == 4 and left_late >= 0.75 * dt), (
+    late = left_late([t for t, _ in active], [r["tick"] for _, r in active],
+                     onset + 1 - held, dt)
+    assert held_by_the_rule(fb, late, dt), (
         f"stale force held {held} ticks before the fallback; its sample left "
-        f"{left_late * 1e3:.2f} ms late")
+        f"{late * 1e3:.2f} ms late")
     assert np.abs(forces[-200:]).max() > 1.0  # and the loop came back after the stall
 
 

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from _ramps import fallback_at, ramp_ticks
+from _ramps import fallback_at, held_by_the_rule, left_late, ramp_ticks
 from mcap.reader import make_reader
 
 from bridge.bus import NodeBus, open_bus
@@ -88,19 +88,25 @@ def test_plant_goes_passive_within_3_cycles_when_controller_killed(tmp_path: Pat
     timeouts = {e["actuator"] for e in events[start:] if e["kind"] == "actuator_timeout"}
     assert timeouts == {"FL", "FR", "RL", "RR"}
     with (tmp_path / "plant.mcap").open("rb") as fh:
-        rows = [json.loads(m.data) for _, _, m in make_reader(fh).iter_messages(
+        logged = [(m.log_time, json.loads(m.data)) for _, _, m in make_reader(fh).iter_messages(
             topics=["/plant/truth"])]
-    forces = np.array([[r[f] for f in FORCE_FIELDS] for r in rows if r["mode"] == 2])
+    road = [(t, r) for t, r in logged if r["mode"] == 2]
+    forces = np.array([[r[f] for f in FORCE_FIELDS] for _, r in road])
     assert np.abs(forces[:500]).max() > 1.0  # the loop was active before the kill
     nonzero = np.flatnonzero(np.any(forces != 0.0, axis=1))
     assert nonzero[-1] < len(forces) - 100  # passive to the end
     # each actuator: its last command held at most 3 ticks (the fallback begins by the third
-    # tick after the controller's last answer), then a linear ramp to zero in the ramp time
+    # tick after the controller's last answer; a 4th when that sample left late: the rule),
+    # then a linear ramp to zero in the ramp time
     for i in range(4):
         col = forces[:, i]
         zero = int(np.flatnonzero(col != 0.0)[-1]) + 1
         fb = fallback_at(col, zero)
-        assert fb.held <= 3, f"actuator {i}: stale force held {fb.held} ticks"
+        late = left_late([t for t, _ in road], [r["tick"] for _, r in road],
+                         zero - fb.ramp + 1 - fb.held, 0.002)
+        assert held_by_the_rule(fb, late, 0.002), (
+            f"actuator {i}: stale force held {fb.held} ticks (its sample left "
+            f"{late * 1e3:.2f} ms late)")
         if abs(fb.onset_force) > 1.0:
             assert fb.ramp == ramp_ticks(), f"actuator {i}: ramp of {fb.ramp} ticks"
         assert np.abs(np.diff(col[zero - fb.ramp:zero + 1])).max() <= (

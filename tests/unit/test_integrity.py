@@ -8,6 +8,8 @@ import argparse
 import json
 from pathlib import Path
 
+import pytest
+
 from sim.integrity import RESYNC_TICKS, AnswerWatch, integrity_valid, invalid_reasons, new_record
 from tools.run_integrity import (
     EXIT_INVALID,
@@ -62,9 +64,12 @@ def test_a_silent_controller_falls_back_within_three_ticks() -> None:
     assert not rec["valid"]
 
 
-def test_a_sample_sent_late_still_falls_back_at_the_third_tick() -> None:
-    # sample 10 left 0.7 periods after its due time (a busy tick): the controller still had
-    # more than 2 periods of wall time to answer it by tick 13's start
+@pytest.mark.parametrize(("late", "onset"), [(0.4, 3), (0.7, 4)])
+def test_a_sample_the_plant_sent_late_gives_the_controller_its_time(late: float,
+                                                                    onset: int) -> None:
+    # sample 10 left `late` periods after its due time (a busy tick): the controller still gets
+    # 2.5 periods from the send, so the fallback comes at the 3rd tick, or the 4th when the
+    # sample left more than half a period late (the plant's lateness, not the controller's)
     w = AnswerWatch(500.0, 3, wall=True)
     w.new_sequence("road_test")
     for k in range(10):
@@ -74,9 +79,9 @@ def test_a_sample_sent_late_still_falls_back_at_the_third_tick() -> None:
     for k in range(10, 16):
         w.start_tick("road_test", 0.0)
         outs.append(w.timed_out(0, k, k * DT)[0])
-        w.sent(k, k * DT + (0.7 * DT if k == 10 else 1e-4))
+        w.sent(k, k * DT + (late * DT if k == 10 else 1e-4))
         w.end_tick(False)
-    assert outs == [False, False, False, True, True, True]
+    assert outs == [False] * onset + [True] * (6 - onset)
 
 
 def test_a_dead_controller_stays_out_when_the_sample_ring_wraps() -> None:
