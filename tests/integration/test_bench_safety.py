@@ -229,9 +229,10 @@ def test_a_controller_stopped_for_2_s_comes_back_under_the_ramp(tmp_path: Path,
     steps = np.abs(np.diff(forces, axis=0))
     assert steps.max() <= 500.0 + 1e-6, f"a force step of {steps.max():.0f} N"
     # every re-engagement (a controller on a loaded host may lag and fall back again while it
-    # catches up) opens under the envelope: |F| <= 250 N more each tick from zero
+    # catches up) opens under the envelope: |F| at most 250 N more each tick than the force it
+    # had when it came back (zero after a whole ramp down, more when it came back during one)
     n = ramp_ticks()
-    envelope = 5000.0 / n * np.arange(1, n + 1)
+    opening = 5000.0 / n * np.arange(1, n + 1)
     recovered = [e for e in _events(tmp_path / "plant.mcap")
                  if e["kind"] == "actuator_recovered" and e["mode"] == "road_test"
                  and e["tick"] > 100]
@@ -239,6 +240,7 @@ def test_a_controller_stopped_for_2_s_comes_back_under_the_ramp(tmp_path: Path,
     for e in recovered:
         i = ["FL", "FR", "RL", "RR"].index(e["actuator"])
         got = np.abs(forces[e["tick"]:e["tick"] + n, i])
-        assert np.all(got <= envelope[:len(got)] + 1e-6), (e, got)
+        envelope = abs(forces[e["tick"] - 1, i]) + opening
+        assert np.all(got <= envelope[:len(got)] + 1e-6), (e, got, envelope[:len(got)])
     rec = json.loads((tmp_path / "plant.json").read_text())["integrity"][-1]
     assert rec["stale_answers"] > 256, rec  # the drained queue, counted and not applied
