@@ -81,7 +81,11 @@ def stall_run(tmp_path_factory: pytest.TempPathFactory) -> StallRun:
     proc = subprocess.Popen(
         [sys.executable, "-m", "tools.cli", "run", "--model", str(model), "--roads", "bumpy",
          "--port", str(PORT), "--out", str(out), "--json", str(base / "summary.json"),
-         "--start-timeout", "120"],
+         "--start-timeout", "120",
+         # the rule under test is the plant's answer bookkeeping; with authentication on, one
+         # run in five here also saw a spurious second talker and MAC refusals around the
+         # stall (an open bug, docs/faults.md), which this test is not about
+         "--no-auth"],
         cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     stalled: dict[str, float] = {}
     lines = []
