@@ -36,7 +36,9 @@ ROOT = Path(__file__).resolve().parents[2]
 EXT = 0x8000_0000
 # no message of either DBC profile has these IDs (0x18 extended: IMU_X's number, other format)
 FOREIGN = (0x7FF, 0x555, 0x1D, 0x18 | EXT, 0x1ABCDEF | EXT)
-CONTROLLER_RX = {"IMU_X", "IMU_Y", "IMU_Z", "BENCH_Command", "PLANT_Status"}
+# with the authenticated control plane on (the default) the plant's and the rig's tag frames too
+CONTROLLER_RX = {"IMU_X", "IMU_Y", "IMU_Z", "BENCH_Command", "PLANT_Status", "AUTH_PLANT",
+                 "AUTH_RIG"}
 
 
 class ForeignTraffic:

@@ -47,7 +47,8 @@ def test_bench_run_fd_profile_on_vcan0(tmp_path: Path) -> None:
     assert set(ctrl["sent"]) == {"CTRL_FD", "CTRL_Status"}
     for frames in (plant, ctrl):
         assert set(frames["e2e_errors"].values()) == {0} and frames["lost"] == {}
-    assert set(ctrl["received"]) == {"PLANT_FD", "BENCH_Command"}  # kernel filters
+    # kernel filters: the FD frame, the rig's command and the authenticated plane's tag frames
+    assert set(ctrl["received"]) == {"PLANT_FD", "BENCH_Command", "AUTH_PLANT", "AUTH_RIG"}
     ids = set()
     for msg in iter_frames(out / "plant.mcap"):
         ids.add(msg.arbitration_id)
