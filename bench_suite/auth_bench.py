@@ -17,7 +17,8 @@ from typing import Any
 
 import can
 
-from bridge.auth import EPOCH0, AuthKey, AuthPlan, AuthSigner, AuthVerifier
+from bridge.auth import EPOCH0, AuthPlan, AuthSigner, AuthVerifier
+from bridge.authkey import AuthKey
 from bridge.codec import Codec
 from bridge.fastenc import FastEncoder
 

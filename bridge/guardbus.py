@@ -20,7 +20,8 @@ from typing import Any
 import can
 
 from bridge import e2e
-from bridge.auth import FORGED, AuthKey, AuthPlan, AuthSigner, AuthVerifier
+from bridge.auth import FORGED, AuthPlan, AuthSigner, AuthVerifier
+from bridge.authkey import AuthKey
 from bridge.dbc import load_specs
 from bridge.talkers import TalkerWatch
 

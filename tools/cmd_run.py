@@ -34,7 +34,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from bridge.auth import AuthKey
+from bridge.authkey import AuthKey
 from bridge.codec import Codec
 from sim.vehicle import resolve_vehicle
 from tools.benchlock import lock_bus, lock_folder, probe_bus, probe_ids, release_locks

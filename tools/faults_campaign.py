@@ -32,7 +32,7 @@ from pathlib import Path
 from typing import Any
 
 from bridge import e2e
-from bridge.auth import load_auth_key
+from bridge.authkey import load_auth_key
 from bridge.bus import NodeBus, open_bus
 from bridge.codec import Codec
 from bridge.protocol import ACT, POST, ROAD_NAMES, BenchCommand, ControllerMode, FrameId, PlantMode

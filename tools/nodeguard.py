@@ -19,7 +19,7 @@ from typing import Any
 
 import can
 
-from bridge.auth import AuthKey, load_auth_key
+from bridge.authkey import AuthKey, load_auth_key
 from bridge.codec import Codec
 from bridge.fault_spec import FaultSpec
 from bridge.faults import FaultEvent, FaultyBus

@@ -8,7 +8,8 @@ import random
 import can
 import pytest
 
-from bridge.auth import EPOCH0, AuthKey, AuthPlan, AuthSigner, AuthVerifier, load_auth_key
+from bridge.auth import EPOCH0, AuthPlan, AuthSigner, AuthVerifier
+from bridge.authkey import AuthKey, load_auth_key
 from bridge.codec import Codec
 from bridge.fastenc import FastEncoder
 

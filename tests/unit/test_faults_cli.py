@@ -10,7 +10,7 @@ from typing import Any
 import can
 import pytest
 
-from bridge.auth import AuthKey
+from bridge.authkey import AuthKey
 from bridge.codec import Codec
 from bridge.faults import FaultEvent, FaultyBus
 from tools.cli import main
