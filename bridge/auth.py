@@ -21,15 +21,19 @@ Freshness (64 bits) = the sender's *epoch* (32 bits: seconds since 2025-01-01 UT
 clock) and a per-frame count (32 bits) that restarts at 0 in every epoch. A frame carries only
 the count's low 4 bits, and those are its E2E ``Counter``: no extra bits. The sender moves to a
 new epoch at its first frame in each new second and announces it first in a sync frame (Kind 1:
-the epoch's low 8 bits, the receiver takes the full value nearest its own clock), repeated every
-100 ms. The receiver accepts a sync only for a newer epoch within :data:`MAX_SKEW_S` (2 s) of
-its own clock (so the hosts' clocks must agree that well: one host, or NTP), and a frame only
-with the smallest count above the last one accepted whose
-low bits are its Counter (up to 15 frames lost in a row; more costs the ID its frames until the
-next epoch, at most 1 s). So a frame replayed from an older epoch (another run, even with the
-same key and session, or seconds earlier in this one), a run with another key or session, or a
-frame already seen fails; and a restarted sender, whose epoch is newer, is admitted again at
-its first sync (within 1 s) without restarting the receiver.
+the epoch's low 8 bits, the receiver takes the full value nearest its own clock; ``Covered`` 0),
+repeated every 100 ms (``Covered`` 1). A receiver that adopts an epoch from a repeat (it started,
+or lost the first sync, in the middle of that second) does not know how far each count went: it
+finds the first frame of each ID among the next :data:`JOIN_STEPS` counts with its Counter, and
+refuses what does not match as ``unsynced``, not as forged (so a late joiner may take, once per
+ID, a frame recorded earlier in that second). The receiver accepts a sync only for a newer
+epoch within :data:`MAX_SKEW_S` (2 s) of its own clock (so the hosts' clocks must agree that
+well: one host, or NTP), and a frame only with the smallest count above the last one accepted
+whose low bits are its Counter (up to 15 frames lost in a row; more costs the ID its frames
+until the next epoch, at most 1 s). So a frame replayed from an older epoch (another run, even
+with the same key and session, or seconds earlier in this one), a run with another key or
+session, or a frame already seen fails; and a restarted sender, whose epoch is newer, is
+admitted again at its first sync (within 1 s) without restarting the receiver.
 
 Strength: a guess passes with probability 2^-24 (8-byte ``mac`` frames), 2^-40 (tags, syncs),
 2^-64 (FD). A flood of forgeries at the 8,000 frames/s a classic 1 Mbit/s bus carries finds one
@@ -62,6 +66,9 @@ SYNC_EVERY_S = 0.1
 #: A sync is fresh only when its epoch is this close to the receiver's clock, s.
 MAX_SKEW_S = 2
 MAX_HELD = 8  # tagged frames held per sender before the oldest is dropped (a flood)
+#: Counts with a frame's Counter a receiver that joined in mid-epoch tries (16 apart: 2048 frames
+#: of one ID, a second of a 2 kHz loop): one frame's guess passes with 128 times the odds then.
+JOIN_STEPS = 128
 
 
 @dataclass(frozen=True)
@@ -172,9 +179,9 @@ class AuthSigner:
             self._flush(out)
             self.epoch = epoch
             self._last.clear()
-            self._sync(out, now)
+            self._sync(out, now, repeat=False)
         elif now - self._t_sync >= SYNC_EVERY_S:
-            self._sync(out, now)
+            self._sync(out, now, repeat=True)
         if f.kind == "mac":
             self._flush(out)
             data = msg.data
@@ -212,9 +219,9 @@ class AuthSigner:
         out.append(can.Message(timestamp=self.clock(), arbitration_id=self.auth.frame_id,
                                is_extended_id=False, data=data, check=False))
 
-    def _sync(self, out: list[can.Message], now: float) -> None:
+    def _sync(self, out: list[can.Message], now: float, repeat: bool) -> None:
         assert self.auth is not None
-        data = self._auth_frame(1, 0, self.epoch & 0xFF)
+        data = self._auth_frame(1, int(repeat), self.epoch & 0xFF)
         data[3:] = self._mac((self.auth.data_id, self.k.session, b"sync",
                                      self.epoch.to_bytes(8, "big"), bytes(data[1:3])), 5)
         self._send_auth(out, data)
@@ -262,6 +269,7 @@ class AuthVerifier:
         self.epoch: dict[int, int] = {}  # per sender AUTH_* ID
         self.last: dict[int, int] = {}  # full freshness per frame ID
         self.held: dict[int, deque[can.Message]] = {}
+        self.joining: set[int] = set()  # IDs whose count is unknown in this epoch (a late join)
         self.counts = {"ok": 0, **dict.fromkeys(REASONS, 0)}
 
     def accept(self, msg: can.Message) -> tuple[list[can.Message], str | None]:
@@ -288,13 +296,29 @@ class AuthVerifier:
             return self._no("unsynced")
         fv = _next_fv(self.last.get(f.frame_id, (epoch << 32) - 1), data[1] & 0xF)
         n = f.length - f.mac_len
-        mac = self._mac((f.data_id, self.k.session, fv.to_bytes(8, "big"),
-                                bytes(data[1:n])), f.mac_len)
-        if not hmac.compare_digest(mac, bytes(data[n:])):
-            return self._no("mac")
+        body, want = bytes(data[1:n]), bytes(data[n:])
+        mac = self._mac((f.data_id, self.k.session, fv.to_bytes(8, "big"), body), f.mac_len)
+        if not hmac.compare_digest(mac, want):
+            if f.frame_id not in self.joining:
+                return self._no("mac")
+            found = self._join(fv, lambda v: self._mac(
+                (f.data_id, self.k.session, v.to_bytes(8, "big"), body), f.mac_len), want)
+            if found is None:
+                return self._no("unsynced")
+            fv = found
+        self.joining.discard(f.frame_id)
         self.last[f.frame_id] = fv
         self.counts["ok"] += 1
         return [msg], None
+
+    @staticmethod
+    def _join(fv: int, mac_of: Callable[[int], bytes], want: bytes) -> int | None:
+        """The count after ``fv`` (same low 4 bits) whose MAC is ``want``, if any."""
+        for step in range(1, JOIN_STEPS):
+            v = fv + 16 * step
+            if hmac.compare_digest(mac_of(v), want):
+                return v
+        return None
 
     def _no(self, reason: str) -> tuple[list[can.Message], str]:
         self.counts[reason] += 1
@@ -316,9 +340,13 @@ class AuthVerifier:
             if epoch is None or full > epoch:
                 self.epoch[f.auth_id] = full
                 start = (full << 32) - 1
-                for i, g in self.ids.items():
-                    if g.auth_id == f.auth_id:
-                        self.last[i] = start
+                ids = [i for i, g in self.ids.items() if g.auth_id == f.auth_id]
+                for i in ids:
+                    self.last[i] = start
+                if covered:  # a repeat sync: this epoch's counts went on without us
+                    self.joining.update(ids)
+                else:
+                    self.joining.difference_update(ids)
             self.counts["ok"] += 1
             return [msg], None
         q = self.held.get(f.auth_id) or deque()
@@ -330,10 +358,19 @@ class AuthVerifier:
             return self._no("incomplete")
         extra, frames = frames[:len(frames) - covered], frames[len(frames) - covered:]
         fv = _next_fv(self.last.get(f.frame_id, (epoch << 32) - 1), data[1] & 0xF)
-        mac = self._mac((f.data_id, self.k.session, fv.to_bytes(8, "big"), data[1:3],
-                                *_covered(frames)), 5)
-        if not hmac.compare_digest(mac, data[3:]):
-            return self._no("mac")
+        covered_bytes = _covered(frames)
+
+        def mac_of(v: int) -> bytes:
+            return self._mac((f.data_id, self.k.session, v.to_bytes(8, "big"), data[1:3],
+                              *covered_bytes), 5)
+
+        if not hmac.compare_digest(mac_of(fv), data[3:]):
+            joining = f.frame_id in self.joining
+            found = self._join(fv, mac_of, data[3:]) if joining else None
+            if found is None:
+                return self._no("unsynced" if joining else "mac")
+            fv = found
+        self.joining.discard(f.frame_id)
         self.last[f.frame_id] = fv
         self.counts["ok"] += 1
         if extra:  # frames nobody vouched for came before the group: another sender's

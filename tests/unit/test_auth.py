@@ -212,3 +212,52 @@ def test_the_hmac_is_hmac_sha256() -> None:
         key = rng.randbytes(klen)
         msg = rng.randbytes(rng.randrange(0, 80))
         assert Hmac(key)((msg[:3], msg[3:]), 32) == std.digest(key, msg, "sha256")
+
+
+def test_a_receiver_that_joins_in_mid_epoch_finds_the_counts() -> None:
+    sig, _, codec, clock = pair()
+    deliver(AuthVerifier(KEY, AuthPlan(), "PLANT", clock),
+            [m for f in act(codec, 300) for m in sig.outgoing(f)])  # 300 counts into the epoch
+    clock.t += 0.15  # the next frame brings a repeat sync (Covered 1)
+    late = AuthVerifier(KEY, AuthPlan(), "PLANT", clock)
+    sent = [m for f in act(codec, 5) for m in sig.outgoing(f)]
+    assert sent[0].arbitration_id == 0x24 and sent[0].data[1] >> 5 == 1
+    got, why = deliver(late, sent)
+    assert why == [] and len(got) == len(sent)
+    # while joining, a frame that matches no count is not counted as forged
+    late2 = AuthVerifier(KEY, AuthPlan(), "PLANT", clock)
+    clock.t += 0.15
+    sync, *acts = [m for f in act(codec, 2) for m in sig.outgoing(f)]
+    late2.accept(sync)
+    bad = bytearray(acts[0].data)
+    bad[5] ^= 1
+    from bridge import e2e
+    bad[0] = e2e.e2e_crc(bad, e2e.data_id_state(4112))
+    forged = can.Message(arbitration_id=0x10, data=bad, is_extended_id=False)
+    assert late2.accept(forged) == ([], "unsynced") and late2.forged() == 0
+    assert late2.accept(acts[0]) == ([acts[0]], None)
+    # once found, the count is exact again: a replay of it is refused as forged
+    assert late2.accept(acts[0]) == ([], "mac")
+
+
+def test_a_late_joiner_takes_the_tags_of_the_epoch_it_joined() -> None:
+    sig, _, codec, clock = pair(node="RIG", to="CONTROLLER")
+    enc = FastEncoder(codec, "BENCH_Command")
+    cmd = dict.fromkeys(("Command", "RoadId", "Speed", "Duration", "Seed", "ControllerMode"), 0)
+    for _ in range(40):  # 40 commands (each a tag) into the epoch
+        sig.outgoing(enc.encode(cmd))
+        clock.t += 0.01
+    late = AuthVerifier(KEY, AuthPlan(), "CONTROLLER", clock)
+    clock.t += 0.1
+    got, why = deliver(late, sig.outgoing(enc.encode(cmd)))
+    assert why == [] and [m.arbitration_id for m in got] == [0x31, 0x30, 0x31]
+
+
+def test_the_first_sync_of_an_epoch_restarts_the_counts_exactly() -> None:
+    sig, ver, codec, clock = pair()
+    deliver(ver, [m for f in act(codec, 3) for m in sig.outgoing(f)])
+    clock.t += 1.0
+    sent = [m for f in act(codec, 1) for m in sig.outgoing(f)]
+    assert sent[0].data[1] >> 5 == 0  # Covered 0: the epoch's first sync
+    deliver(ver, sent)
+    assert not ver.joining
