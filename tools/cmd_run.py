@@ -36,6 +36,7 @@ from typing import Any
 
 from bridge.authkey import AuthKey
 from bridge.codec import Codec
+from bridge.guardbus import GuardBus
 from sim.vehicle import resolve_vehicle
 from tools.benchlock import lock_bus, lock_folder, probe_bus, probe_ids, release_locks
 from tools.checks import bus_reaches_peers, node_options
@@ -301,6 +302,8 @@ def run_alone(args: argparse.Namespace) -> int:
                                           resolve_vehicle(args.vehicle).params)
         summary["valid"] = run_valid(summary)  # no integrity records: not vouched for
     summary["dut"] = args.dut
+    # what the rig's own guard refused or found (a node it never heard from shows here)
+    summary["rig_auth"] = rig.bus.stats() if isinstance(rig.bus, GuardBus) else None
     reserve.release()
     try:
         write_json(folder / "summary.json", summary)
