@@ -14,7 +14,7 @@ from typing import Any
 
 import can
 import pytest
-from vcan_helpers import have_iface
+from vcan_helpers import VcanRun, have_iface, vcan_bench_run
 
 from bridge.bus import open_bus as bridge_open_bus
 
@@ -50,3 +50,17 @@ def open_bus() -> Iterator[OpenBus]:
     yield _open
     for bus in opened:
         bus.shutdown()
+
+
+@pytest.fixture(scope="session")
+def vcan_run(tmp_path_factory: pytest.TempPathFactory) -> Iterator[VcanRun]:
+    """The classic-profile ``bench run`` on vcan0 (:func:`vcan_helpers.vcan_bench_run`), once:
+    its own test checks it, and the FD test starts from the model its campaign identified."""
+    if not have_iface("vcan0"):
+        pytest.skip("interface vcan0 does not exist here")
+    buses = [bridge_open_bus(interface="socketcan", channel="vcan0") for _ in range(2)]
+    try:
+        yield vcan_bench_run(tmp_path_factory.mktemp("vcan") / "run", *buses)
+    finally:
+        for bus in buses:
+            bus.shutdown()

@@ -17,123 +17,25 @@ never sees a message it does not receive per the DBC (PLANT_Result, its own fram
 from __future__ import annotations
 
 import json
-import subprocess
 import sys
-import threading
-import time
-from pathlib import Path
 
-import can
 import pytest
-from conftest import OpenBus
+from vcan_helpers import VcanRun
 
-from bridge.bus import subscribe
 from bridge.codec import Codec
 
 pytestmark = pytest.mark.vcan
 
-ROOT = Path(__file__).resolve().parents[2]
-EXT = 0x8000_0000
-# no message of either DBC profile has these IDs (0x18 extended: IMU_X's number, other format)
-FOREIGN = (0x7FF, 0x555, 0x1D, 0x18 | EXT, 0x1ABCDEF | EXT)
 # with the authenticated control plane on (the default) the plant's and the rig's tag frames too
 CONTROLLER_RX = {"IMU_X", "IMU_Y", "IMU_Z", "BENCH_Command", "PLANT_Status", "AUTH_PLANT",
                  "AUTH_RIG"}
 
 
-class ForeignTraffic:
-    """A thread sending the FOREIGN IDs in turn every ``period_s`` s, and one counting them.
-
-    The witness bus passes only the FOREIGN IDs (kernel filter) and is read while the bench
-    runs, so its receive buffer never overflows.
-    """
-
-    def __init__(self, tx: can.BusABC, witness: can.BusABC, period_s: float = 0.02) -> None:
-        self.tx, self.witness, self.period_s = tx, witness, period_s
-        subscribe(witness, FOREIGN)
-        self.sent = self.seen = 0
-        self._stop, self._done = threading.Event(), threading.Event()
-        self._threads = [threading.Thread(target=self._send, daemon=True),
-                         threading.Thread(target=self._count, daemon=True)]
-
-    def __enter__(self) -> ForeignTraffic:
-        for t in self._threads:
-            t.start()
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self._stop.set()
-        self._threads[0].join(5)
-        self._done.set()  # the sender is done: the counter drains what is left, then stops
-        self._threads[1].join(5)
-
-    def _send(self) -> None:
-        i = 0
-        while not self._stop.wait(self.period_s):
-            key = FOREIGN[i % len(FOREIGN)]
-            try:
-                self.tx.send(can.Message(arbitration_id=key & 0x1FFF_FFFF,
-                                         is_extended_id=bool(key & EXT),
-                                         data=bytes([i & 0xFF]) * 8))
-                self.sent += 1
-            except can.CanError:  # a full queue under load: the next one goes
-                pass
-            i += 1
-
-    def _count(self) -> None:
-        while True:
-            msg = self.witness.recv(0.2)
-            if msg is not None:
-                self.seen += 1
-            elif self._done.is_set():
-                return
-
-
-def _run_timed(argv: list[str], timeout: float) -> tuple[subprocess.CompletedProcess[str], str]:
-    """Run ``argv``; also return its stderr lines prefixed with the seconds since the start."""
-    t0 = time.monotonic()
-    proc = subprocess.Popen(argv, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True)
-    lines: list[str] = []
-    chunks: list[str] = []
-
-    def read_stderr() -> None:
-        assert proc.stderr is not None
-        for line in proc.stderr:
-            lines.append(f"{time.monotonic() - t0:7.1f} {line.rstrip()}")
-
-    def read_stdout() -> None:
-        assert proc.stdout is not None
-        chunks.append(proc.stdout.read())
-
-    readers = [threading.Thread(target=f, daemon=True) for f in (read_stderr, read_stdout)]
-    for reader in readers:
-        reader.start()
-    try:
-        proc.wait(timeout)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-    for reader in readers:
-        reader.join(5)
-    text = "\n".join(lines)
-    return subprocess.CompletedProcess(argv, proc.returncode, "".join(chunks), text), text
-
-
 @pytest.mark.timeout(900)  # ~1.5-4 min inside UML on a loaded 2-core host
-def test_bench_run_campaign_and_closed_loop_on_vcan0(open_bus: OpenBus, tmp_path: Path) -> None:
-    out = tmp_path / "run"
-    t0 = time.monotonic()
-    with ForeignTraffic(open_bus("vcan0"), open_bus("vcan0")) as foreign:
-        proc, timeline = _run_timed(
-            [sys.executable, "-m", "tools.cli", "run", "-i", "socketcan", "-c", "vcan0",
-             "--rate", "100", "--clock", "lockstep", "--lockstep-timeout", "2",
-             "--campaign-periods", "2", "--roads", "bumpy", "--no-realtime",
-             "--start-timeout", "300", "--out", str(out), "--json", "-"], timeout=800)
-    wall = time.monotonic() - t0
-    print(f"bench run on vcan0: {wall:.1f} s wall; its stderr, timed:\n{timeline}",
-          file=sys.stderr)
+def test_bench_run_campaign_and_closed_loop_on_vcan0(vcan_run: VcanRun) -> None:
+    proc, out, foreign = vcan_run.proc, vcan_run.out, vcan_run.foreign
+    print(f"bench run on vcan0: {vcan_run.wall_s:.1f} s wall; its stderr, timed:\n"
+          f"{vcan_run.timeline}", file=sys.stderr)
     assert proc.returncode == 0, proc.stderr[-3000:]
     s = json.loads(proc.stdout)
     assert s["bus"]["channel"] == "vcan0" and "socketcan" in s["bus"]["interface"].lower()

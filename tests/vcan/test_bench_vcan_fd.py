@@ -1,9 +1,11 @@
 """The two-process bench with the CAN FD frame profile on SocketCAN ``vcan0`` (``bench run --fd``).
 
 As tests/vcan/test_bench_vcan.py (100 Hz, lockstep with a 2 s answer wait for the slow UML
-guest, two-period campaign, bumpy road) but with ``--fd``: vcan0 carries 64-byte FD frames
-(its MTU is CANFD_MTU), the nodes send one ``PLANT_FD`` / ``CTRL_FD`` a tick and their kernel
-filters pass the FD IDs. Select it with ``-k fd``.
+guest, bumpy road) but with ``--fd`` and no campaign: the controller starts from the model the
+classic run's campaign identified (``--model``; the FD campaign is covered over udp by
+tests/integration/test_bench_fd.py). vcan0 carries 64-byte FD frames (its MTU is CANFD_MTU), the
+nodes send one ``PLANT_FD`` / ``CTRL_FD`` a tick and their kernel filters pass the FD IDs.
+Select it with ``-k fd`` (the classic run still runs first, for its model).
 """
 
 from __future__ import annotations
@@ -14,7 +16,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from vcan_helpers import have_iface
+from vcan_helpers import VcanRun
 
 from bridge.logs import iter_frames
 from bridge.protocol import ACT, IMU, POST, FrameId
@@ -26,20 +28,20 @@ CLASSIC_IDS = {FrameId[n] for n in (*ACT, *IMU, *POST, "PLANT_Status")}
 
 
 @pytest.mark.timeout(900)  # minutes inside UML on a loaded 2-core host
-def test_bench_run_fd_profile_on_vcan0(tmp_path: Path) -> None:
-    if not have_iface("vcan0"):
-        pytest.skip("no vcan0")
+def test_bench_run_fd_profile_on_vcan0(tmp_path: Path, vcan_run: VcanRun) -> None:
+    model = vcan_run.out / "model.npz"
+    assert model.is_file(), f"the classic vcan run left no model: {vcan_run.proc.stderr[-2000:]}"
     out = tmp_path / "run"
     proc = subprocess.run(
         [sys.executable, "-m", "tools.cli", "run", "-i", "socketcan", "-c", "vcan0", "--fd",
          "--rate", "100", "--clock", "lockstep", "--lockstep-timeout", "2",
-         "--campaign-periods", "2", "--roads", "bumpy", "--no-realtime", "--start-timeout",
+         "--model", str(model), "--roads", "bumpy", "--no-realtime", "--start-timeout",
          "300", "--out", str(out), "--json", "-"],
         cwd=ROOT, capture_output=True, text=True, timeout=800)
     assert proc.returncode == 0, proc.stderr[-3000:]
     s = json.loads(proc.stdout)
     assert "socketcan" in s["bus"]["interface"].lower()
-    assert min(s["identification"]["fit_percent"]) > 90.0
+    assert s["campaign_s"] == 0.0  # no campaign: the saved model
     bumpy = s["roads"]["bumpy"]
     assert bumpy["active"]["rms_zddot_m"] < 0.6 * bumpy["passive"]["rms_zddot_m"]
     plant, ctrl = s["frames"]["plant"], s["frames"]["controller"]
