@@ -204,6 +204,9 @@ def receive_filters(ids: Iterable[int]) -> list[dict[str, Any]]:
     return out
 
 
+_DRAIN_MAX = 10_000  # frames read off a just-subscribed bus at most (a flood cannot hold it)
+
+
 def subscribe(bus: can.BusABC, ids: Iterable[int]) -> list[dict[str, Any]] | None:
     """Let ``bus`` receive only the frames with these IDs; returns the filters set.
 
@@ -211,11 +214,18 @@ def subscribe(bus: can.BusABC, ids: Iterable[int]) -> list[dict[str, Any]] | Non
     reach the process) and in the adapter or driver where it can; elsewhere (udp_multicast,
     virtual) its ``recv`` drops the other frames in software. No IDs: nothing is changed
     (None), the bus receives everything.
+
+    What the bus queued before the filters were in place is discarded: python-can binds a
+    socketcan socket before it filters, and frames queued in between would reach the node
+    unfiltered. So a node hears what arrives after it subscribed (call this right after opening).
     """
     filters = receive_filters(ids)
     if not filters:
         return None
     bus.set_filters(filters)  # type: ignore[arg-type]
+    for _ in range(_DRAIN_MAX):
+        if bus.recv(0.0) is None:
+            break
     return filters
 
 

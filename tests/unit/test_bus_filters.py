@@ -85,6 +85,20 @@ def test_subscribe_on_a_virtual_bus_passes_exactly_the_ids() -> None:
         rx.shutdown()
 
 
+def test_what_came_before_subscribing_is_not_heard() -> None:
+    tx = can.Bus(interface="virtual", channel="before")
+    rx = can.Bus(interface="virtual", channel="before")
+    try:
+        tx.send(can.Message(arbitration_id=0x10, is_extended_id=False, data=bytes(8)))
+        subscribe(rx, [0x10])
+        assert rx.recv(0.05) is None  # queued before the filters: discarded
+        tx.send(can.Message(arbitration_id=0x10, is_extended_id=False, data=bytes(8)))
+        assert _keys(rx, 0.05) == [0x10]
+    finally:
+        tx.shutdown()
+        rx.shutdown()
+
+
 @pytest.mark.bus
 def test_open_node_bus_subscribes_the_controller_on_udp() -> None:
     args = argparse.Namespace(interface="udp_multicast", channel=None, bitrate=None, fd=False,

@@ -14,6 +14,8 @@ import pytest
 from conftest import OpenBus
 from vcan_helpers import drain
 
+from bridge.bus import subscribe
+
 pytestmark = pytest.mark.vcan
 
 FD_LENGTHS = (0, 8, 12, 16, 20, 24, 32, 48, 64)
@@ -76,6 +78,18 @@ def std_or_ext(rng: random.Random) -> tuple[int, bool]:
     if rng.random() < 0.5:
         return rng.randrange(0x800), False
     return rng.randrange(0x20000000), True
+
+
+def test_a_frame_queued_before_the_kernel_filter_never_reaches_the_node(
+        open_bus: OpenBus) -> None:
+    rx = open_bus("vcan0")  # bound, no filter yet: what python-can's constructor does first
+    tx = open_bus("vcan0")
+    tx.send(can.Message(arbitration_id=0x555, is_extended_id=False, data=bytes(8)))
+    time.sleep(0.05)  # queued in rx's socket, unfiltered
+    subscribe(rx, [0x123])
+    tx.send(can.Message(arbitration_id=0x123, is_extended_id=False, data=bytes(8)))
+    got = [m.arbitration_id for m in iter(lambda: rx.recv(0.2), None)]
+    assert got == [0x123]
 
 
 def test_kernel_filters_pass_only_matching_ids(open_bus: OpenBus) -> None:
