@@ -66,6 +66,7 @@ from tools.rig import (
 )
 from tools.run_integrity import EXIT_INVALID, final_exit_code, run_valid
 from tools.runfiles import (
+    PARENT_ENV,
     SpaceReserve,
     StopFlag,
     add_node_arguments,
@@ -187,7 +188,8 @@ def start_nodes(args: argparse.Namespace, folder: Path, key: AuthKey | None = No
     for name, extra in foxglove_node_args(args).items():
         cmds[name] += extra
     procs, logs = {}, {}
-    env = {**os.environ, **(key.environ() if key is not None else {})}
+    env = {**os.environ, **(key.environ() if key is not None else {}),
+           PARENT_ENV: str(os.getpid())}  # the nodes stop if this process dies
     for name, argv in ((n, cmds[n]) for n in started(args.dut)):
         logs[name] = folder / f"{name}.log"
         with logs[name].open("wb") as fh:

@@ -1,7 +1,9 @@
 """Shared plumbing of the node commands (``bench sim``, ``bench control``, ``bench run``).
 
 - :class:`StopFlag`: SIGINT/SIGTERM set a flag the node loops poll (no exception in the middle of
-  an MCAP write); a second signal while stopping is ignored.
+  an MCAP write); a second signal while stopping is ignored. A node started by ``bench run``
+  (:data:`PARENT_ENV` set) also gets SIGTERM when ``bench run`` dies, even by SIGKILL: no
+  orphaned node ticks on (Linux ``PR_SET_PDEATHSIG``).
 - :func:`add_node_arguments` / :func:`open_node_bus`: the bus options and the node's bus;
   :func:`bus_description`: the bus as JSON and as one line.
 - :func:`run_folder`, :func:`write_json`: the run folder and its JSON files.
@@ -35,6 +37,24 @@ from tools.checks import bus_reaches_peers
 from tools.errors import BenchError
 from tools.nodeguard import check_faults
 
+#: Set by ``bench run`` in its nodes' environment: its own process ID.
+PARENT_ENV = "SUSPENSION_BENCH_PARENT_PID"
+_PR_SET_PDEATHSIG = 1
+
+
+def stop_with_parent(environ: dict[str, str] | None = None) -> bool:
+    """Ask for SIGTERM when the process of :data:`PARENT_ENV` ends; False when it already
+    has (this process was reparented), True otherwise (also: no parent named, not Linux)."""
+    env = os.environ if environ is None else environ
+    text = env.get(PARENT_ENV, "")
+    if not text.isdigit() or not sys.platform.startswith("linux"):
+        return True
+    import ctypes
+
+    libc = ctypes.CDLL(None, use_errno=True)
+    libc.prctl(_PR_SET_PDEATHSIG, int(signal.SIGTERM), 0, 0, 0)
+    return os.getppid() == int(text)  # checked after prctl: a death before it is seen here
+
 
 class StopFlag:
     """Set by SIGINT/SIGTERM (installed by :meth:`install`); ``bool(flag)`` says stop."""
@@ -45,6 +65,8 @@ class StopFlag:
     def install(self) -> StopFlag:
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, self._handler)
+        if not stop_with_parent():
+            self.signal = signal.SIGTERM  # bench run is gone already
         return self
 
     def _handler(self, signum: int, frame: FrameType | None) -> None:
