@@ -81,11 +81,7 @@ def stall_run(tmp_path_factory: pytest.TempPathFactory) -> StallRun:
     proc = subprocess.Popen(
         [sys.executable, "-m", "tools.cli", "run", "--model", str(model), "--roads", "bumpy",
          "--port", str(PORT), "--out", str(out), "--json", str(base / "summary.json"),
-         "--start-timeout", "120",
-         # the rule under test is the plant's answer bookkeeping; with authentication on, one
-         # run in five here also saw a spurious second talker and MAC refusals around the
-         # stall (an open bug, docs/faults.md), which this test is not about
-         "--no-auth"],
+         "--start-timeout", "120"],
         cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     stalled: dict[str, float] = {}
     lines = []
@@ -117,6 +113,8 @@ def test_a_stalled_plant_overruns_and_never_falls_back(stall_run: StallRun) -> N
     assert rec["overruns"] >= 3, rec  # 20 ms is 10 ticks at 500 Hz, run back to back
     assert rec["max_start_jitter_us"] >= 0.5 * PLANT_STALL_S * 1e6, rec
     assert rec["fallbacks"] == 0 and rec["fallback_ticks"] == 0, rec
+    # the catch-up burst is one sender's: no frame refused as forged, no second talker
+    assert rec["auth_rejected"] == 0 and rec["second_talker"] == 0, rec
 
 
 @pytest.mark.bus
