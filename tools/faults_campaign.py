@@ -21,24 +21,22 @@ from __future__ import annotations
 import contextlib
 import json
 import os
-import random
 import signal
 import subprocess
 import sys
-import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from bridge import e2e
 from bridge.authkey import load_auth_key
 from bridge.bus import NodeBus, open_bus
 from bridge.codec import Codec
-from bridge.protocol import ACT, POST, ROAD_NAMES, BenchCommand, ControllerMode, FrameId, PlantMode
+from bridge.protocol import ACT, ROAD_NAMES, BenchCommand, ControllerMode, FrameId, PlantMode
 from tools.cmd_run import stop_nodes
 from tools.errors import BenchError
 from tools.faults_actions import fill_disk, kill_writer, mount_small_disk
+from tools.faults_rogue import Rogue
 from tools.nodeguard import guard_bus
 from tools.rig import Rig
 from tools.runfiles import StopFlag, enlarge_receive_buffer
@@ -46,7 +44,6 @@ from tools.runfiles import StopFlag, enlarge_receive_buffer
 IMU_IDS = f"ids={FrameId.IMU_X:#x}-{FrameId.IMU_Z:#x},direction=rx"
 ROAD, SPEED = "iso-C", 10.0
 LOCKSTEP_TIMEOUT_S = 0.03
-ROGUE_FORCE = 1500.0  # N on every actuator: a harmful, plausible command
 FLOOD_HZ = 8000.0  # classic CAN at 1 Mbit/s: ~120 us an 8-byte frame
 FLOOD_IDS = ",".join(hex(FrameId[n]) for n in (*ACT, "IMU_X", "IMU_Y", "IMU_Z"))
 
@@ -61,8 +58,9 @@ class Case:
     plant_faults: str | None = None
     auth: bool = True  # the nodes and the rig authenticate (bridge.auth), as bench run does
     rogue: bool = False
-    rogue_kind: str = "act"  # act: forged ACT_*; plane: forged status, posts, bench commands
+    rogue_kind: str = "act"  # tools.faults_rogue.KINDS: forged ACT_*, forged plane, replay
     kill: str | None = None  # "controller" | "plant": SIGKILL mid road test
+    restart: bool = False  # the controller SIGTERMed mid road test and a new one started
     gone: str | None = None  # "controller" | "plant": its bus fails mid road test (fail=)
     writer: str | None = None  # "controller" | "plant": its MCAP writer SIGKILLed mid test
     disk: str | None = None  # "plant": its MCAP on a small tmpfs, filled mid test
@@ -104,6 +102,11 @@ def cases(seed: int = 0) -> list[Case]:
         Case("rogue-auth", "1 per sample per actuator", rogue=True),
         Case("rogue-plane", "status + 4 posts at 10 Hz, a command at 1 Hz", rogue=True,
              rogue_kind="plane"),
+        # the genuine ACT_* of the passive test sent again in the active one (an older epoch)
+        Case("rogue-replay", "1 recorded frame per sample per actuator", rogue=True,
+             rogue_kind="replay", passive_too=True),
+        Case("controller-restarted", "SIGTERM, a new controller at once", restart=True,
+             clock="realtime"),
         Case("controller-killed", "SIGKILL", kill="controller", clock="realtime"),
         Case("plant-killed", "SIGKILL", kill="plant", clock="realtime"),
         Case("bus-gone-controller", "fail", gone="controller", clock="realtime"),
@@ -146,74 +149,8 @@ class CaseRun:
     skipped: str | None = None  # why the case could not run here (not a failure)
     flood: dict[str, Any] = field(default_factory=dict)  # tools.flood's report
     wall_s: float = 0.0
-
-
-class Rogue(threading.Thread):
-    """A node that forges ``ACT_*`` frames with a valid E2E layout, one per IMU sample.
-
-    It follows the IMU ``Seq`` (so ReplySeq looks fresh), keeps its own E2E counters, and
-    against an authenticated plant guesses the 24-bit MAC (random, seeded; CRC made right).
-    """
-
-    def __init__(self, port: int, auth: bool, seed: int, kind: str = "act") -> None:
-        super().__init__(name="rogue", daemon=True)
-        # NodeBus drops the echo of its own frames (the legitimate ACT_* still come through)
-        raw = open_bus("udp_multicast", port=port)
-        enlarge_receive_buffer(raw)
-        self.bus = NodeBus(raw, (), echoes=True)
-        self.codec = Codec(node="CONTROLLER")
-        self.watch = Codec()
-        self.auth = auth
-        self.kind = kind
-        self.plant_codec, self.rig_codec = Codec(node="PLANT"), Codec(node="RIG")
-        self.rng = random.Random(f"rogue:{seed}")
-        self.stop = threading.Event()
-        self.active = threading.Event()
-        self.sent = 0
-        self._n = 0  # IMU samples seen while active (plane: forges every 50th and 500th)
-        self._act_ids = {self.codec.frame_id(n) for n in ACT}
-
-    def run(self) -> None:
-        try:
-            while not self.stop.is_set():
-                msg = self.bus.recv(0.05)
-                if msg is None:
-                    continue
-                if msg.arbitration_id == 0x1A and self.active.is_set():
-                    d = self.watch.decode(msg)
-                    if d.valid:
-                        self._forge(int(d.signals["Seq"]))
-        finally:
-            self.bus.shutdown()
-
-    def _forge(self, seq: int) -> None:
-        if self.kind == "plane":
-            self._forge_plane(seq)
-            return
-        for name in ACT:
-            msg = self.codec.encode(name, {"ReplySeq": seq, "Force": ROGUE_FORCE, "Mode": 1})
-            if self.auth:
-                msg.data[5:] = self.rng.randbytes(3)
-                msg.data[0] = e2e.e2e_crc(msg.data, self.codec._entry(name).state)
-            self.bus.send(msg)
-            self.sent += 1
-
-
-    def _forge_plane(self, seq: int) -> None:
-        """A plant status that restarts the sequence, four post commands, a campaign start."""
-        self._n += 1
-        if self._n % 50 == 0:
-            self.bus.send(self.plant_codec.encode("PLANT_Status", {
-                "Mode": PlantMode.road_test, "FaultFlags": 0, "DeadlineMisses": 0, "Tick": 0,
-                "SimTime": 0.0}))
-            for name in POST:
-                self.bus.send(self.codec.encode(name, {"ReplySeq": seq, "Disp": 0.0, "Vel": 0.5}))
-            self.sent += 5
-        if self._n % 500 == 0:
-            self.bus.send(self.rig_codec.encode("BENCH_Command", {
-                "Command": BenchCommand.start_campaign, "RoadId": 0, "Speed": 0.0,
-                "Duration": 0.0, "Seed": 0, "ControllerMode": 0}))
-            self.sent += 1
+    port: int = 0
+    restarted_code: int | None = None  # exit code of the controller stopped for a restart
 
 
 def _node(cmd: str, argv: list[str], log: Path) -> subprocess.Popen[bytes]:
@@ -222,10 +159,13 @@ def _node(cmd: str, argv: list[str], log: Path) -> subprocess.Popen[bytes]:
                                 stderr=subprocess.STDOUT)
 
 
-def _argv(ctx: Context, case: Case, name: str, folder: Path, port: int) -> list[str]:
+def _argv(ctx: Context, case: Case, name: str, folder: Path, port: int,
+          stem: str | None = None) -> list[str]:
+    """The node's options; its files are ``stem`` (default ``name``) .mcap and .json."""
     log_dir = folder / "disk" if case.disk == name else folder
-    argv = ["--port", str(port), "--mcap", str(log_dir / f"{name}.mcap"),
-            "--stats", str(folder / f"{name}.json"), "--clock", case.clock]
+    stem = stem or name
+    argv = ["--port", str(port), "--mcap", str(log_dir / f"{stem}.mcap"),
+            "--stats", str(folder / f"{stem}.json"), "--clock", case.clock]
     if ctx.realtime:
         argv.append("--realtime")
     faults = case.plant_faults if name == "plant" else case.controller_faults
@@ -247,7 +187,7 @@ def run_case(ctx: Context, case: Case, port: int) -> CaseRun:
     """Run ``case`` on udp ``port``; never raises for what the case itself provokes."""
     folder = ctx.out / case.name
     folder.mkdir(parents=True, exist_ok=True)
-    run = CaseRun(case, folder)
+    run = CaseRun(case, folder, port=port)
     t0 = time.monotonic()
     if case.disk:
         run.skipped = mount_small_disk(folder / "disk")
@@ -296,6 +236,11 @@ def run_case(ctx: Context, case: Case, port: int) -> CaseRun:
             run.timeline[f"{mode}_done"] = round(time.monotonic() - t0, 2)
         if rogue is not None:
             rogue.active.clear()
+        if case.restart:  # the new controller, admitted by the running plant, controls again
+            _wait(rig, procs, lambda: rig.phase == "closed_loop",
+                  "the restarted controller in closed loop")
+            _road_test(ctx, case, rig, procs, run, "active", key="after_restart")
+            run.timeline["after_restart_done"] = round(time.monotonic() - t0, 2)
         if case.gone:  # it exits by itself (code 4) once its log is closed
             _exit_within(procs[case.gone], 20.0)
     except BenchError as exc:
@@ -348,7 +293,9 @@ def _wait(rig: Rig, procs: dict[str, subprocess.Popen[bytes]], pred: Any, what: 
 
 
 def _road_test(ctx: Context, case: Case, rig: Rig, procs: dict[str, subprocess.Popen[bytes]],
-               run: CaseRun, mode: str) -> None:
+               run: CaseRun, mode: str, key: str | None = None) -> None:
+    """One road test in ``mode``, its result in ``run.results[key or mode]``."""
+    key = key or mode
     before = set(rig.results)
     rig.command(BenchCommand.start_road_test, ROAD_NAMES.index(ROAD), SPEED, ctx.duration,
                 ctx.seed, ControllerMode[mode])
@@ -363,7 +310,7 @@ def _road_test(ctx: Context, case: Case, rig: Rig, procs: dict[str, subprocess.P
         rig.pump(0.02)
         new = [t for t in set(rig.results) - before if len(rig.results[t]) >= 14]
         if new:
-            run.results[mode] = rig.results[max(new)]
+            run.results[key] = rig.results[max(new)]
             return
         # the rig may miss the 7 result frames in a lockstep flood (a loaded host): a plant
         # status back to idle after the road-test mode also ends the test (metrics: plant.json)
@@ -377,10 +324,15 @@ def _road_test(ctx: Context, case: Case, rig: Rig, procs: dict[str, subprocess.P
             if idle_since is None:
                 idle_since = time.monotonic()
             elif time.monotonic() - idle_since > 2.0:
-                run.results[mode] = {}
+                run.results[key] = {}
                 return
         if case.kill and not killed and time.monotonic() - t_start >= ctx.duration / 2:
             procs[case.kill].send_signal(signal.SIGKILL)
+            killed = True
+        if case.restart and key == "active" and not killed and seen_road and (
+                time.monotonic() - t_road >= ctx.duration / 3):
+            _restart_controller(ctx, case, rig, procs, run)
+            run.timeline["restarted_in_road_test"] = round(time.monotonic() - t_road, 2)
             killed = True
         # the writer dies half-way through the road test as the plant reports it (a rig that
         # missed those statuses: a road test's length after the command)
@@ -399,6 +351,20 @@ def _road_test(ctx: Context, case: Case, rig: Rig, procs: dict[str, subprocess.P
         if victim == "controller" and procs["controller"].poll() is not None:
             victim = None  # the plant finishes the road test passive: wait for its result
     raise BenchError(f"case {case.name}: no {mode} road-test result within {limit:g} s")
+
+
+def _restart_controller(ctx: Context, case: Case, rig: Rig,
+                        procs: dict[str, subprocess.Popen[bytes]], run: CaseRun) -> None:
+    """Stop the controller (SIGTERM, as a user restarting it) and start a new one with the same
+    key, files ``controller-2.*``: the plant must admit it without a restart of its own."""
+    old = procs["controller"]
+    old.send_signal(signal.SIGTERM)
+    _exit_within(old, 20.0)
+    run.restarted_code = old.returncode if old.returncode is not None else -1
+    procs["controller"] = _node("control", _argv(ctx, case, "controller", run.folder, run.port,
+                                                 "controller-2"),
+                                run.folder / "controller-2.log")
+    rig.phase = None  # the next phase the rig hears is the new controller's
 
 
 def _exit_within(proc: subprocess.Popen[bytes], timeout: float) -> None:

@@ -276,6 +276,22 @@ def _flood_checks(run: CaseRun, row: dict[str, Any], checks: dict[str, bool],
         rec.get("valid") is not True if invalid_reasons(rec) else rec.get("valid") is True)
 
 
+def _restart_checks(run: CaseRun, row: dict[str, Any], checks: dict[str, bool],
+                    ps: dict[str, Any]) -> None:
+    """A controller restarted mid-test: it stopped cleanly, the running plant admitted the new
+    one without refusing a frame, and the next active test ran without a fallback."""
+    recs = [r.get("integrity") or {} for r in ps.get("results", [])
+            if r.get("controller") == "active"]
+    after = recs[-1] if len(recs) == 2 else {}
+    verified = ((ps.get("auth") or {}).get("verified")) or {}
+    refused = sum(int(verified.get(k, 0)) for k in ("mac", "untagged", "sync_mac"))
+    row.update(restarted_exit=run.restarted_code, auth_refused=refused,
+               after_restart_fallbacks=after.get("fallbacks"))
+    checks["stopped_cleanly"] = run.restarted_code == 0
+    checks["admitted_without_refusal"] = refused == 0 and "after_restart" in run.results
+    checks["controls_again"] = bool(after) and after.get("fallbacks") == 0
+
+
 def _case_checks(run: CaseRun, row: dict[str, Any], checks: dict[str, bool],
                  ps: dict[str, Any], cs: dict[str, Any], pv: LogView, cv: LogView) -> None:
     case = run.case
@@ -319,6 +335,8 @@ def _case_checks(run: CaseRun, row: dict[str, Any], checks: dict[str, bool],
             checks["rogue_flagged"] = flagged > 0 and run.rogue_sent > 0
     if case.flood:
         _flood_checks(run, row, checks, ps, pv)
+    if case.restart:
+        _restart_checks(run, row, checks, ps)
     victim = case.kill or case.gone or case.writer or case.disk
     if victim == "controller":
         h = held_ticks(pv.truth)

@@ -1,8 +1,10 @@
 """``bench faults`` on a small subset: real figures from two processes on the udp bus.
 
-The baseline, corrupted IMU frames (every corruption caught by the CRC, none used) and a rogue
+The baseline, corrupted IMU frames (every corruption caught by the CRC, none used), a rogue
 node against authenticated actuator frames (none of its frames accepted, the plant stays
-on the legitimate controller), with 1 s lockstep road tests.
+on the legitimate controller), a replay of the controller's own frames seconds later (none
+accepted), with 1 s lockstep road tests; and a controller restarted mid-test in real time (the
+running plant admits the new one, which controls the next test without a fallback).
 """
 
 from __future__ import annotations
@@ -24,11 +26,13 @@ def test_quick_subset_catches_every_corruption_and_rejects_every_forgery(tmp_pat
     out = tmp_path / "faults"
     proc = subprocess.run(
         [sys.executable, "-m", "tools.cli", "faults", "--quick", "--duration", "1",
-         "--cases", "imu-corrupt,rogue-auth", "--jobs", "1", "--port", str(PORT),
+         "--cases", "imu-corrupt,rogue-auth,rogue-replay,controller-restarted", "--jobs",
+         "1", "--port", str(PORT),
          "--seed", "2", "--out", str(out), "--json", "-"],
         cwd=ROOT, capture_output=True, text=True, timeout=300)
     rows = {r["case"]: r for r in json.loads(proc.stdout)["cases"]}
-    assert list(rows) == ["baseline", "imu-corrupt", "rogue-auth"], proc.stderr[-2000:]
+    assert list(rows) == ["baseline", "imu-corrupt", "rogue-auth", "rogue-replay",
+                          "controller-restarted"], proc.stderr[-2000:]
     assert proc.returncode == (0 if all(r["passed"] for r in rows.values()) else 1)
     assert (out / "faults.json").is_file() and "| imu-corrupt |" in (out / "faults.md").read_text()
 
@@ -48,3 +52,11 @@ def test_quick_subset_catches_every_corruption_and_rejects_every_forgery(tmp_pat
     assert rogue["forged_accepted"] == 0
     assert rogue["auth_rejected"] > 100  # verified and rejected (a stopping plant drops some)
     assert rogue["passed"], rogue
+
+    replay = rows["rogue-replay"]  # the passive test's genuine frames, an epoch too old
+    assert replay["rogue_sent"] > 100 and replay["forged_accepted"] == 0
+    assert replay["auth_rejected"] > 100 and replay["passed"], replay
+
+    restart = rows["controller-restarted"]
+    assert restart["restarted_exit"] == 0 and restart["auth_refused"] == 0, restart
+    assert restart["after_restart_fallbacks"] == 0 and restart["passed"], restart

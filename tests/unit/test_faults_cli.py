@@ -69,7 +69,8 @@ def test_faults_list_names_every_case_of_the_issue(capsys: pytest.CaptureFixture
     for needed in ("baseline", "imu-drop-1%", "imu-drop-5%", "imu-drop-20%", "imu-burst-50ms",
                    "imu-delay-2ticks", "imu-dup", "imu-corrupt", "imu-stale", "imu-wrong-dlc",
                    "unknown-ids", "rogue-e2e", "rogue-auth", "controller-killed",
-                   "plant-killed", "bus-gone-controller", "bus-gone-plant"):
+                   "plant-killed", "bus-gone-controller", "bus-gone-plant", "rogue-replay",
+                   "controller-restarted"):
         assert needed in names
 
 
