@@ -7,8 +7,8 @@ kind     frames                                 where the MAC is
 =======  =====================================  ===========================================
 ``mac``  ACT_*, CTRL_Status (8 B); CTRL_FD,     the frame's last bytes: 24 bits in an 8-byte
          PLANT_FD (64 B)                        frame (bytes 5..7), 64 bits in a 64-byte one
-``tag``  POST_*, PLANT_Status, BENCH_Command    no room in the frame: a 40-bit MAC in the
-         (8 B, every bit in use)                sender's next ``AUTH_*`` frame (Kind 0, tag)
+``tag``  POST_*, PLANT_Status, BENCH_Command,   no room in the frame: a 40-bit MAC in the
+         IMU_X/Y/Z (8 B, every bit in use)      sender's next ``AUTH_*`` frame (Kind 0, tag)
 ``auth`` AUTH_CTRL, AUTH_PLANT, AUTH_RIG        tags and syncs (Kind 1): 40-bit MAC
 =======  =====================================  ===========================================
 
@@ -50,9 +50,10 @@ from __future__ import annotations
 
 import hashlib
 import hmac
+import itertools
 import time
 from collections import deque
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import dataclass
 
 import can
@@ -247,6 +248,13 @@ class AuthSigner:
         return out
 
 
+def _groups(held: list[can.Message], n: int) -> Iterator[list[can.Message]]:
+    """Every other choice of ``n`` of the ``held`` frames, in order, the latest first (the
+    last ``n`` were tried already): a forged frame between a group's frames is left out."""
+    for idx in reversed(list(itertools.combinations(range(len(held)), n))[:-1]):
+        yield [held[i] for i in idx]
+
+
 def _covered(frames: Iterable[can.Message]) -> list[bytes]:
     return [m.arbitration_id.to_bytes(2, "big") + bytes((len(m.data),)) + bytes(m.data)
             for m in frames]
@@ -356,25 +364,31 @@ class AuthVerifier:
             return self._no("unsynced")
         if len(frames) < covered or covered == 0:
             return self._no("incomplete")
-        extra, frames = frames[:len(frames) - covered], frames[len(frames) - covered:]
         fv = _next_fv(self.last.get(f.frame_id, (epoch << 32) - 1), data[1] & 0xF)
-        covered_bytes = _covered(frames)
+        held, want = frames, data[3:]
 
-        def mac_of(v: int) -> bytes:
+        def mac_of(v: int, group: list[can.Message]) -> bytes:
             return self._mac((f.data_id, self.k.session, v.to_bytes(8, "big"), data[1:3],
-                              *covered_bytes), 5)
+                              *_covered(group)), 5)
 
-        if not hmac.compare_digest(mac_of(fv), data[3:]):
-            joining = f.frame_id in self.joining
-            found = self._join(fv, mac_of, data[3:]) if joining else None
-            if found is None:
-                return self._no("unsynced" if joining else "mac")
-            fv = found
+        frames = held[len(held) - covered:]  # the sender's group: the last frames held
+        if not hmac.compare_digest(mac_of(fv, frames), want):
+            found = None
+            if f.frame_id in self.joining:
+                found = self._join(fv, lambda v: mac_of(v, frames), want)
+            if found is None:  # another sender's frames among the group's: find the group
+                frames = next((g for g in _groups(held, covered)
+                               if hmac.compare_digest(mac_of(fv, g), want)), [])
+                if not frames:
+                    return self._no("unsynced" if f.frame_id in self.joining else "mac")
+            else:
+                fv = found
         self.joining.discard(f.frame_id)
         self.last[f.frame_id] = fv
         self.counts["ok"] += 1
-        if extra:  # frames nobody vouched for came before the group: another sender's
-            self.counts["untagged"] += len(extra)
+        extra = len(held) - covered
+        if extra:  # frames nobody vouched for came with the group: another sender's
+            self.counts["untagged"] += extra
         return [*frames, msg], ("untagged" if extra else None)
 
     def forged(self) -> int:

@@ -158,7 +158,8 @@ def test_every_commanding_frame_is_in_the_plan() -> None:
     assert {n for n, k in classic.items() if k == "mac"} == {
         "ACT_FL", "ACT_FR", "ACT_RL", "ACT_RR", "CTRL_Status"}
     assert {n for n, k in classic.items() if k == "tag"} == {
-        "POST_FL", "POST_FR", "POST_RL", "POST_RR", "BENCH_Command", "PLANT_Status"}
+        "POST_FL", "POST_FR", "POST_RL", "POST_RR", "BENCH_Command", "PLANT_Status",
+        "IMU_X", "IMU_Y", "IMU_Z"}  # the IMU data drive the controller: a forged one would
     fd = {f.name: (f.kind, f.mac_len) for f in AuthPlan(True).by_id.values()}
     assert fd["CTRL_FD"] == ("mac", 8) and fd["PLANT_FD"] == ("mac", 8)
 
@@ -261,3 +262,26 @@ def test_the_first_sync_of_an_epoch_restarts_the_counts_exactly() -> None:
     assert sent[0].data[1] >> 5 == 0  # Covered 0: the epoch's first sync
     deliver(ver, sent)
     assert not ver.joining
+
+
+def imu(codec: Codec, seq: int, accel: float = 0.1) -> list[can.Message]:
+    return [FastEncoder(codec, n).encode({"Seq": seq, a: accel, r: 0.01})
+            for n, a, r in (("IMU_X", "AccelX", "RollRate"), ("IMU_Y", "AccelY", "PitchRate"),
+                            ("IMU_Z", "AccelZ", "YawRate"))]
+
+
+def test_an_imu_sample_is_one_tagged_group_and_a_forged_frame_in_it_is_left_out() -> None:
+    sig, ver, codec, _ = pair(node="PLANT", to="CONTROLLER")
+    sent = [m for f in imu(codec, 7) for m in sig.outgoing(f)]
+    assert [m.arbitration_id for m in sent] == [0x102, 0x18, 0x19, 0x1A, 0x102]  # sync, 3, tag
+    got, why = deliver(ver, sent)
+    assert why == [] and [m.arbitration_id for m in got] == [0x102, 0x18, 0x19, 0x1A, 0x102]
+    # a rogue's IMU_Z (E2E right, 150 m/s^2) between the genuine Y and Z of the next sample
+    forged = FastEncoder(Codec(node="PLANT"), "IMU_Z").encode(
+        {"Seq": 8, "AccelZ": 150.0, "YawRate": 0.0})
+    x, y, z, tag = [m for f in imu(codec, 8) for m in sig.outgoing(f)]
+    got, why = deliver(ver, [x, y, forged, z, tag])
+    assert why == ["untagged"] and got == [x, y, z, tag] and forged not in got
+    # the forged frame alone, with no tag of its own, is never handed on
+    held, why = deliver(ver, [forged])
+    assert held == [] and why == []
