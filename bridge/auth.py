@@ -43,12 +43,11 @@ Strength: a guess passes with probability 2^-24 (8-byte ``mac`` frames), 2^-40 (
 
 Hand-written framing and freshness rules (AUTOSAR SecOC's, fitted to the DBC's free bits); the
 crypto is the standard library's (:mod:`hashlib` SHA-256 in the RFC 2104 HMAC construction,
-:class:`Hmac`, checked against :func:`hmac.digest` by the tests).
+:class:`bridge.authkey.Hmac`, checked against :func:`hmac.digest` by the tests).
 """
 
 from __future__ import annotations
 
-import hashlib
 import hmac
 import itertools
 import time
@@ -59,7 +58,7 @@ from dataclasses import dataclass
 import can
 
 from bridge import e2e
-from bridge.authkey import AuthKey
+from bridge.authkey import AuthKey, Hmac
 from bridge.dbc import MessageSpec, load_specs
 
 EPOCH0 = 1_735_689_600  # 2025-01-01T00:00:00Z, s
@@ -122,25 +121,6 @@ class AuthPlan:
         return [f for f in self.by_id.values() if f.sender == node]
 
 
-class Hmac:
-    """HMAC-SHA256 of one key with the padded key's hash states made once (RFC 2104): 0.9 us
-    a MAC here against 6.5 us for :func:`hmac.digest`, which sets up OpenSSL every call."""
-
-    def __init__(self, key: bytes) -> None:
-        k = hashlib.sha256(key).digest() if len(key) > 64 else key
-        k = k.ljust(64, b"\0")
-        self._inner = hashlib.sha256(bytes(b ^ 0x36 for b in k))
-        self._outer = hashlib.sha256(bytes(b ^ 0x5C for b in k))
-
-    def __call__(self, parts: Iterable[bytes], n: int) -> bytes:
-        """The first ``n`` bytes of the MAC of the concatenated ``parts``."""
-        h = self._inner.copy()
-        h.update(b"".join(parts))
-        o = self._outer.copy()
-        o.update(h.digest())
-        return o.digest()[:n]
-
-
 def _next_fv(last: int, nibble: int) -> int:
     """The smallest freshness value above ``last`` whose low 4 bits are ``nibble``."""
     return last + 1 + ((nibble - last - 1) & 0xF)
@@ -176,8 +156,9 @@ class AuthSigner:
         out: list[can.Message] = []
         now = self.clock()
         epoch = int(now) - EPOCH0
-        if epoch > self.epoch:
-            self._flush(out)
+        # a group in progress (IMU_X held, IMU_Y due) ends in its epoch: cut at a new epoch,
+        # its last frames would wait for the next group's tag (under lockstep: for ever)
+        if epoch > self.epoch and not self._held:
             self.epoch = epoch
             self._last.clear()
             self._sync(out, now, repeat=False)
@@ -248,6 +229,9 @@ class AuthSigner:
         return out
 
 
+_NEAR = (-16, 16, -32, 32, -48, 48)  # counts tried when the expected one fails a tag's MAC
+
+
 def _groups(held: list[can.Message], n: int) -> Iterator[list[can.Message]]:
     """Every other choice of ``n`` of the ``held`` frames, in order, the latest first (the
     last ``n`` were tried already): a forged frame between a group's frames is left out."""
@@ -278,6 +262,9 @@ class AuthVerifier:
         self.last: dict[int, int] = {}  # full freshness per frame ID
         self.held: dict[int, deque[can.Message]] = {}
         self.joining: set[int] = set()  # IDs whose count is unknown in this epoch (a late join)
+        # AUTH_* frames since the last verified tag: tags this node cannot check (it does not
+        # receive what they cover: the rig and the IMU) still move the sender's count
+        self.between: dict[int, int] = {}
         self.counts = {"ok": 0, **dict.fromkeys(REASONS, 0)}
 
     def accept(self, msg: can.Message) -> tuple[list[can.Message], str | None]:
@@ -346,6 +333,7 @@ class AuthVerifier:
             if abs(full - now) > MAX_SKEW_S:  # a genuine sync replayed later: stale
                 return self._no("stale")
             if epoch is None or full > epoch:
+                self.between[f.frame_id] = 0
                 self.epoch[f.auth_id] = full
                 start = (full << 32) - 1
                 ids = [i for i, g in self.ids.items() if g.auth_id == f.auth_id]
@@ -355,6 +343,8 @@ class AuthVerifier:
                     self.joining.update(ids)
                 else:
                     self.joining.difference_update(ids)
+            else:
+                self.between[f.frame_id] = self.between.get(f.frame_id, 0) + 1
             self.counts["ok"] += 1
             return [msg], None
         q = self.held.get(f.auth_id) or deque()
@@ -363,8 +353,10 @@ class AuthVerifier:
         if epoch is None:
             return self._no("unsynced")
         if len(frames) < covered or covered == 0:
+            self.between[f.frame_id] = self.between.get(f.frame_id, 0) + 1
             return self._no("incomplete")
-        fv = _next_fv(self.last.get(f.frame_id, (epoch << 32) - 1), data[1] & 0xF)
+        last = self.last.get(f.frame_id, (epoch << 32) - 1)
+        fv = _next_fv(last + self.between.get(f.frame_id, 0), data[1] & 0xF)
         held, want = frames, data[3:]
 
         def mac_of(v: int, group: list[can.Message]) -> bytes:
@@ -376,6 +368,9 @@ class AuthVerifier:
             found = None
             if f.frame_id in self.joining:
                 found = self._join(fv, lambda v: mac_of(v, frames), want)
+            else:  # unchecked tags counted wrong (lost, or forged ones among them)
+                found = next((v for v in (fv + d for d in _NEAR) if v > last
+                              and hmac.compare_digest(mac_of(v, frames), want)), None)
             if found is None:  # another sender's frames among the group's: find the group
                 frames = next((g for g in _groups(held, covered)
                                if hmac.compare_digest(mac_of(fv, g), want)), [])
@@ -385,6 +380,7 @@ class AuthVerifier:
                 fv = found
         self.joining.discard(f.frame_id)
         self.last[f.frame_id] = fv
+        self.between[f.frame_id] = 0
         self.counts["ok"] += 1
         extra = len(held) - covered
         if extra:  # frames nobody vouched for came with the group: another sender's

@@ -1,10 +1,12 @@
 """The run's authentication key: a key (>= 16 bytes) and a session value, from a file or the
-environment a ``bench run`` hands its nodes (:mod:`bridge.auth` uses it)."""
+environment a ``bench run`` hands its nodes, and its MAC function (:mod:`bridge.auth` uses
+both)."""
 
 from __future__ import annotations
 
+import hashlib
 import os
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -67,3 +69,22 @@ def load_auth_key(key_file: str | Path | None = None,
         return AuthKey(key, session)
     except ValueError as exc:
         raise ValueError(f"{exc} (from {where})") from None
+
+
+class Hmac:
+    """HMAC-SHA256 of one key with the padded key's hash states made once (RFC 2104): 0.9 us
+    a MAC here against 6.5 us for :func:`hmac.digest`, which sets up OpenSSL every call."""
+
+    def __init__(self, key: bytes) -> None:
+        k = hashlib.sha256(key).digest() if len(key) > 64 else key
+        k = k.ljust(64, b"\0")
+        self._inner = hashlib.sha256(bytes(b ^ 0x36 for b in k))
+        self._outer = hashlib.sha256(bytes(b ^ 0x5C for b in k))
+
+    def __call__(self, parts: Iterable[bytes], n: int) -> bytes:
+        """The first ``n`` bytes of the MAC of the concatenated ``parts``."""
+        h = self._inner.copy()
+        h.update(b"".join(parts))
+        o = self._outer.copy()
+        o.update(h.digest())
+        return o.digest()[:n]

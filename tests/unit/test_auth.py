@@ -207,7 +207,7 @@ def test_a_genuine_sync_replayed_seconds_later_is_stale() -> None:
 def test_the_hmac_is_hmac_sha256() -> None:
     import hmac as std
 
-    from bridge.auth import Hmac
+    from bridge.authkey import Hmac
     rng = random.Random(5)
     for klen in (16, 32, 64, 65, 100):
         key = rng.randbytes(klen)
@@ -285,3 +285,41 @@ def test_an_imu_sample_is_one_tagged_group_and_a_forged_frame_in_it_is_left_out(
     # the forged frame alone, with no tag of its own, is never handed on
     held, why = deliver(ver, [forged])
     assert held == [] and why == []
+
+
+def test_a_node_that_gets_only_some_groups_keeps_the_count() -> None:
+    """The rig hears every AUTH_PLANT frame but not the IMU frames its tags cover: the status
+    tags must still verify however many IMU tags came between."""
+    sig, _, codec, clock = pair(node="PLANT", to="RIG")
+    rig = AuthVerifier(KEY, AuthPlan(), "RIG", clock)
+    status = FastEncoder(codec, "PLANT_Status")
+    seen = []
+    for k in range(120):
+        frames = imu(codec, k % 256)
+        if k % 50 == 0:
+            frames.insert(0, status.encode({"Mode": 1, "FaultFlags": 0, "DeadlineMisses": 0,
+                                            "Tick": k, "SimTime": k * 0.002}))
+        for m in (m for f in frames for m in sig.outgoing(f)):
+            if m.arbitration_id in (0x100, 0x102):  # the rig's filter: status and AUTH_PLANT
+                out, why = rig.accept(m)
+                seen += [(x.arbitration_id, why) for x in out]
+        clock.t += 0.002
+    statuses = [fid for fid, _ in seen if fid == 0x100]
+    assert len(statuses) == 3 and rig.counts["mac"] == 0
+
+
+def test_a_group_that_spans_a_new_second_keeps_its_tag() -> None:
+    sig, ver, codec, clock = pair(node="PLANT", to="CONTROLLER")
+    clock.t = EPOCH0 + 1000.9999
+    deliver(ver, [m for f in imu(codec, 1) for m in sig.outgoing(f)])
+    x, y, z = imu(codec, 2)
+    out = sig.outgoing(x)
+    clock.t += 0.0002  # the second turns between IMU_X and IMU_Y
+    out += sig.outgoing(y) + sig.outgoing(z)
+    assert [m.arbitration_id for m in out] == [0x18, 0x19, 0x1A, 0x102]  # one tag, after Z
+    got, why = deliver(ver, out)
+    assert why == [] and [m.arbitration_id for m in got] == [0x18, 0x19, 0x1A, 0x102]
+    nxt = [m for f in imu(codec, 3) for m in sig.outgoing(f)]
+    assert nxt[0].arbitration_id == 0x102 and nxt[0].data[1] >> 5 == 0  # the new epoch's sync
+    got, why = deliver(ver, nxt)
+    assert why == [] and len(got) == 5
