@@ -25,6 +25,9 @@ from bridge.authkey import AuthKey
 from bridge.dbc import load_specs
 from bridge.talkers import TalkerWatch
 
+#: Refused or held frames one ``recv(0)`` reads at most before it returns None (a flood).
+MAX_REFUSED_PER_CALL = 1000
+
 Reject = Callable[[can.Message, str], None]
 Alarm = Callable[[str, dict[str, Any]], None]
 
@@ -65,6 +68,7 @@ class GuardBus:
             return self._ready.popleft()
         end = None if timeout is None else time.monotonic() + timeout
         left = timeout
+        refused = 0
         while True:
             msg = self.bus.recv(left)
             if msg is None:
@@ -73,8 +77,12 @@ class GuardBus:
             if out:
                 self._ready.extend(out[1:])
                 return out[0]
-            if end is not None:
-                left = max(0.0, end - time.monotonic())  # 0: what is queued, then None
+            refused += 1
+            if end is not None:  # frames that give nothing must not hold the caller past it
+                left = end - time.monotonic()
+                if left <= 0.0 and (timeout or refused >= MAX_REFUSED_PER_CALL):
+                    return None
+                left = max(0.0, left)  # 0: what is queued (bounded), then None
 
     def _check(self, msg: can.Message) -> list[can.Message]:
         fid = msg.arbitration_id
