@@ -39,7 +39,7 @@ from tools.faults_actions import fill_disk, kill_writer, mount_small_disk
 from tools.faults_rogue import Rogue
 from tools.nodeguard import guard_bus
 from tools.rig import Rig
-from tools.runfiles import StopFlag, enlarge_receive_buffer
+from tools.runfiles import PARENT_ENV, StopFlag, enlarge_receive_buffer
 
 IMU_IDS = f"ids={FrameId.IMU_X:#x}-{FrameId.IMU_Z:#x},direction=rx"
 ROAD, SPEED = "iso-C", 10.0
@@ -154,9 +154,10 @@ class CaseRun:
 
 
 def _node(cmd: str, argv: list[str], log: Path) -> subprocess.Popen[bytes]:
+    env = {**os.environ, PARENT_ENV: str(os.getpid())}  # it stops if this process dies
     with log.open("wb") as fh:
         return subprocess.Popen([sys.executable, "-m", "tools.cli", cmd, *argv], stdout=fh,
-                                stderr=subprocess.STDOUT)
+                                stderr=subprocess.STDOUT, env=env)
 
 
 def _argv(ctx: Context, case: Case, name: str, folder: Path, port: int,

@@ -218,7 +218,8 @@ def figures(run: CaseRun, base: dict[str, Any] | None) -> dict[str, Any]:
         "safe_state_entries": len(_kinds(pv, "actuator_timeout")) + len(_kinds(cv, "imu_timeout")),
         "peak_zddot_m": peak, "peak_zddot_vs_fault_free": _ratio(peak, ref.get("peak_zddot")),
         "peak_mu": peak_mu, "peak_mu_vs_fault_free": _ratio(peak_mu, ref.get("peak_mu")),
-        "rms_zddot_m": rms, "stable": stable, "frames_lost_from_logs": lost,
+        "rms_zddot_m": rms, "rms_zddot_vs_fault_free": _ratio(rms, ref.get("rms_zddot")),
+        "stable": stable, "frames_lost_from_logs": lost,
         "exit_codes": run.codes, "error": run.error, "wall_s": round(run.wall_s, 1),
         "timeline_s": run.timeline, "retries": run.retries, "first_error": run.first_error,
         "lockstep_timeouts": (ps.get("clock") or {}).get("timeouts"),
@@ -230,7 +231,7 @@ def figures(run: CaseRun, base: dict[str, Any] | None) -> dict[str, Any]:
     if case.name == "baseline":
         passive = _result(ps, "passive")
         row["reference"] = {
-            "peak_zddot": peak, "peak_mu": peak_mu,
+            "peak_zddot": peak, "peak_mu": peak_mu, "rms_zddot": rms,
             "passive_rms_zddot": None if passive is None else float(passive["rms_zddot_m"]),
             "passive_peak_zddot": None if passive is None else float(passive["peak_zddot_m"])}
     _case_checks(run, row, checks, ps, cs, pv, cv)
@@ -250,6 +251,9 @@ def skipped_row(run: CaseRun) -> dict[str, Any]:
             "peak_zddot_m": None, "peak_zddot_vs_fault_free": None, "peak_mu": None,
             "peak_mu_vs_fault_free": None, "stable": None, "frames_lost_from_logs": {},
             "checks": {}, "passed": None}
+
+
+FLOOD_RMS_MAX = 1.25  # flood: active RMS heave acceleration at most this times fault-free
 
 
 def _flood_checks(run: CaseRun, row: dict[str, Any], checks: dict[str, bool],
@@ -272,6 +276,9 @@ def _flood_checks(run: CaseRun, row: dict[str, Any], checks: dict[str, bool],
     checks["rejected_counted"] = int(rec.get("rejected_frames", 0)) > 0 and sent > 0
     checks["force_steps_within_rate_limit"] = bool(steps) and max(steps) <= (
         cfg.force_rate_limit / cfg.rate_hz + 1e-6)
+    # what gets through (CRC-8-lucky frames) must not steer the car: RMS as without the flood
+    ratio = row.get("rms_zddot_vs_fault_free")
+    checks["control_unaffected"] = ratio is not None and ratio <= FLOOD_RMS_MAX
     checks["invalid_says_why"] = bool(rec) and (
         rec.get("valid") is not True if invalid_reasons(rec) else rec.get("valid") is True)
 

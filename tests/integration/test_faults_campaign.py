@@ -3,8 +3,9 @@
 The baseline, corrupted IMU frames (every corruption caught by the CRC, none used), a rogue
 node against authenticated actuator frames (none of its frames accepted, the plant stays
 on the legitimate controller), a replay of the controller's own frames seconds later (none
-accepted), with 1 s lockstep road tests; and a controller restarted mid-test in real time (the
-running plant admits the new one, which controls the next test without a fallback).
+accepted), with 1 s lockstep road tests; a controller restarted mid-test in real time (the
+running plant admits the new one, which controls the next test without a fallback); and a
+random flood on the actuator and IMU IDs that leaves the control as without it.
 """
 
 from __future__ import annotations
@@ -26,13 +27,13 @@ def test_quick_subset_catches_every_corruption_and_rejects_every_forgery(tmp_pat
     out = tmp_path / "faults"
     proc = subprocess.run(
         [sys.executable, "-m", "tools.cli", "faults", "--quick", "--duration", "1",
-         "--cases", "imu-corrupt,rogue-auth,rogue-replay,controller-restarted", "--jobs",
-         "1", "--port", str(PORT),
+         "--cases", "imu-corrupt,rogue-auth,rogue-replay,controller-restarted,flood",
+         "--jobs", "1", "--port", str(PORT),
          "--seed", "2", "--out", str(out), "--json", "-"],
         cwd=ROOT, capture_output=True, text=True, timeout=300)
     rows = {r["case"]: r for r in json.loads(proc.stdout)["cases"]}
     assert list(rows) == ["baseline", "imu-corrupt", "rogue-auth", "rogue-replay",
-                          "controller-restarted"], proc.stderr[-2000:]
+                          "controller-restarted", "flood"], proc.stderr[-2000:]
     assert proc.returncode == (0 if all(r["passed"] for r in rows.values()) else 1)
     assert (out / "faults.json").is_file() and "| imu-corrupt |" in (out / "faults.md").read_text()
 
@@ -60,3 +61,9 @@ def test_quick_subset_catches_every_corruption_and_rejects_every_forgery(tmp_pat
     restart = rows["controller-restarted"]
     assert restart["restarted_exit"] == 0 and restart["auth_refused"] == 0, restart
     assert restart["after_restart_fallbacks"] == 0 and restart["passed"], restart
+
+    # random frames on the ACT_* and IMU IDs: what passes CRC-8 by luck is refused (the IMU is
+    # tagged too), so the active test's RMS is the fault-free one's
+    flood = rows["flood"]
+    assert flood["flood_rate_hz"] > 100 and flood["rejected_frames"] > 0, flood
+    assert flood["checks"]["control_unaffected"] and flood["passed"], flood
