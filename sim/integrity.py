@@ -19,6 +19,9 @@ Real-time clock (``wall=True``), the rule:
   controller. Before the check the plant has read every frame that arrived (the real-time clock
   polls the bus once even when a tick starts late), so an answer that came while the plant was
   stalled is counted as in;
+- a sample is judged from half a period after the previous one at the earliest: a catch-up
+  burst comes faster than the rate, and the controller is owed half a period a sample to work
+  through it (on schedule samples come a period apart, and this changes nothing);
 - when the plant overran (its tick started late: a stall, then catch-up ticks back to back),
   the newest answer can be ``timeout_ticks`` or more samples old although none is late by the
   rule above: the plant keeps the last valid forces (counted in ``forces_held_ticks``) and
@@ -207,8 +210,16 @@ class AnswerWatch:
         self._fell = self._held = False
 
     def sent(self, k: int, t: float) -> None:
-        """Sample ``k`` of this sequence sent at wall time ``t`` (s)."""
+        """Sample ``k`` of this sequence sent at wall time ``t`` (s).
+
+        It is judged from half a period after the previous sample at the earliest: the burst
+        after a plant stall comes faster than the rate, and the controller working through it
+        is owed half a period a sample (on schedule samples come a period apart: no change;
+        after a burst the send times overtake again within as many samples).
+        """
         self.k_sent = k
+        if k > 0:
+            t = max(t, self._t_sent[(k - 1) & 0xFF] + 0.5 * self.dt)
         self._t_sent[k & 0xFF] = t
         self._mask[k & 0xFF] = 0
 

@@ -119,6 +119,38 @@ def test_a_stalled_plant_keeps_the_forces_and_counts_overruns() -> None:
     assert rec["late_answers"] > 0 and rec["max_start_jitter_us"] > 15_000
 
 
+def test_a_catch_up_burst_gives_the_controller_a_period_per_sample() -> None:
+    w = AnswerWatch(500.0, 3, wall=True)
+    w.new_sequence("road_test")
+    for k in range(10):
+        _tick(w, k, k * DT)
+        w.answer(k, ALL, (), k + 1, k * DT + 5e-4)
+    # a 30 ms stall after tick 9: ticks 10..24 back to back, 0.1 ms apart, then on schedule;
+    # the controller answers in order, 0.8 ms a sample (slower than the burst, faster than the
+    # rate): 2.5 periods after the send would fail the burst's later samples
+    t0 = 9 * DT + 30e-3
+    starts = {k: (t0 + (k - 10) * 1e-4 if k < 25 else k * DT) for k in range(10, 45)}
+    done, answers = 0.0, []
+    for k, t in starts.items():
+        done = max(t + 1e-4, done) + 8e-4
+        answers.append((done, k))
+    outs = []
+    for k, t in starts.items():
+        while answers and answers[0][0] <= t:
+            ta, j = answers.pop(0)
+            w.answer(j & 0xFF, ALL, (), k, ta)
+        outs.append(_tick(w, k, t, late=max(0.0, t - k * DT))[0])
+    rec = w.close()
+    assert rec is not None
+    assert not any(outs) and rec["fallbacks"] == 0 and rec["overruns"] > 0, outs
+    # a controller that is really dead after the burst still falls back within 3 ticks
+    w.new_sequence("road_test")
+    for k in range(10):
+        _tick(w, k, k * DT)
+        w.answer(k, ALL, (), k + 1, k * DT + 5e-4)
+    assert [_tick(w, k, k * DT)[0] for k in range(10, 16)] == [False] * 3 + [True] * 3
+
+
 def test_answers_too_old_in_wall_time_are_not_used() -> None:
     w = AnswerWatch(500.0, 3, wall=True)
     w.new_sequence("road_test")
