@@ -35,6 +35,14 @@ def _tick(w: AnswerWatch, k: int, t: float, late: float = 0.0,
     return out
 
 
+def _on_schedule(w: AnswerWatch, n: int = 10) -> None:
+    """A new road-test sequence of ``w`` whose first ``n`` samples were answered on time."""
+    w.new_sequence("road_test")
+    for k in range(n):
+        _tick(w, k, k * DT)
+        w.answer(k, ALL, (), k + 1, k * DT + 5e-4)
+
+
 def test_on_time_answers_never_fall_back_and_count_nothing() -> None:
     w = AnswerWatch(500.0, 3, wall=True)
     w.new_sequence("road_test")
@@ -50,10 +58,7 @@ def test_on_time_answers_never_fall_back_and_count_nothing() -> None:
 
 def test_a_silent_controller_falls_back_within_three_ticks() -> None:
     w = AnswerWatch(500.0, 3, wall=True)
-    w.new_sequence("road_test")
-    for k in range(10):
-        _tick(w, k, k * DT)
-        w.answer(k, ALL, (), k + 1, k * DT + 5e-4)
+    _on_schedule(w)
     # the controller dies after answering sample 9: ticks 10, 11, 12 hold, tick 13 falls back
     outs = [_tick(w, k, k * DT)[0] for k in range(10, 20)]
     assert outs == [False, False, False] + [True] * 7
@@ -71,10 +76,7 @@ def test_a_sample_the_plant_sent_late_gives_the_controller_its_time(late: float,
     # 2.5 periods from the send, so the fallback comes at the 3rd tick, or the 4th when the
     # sample left more than half a period late (the plant's lateness, not the controller's)
     w = AnswerWatch(500.0, 3, wall=True)
-    w.new_sequence("road_test")
-    for k in range(10):
-        _tick(w, k, k * DT)
-        w.answer(k, ALL, (), k + 1, k * DT + 5e-4)
+    _on_schedule(w)
     outs = []
     for k in range(10, 16):
         w.start_tick("road_test", 0.0)
@@ -88,10 +90,7 @@ def test_a_dead_controller_stays_out_when_the_sample_ring_wraps() -> None:
     # 256 ticks after its last answer the ring slot of the oldest unanswered sample holds a new
     # send time: the watch must not take the dead controller for a fresh one then
     w = AnswerWatch(500.0, 3, wall=True)
-    w.new_sequence("road_test")
-    for k in range(10):
-        _tick(w, k, k * DT)
-        w.answer(k, ALL, (), k + 1, k * DT + 5e-4)
+    _on_schedule(w)
     outs = [_tick(w, k, k * DT) for k in range(10, 800)]
     assert all(o == [True] * 4 for o in outs[3:])
     rec = w.close()
@@ -100,10 +99,7 @@ def test_a_dead_controller_stays_out_when_the_sample_ring_wraps() -> None:
 
 def test_a_stalled_plant_keeps_the_forces_and_counts_overruns() -> None:
     w = AnswerWatch(500.0, 3, wall=True)
-    w.new_sequence("road_test")
-    for k in range(10):
-        _tick(w, k, k * DT)
-        w.answer(k, ALL, (), k + 1, k * DT + 5e-4)
+    _on_schedule(w)
     # a 20 ms stall after tick 9: ticks 10..19 run back to back from t = 38 ms, 0.2 ms apart;
     # the controller answers each sample 0.8 ms after it was sent (four ticks behind here)
     t0 = 9 * DT + 20e-3
@@ -119,12 +115,9 @@ def test_a_stalled_plant_keeps_the_forces_and_counts_overruns() -> None:
     assert rec["late_answers"] > 0 and rec["max_start_jitter_us"] > 15_000
 
 
-def test_a_catch_up_burst_gives_the_controller_a_period_per_sample() -> None:
+def test_a_catch_up_burst_gives_the_controller_half_a_period_per_sample() -> None:
     w = AnswerWatch(500.0, 3, wall=True)
-    w.new_sequence("road_test")
-    for k in range(10):
-        _tick(w, k, k * DT)
-        w.answer(k, ALL, (), k + 1, k * DT + 5e-4)
+    _on_schedule(w)
     # a 30 ms stall after tick 9: ticks 10..24 back to back, 0.1 ms apart, then on schedule;
     # the controller answers in order, 0.8 ms a sample (slower than the burst, faster than the
     # rate): 2.5 periods after the send would fail the burst's later samples
@@ -144,10 +137,7 @@ def test_a_catch_up_burst_gives_the_controller_a_period_per_sample() -> None:
     assert rec is not None
     assert not any(outs) and rec["fallbacks"] == 0 and rec["overruns"] > 0, outs
     # a controller that is really dead after the burst still falls back within 3 ticks
-    w.new_sequence("road_test")
-    for k in range(10):
-        _tick(w, k, k * DT)
-        w.answer(k, ALL, (), k + 1, k * DT + 5e-4)
+    _on_schedule(w)
     assert [_tick(w, k, k * DT)[0] for k in range(10, 16)] == [False] * 3 + [True] * 3
 
 
@@ -219,10 +209,7 @@ def test_record_validity_and_the_run_exit_code() -> None:
 
 def test_a_host_stall_of_both_nodes_is_the_plants_lateness_not_the_controllers() -> None:
     w = AnswerWatch(500.0, 3, wall=True)
-    w.new_sequence("road_test")
-    for k in range(10):
-        _tick(w, k, k * DT)
-        w.answer(k, ALL, (), k + 1, k * DT + 5e-4)
+    _on_schedule(w)
     # both processes frozen 6 ms after sample 10 was sent: tick 11 starts 4 ms late and the
     # answer to sample 10 comes just after it; judged by wall time alone it would be 6 ms late
     _tick(w, 10, 10 * DT)
