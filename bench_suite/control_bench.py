@@ -15,16 +15,12 @@ import time
 from typing import Any
 
 from bench_suite import write_result
+from fullcar.paper import paper_row_ratios
 from tools.cmd_simulate import build_road, build_vehicle
 from tools.offline import run_controlled
 
 #: Table 2 active/passive ratios (zddot, thetaddot, phiddot, eta1..4) per road.
-PAPER_RATIOS = {
-    "bumpy": [0.302 / 1.638, 0.107 / 0.971, 0.043 / 0.420, 0.067 / 0.202, 0.021 / 0.146,
-              0.029 / 0.217, 0.042 / 0.249],
-    "iso-C": [0.193 / 0.454, 0.164 / 0.443, 0.225 / 0.595, 0.115 / 0.122, 0.128 / 0.121,
-              0.092 / 0.071, 0.095 / 0.072],
-}
+PAPER_RATIOS = {road: paper_row_ratios(road).tolist() for road in ("bumpy", "iso-C")}
 ROWS = ("rms_zddot_m", "rms_thetaddot", "rms_phiddot", "eta1", "eta2", "eta3", "eta4")
 CASES: list[dict[str, Any]] = [
     *({"vehicle": v, "road": r, "imu_noise": "realistic"} for v in ("paper_sedan", "light_car",

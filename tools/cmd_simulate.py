@@ -21,7 +21,8 @@ from typing import Any
 from rich.console import Console
 from rich.table import Table
 
-from sim.metrics import PAPER_ACTIVE, PAPER_PASSIVE, trace_metrics
+from fullcar.paper import PAPER_ACTIVE, PAPER_PASSIVE
+from sim.metrics import trace_metrics
 from sim.plant import Plant
 from sim.roads import ISO_CLASSES, Road, make_road, road_defaults
 from sim.vehicle import VehicleParams, resolve_vehicle

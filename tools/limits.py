@@ -31,7 +31,8 @@ from controller.design import physical_design_model
 from controller.fullstate import design_full_state
 from controller.weights import DesignWeights
 from fullcar import FullCarParams, continuous_model, warp_free
-from sim.metrics import PAPER_ACTIVE, PAPER_PASSIVE, trace_metrics
+from fullcar.paper import paper_row_ratios, rms_rows
+from sim.metrics import trace_metrics
 from sim.plant import Plant, PlantTrace
 from sim.roads import Road
 from sim.vehicle import VehicleParams
@@ -48,18 +49,6 @@ LQR_W = np.array([*_W.acc, *[_W.eta] * 4, *[0.0] * 4])
 LQR_RF = np.full(4, _W.force * 1e-6)
 
 
-def metric_rows(m: dict[str, Any]) -> FloatArray:
-    """The 7 RMS rows of a metrics dict (:data:`ROW_LABELS`), (7,)."""
-    return np.array([m["rms_zddot_m"], m["rms_thetaddot"], m["rms_phiddot"], *m["rms_eta"]],
-                    dtype=float)
-
-
-def paper_ratios(road: str) -> FloatArray:
-    """The paper's active / passive ratio of each row on ``road`` (bumpy's for other roads)."""
-    key = road if road in PAPER_ACTIVE else "bumpy"
-    return metric_rows(PAPER_ACTIVE[key]) / metric_rows(PAPER_PASSIVE[key])
-
-
 def trace_outputs(trace: PlantTrace, p: FullCarParams) -> FloatArray:
     """The objective's outputs ``[zdd, thdd, phdd (CG), eta1-4, mu1-4]`` of a trace, (N, 11)."""
     loads = np.asarray(p.static_wheel_loads())
@@ -69,10 +58,10 @@ def trace_outputs(trace: PlantTrace, p: FullCarParams) -> FloatArray:
 def limits_summary(trace: PlantTrace, p: FullCarParams, active: dict[str, Any],
                    passive: dict[str, Any], road: str) -> dict[str, Any]:
     """Ratios to passive, worst / paper and the objective cost of one run."""
-    ratios = metric_rows(active) / metric_rows(passive)
+    ratios = rms_rows(active) / rms_rows(passive)
     return {
         "rows": ROW_LABELS, "ratios": [float(v) for v in ratios],
-        "worst_over_paper": float(np.max(ratios / paper_ratios(road))),
+        "worst_over_paper": float(np.max(ratios / paper_row_ratios(road))),
         "objective_cost": objective_cost(trace_outputs(trace, p), trace.forces, LQR_W, LQR_RF),
     }
 
@@ -93,7 +82,7 @@ def _full_state_run(plant: Plant, road: Road, limit: float) -> tuple[PlantTrace,
 def _clairvoyant_run(plant: Plant, road: Road, limit: float, objective: str,
                      passive: dict[str, Any]) -> tuple[PlantTrace, dict[str, Any]]:
     model = qp_model(plant.params, plant.dt)
-    scale = 1.0 / (metric_rows(passive) * paper_ratios(road.name))
+    scale = 1.0 / (rms_rows(passive) * paper_row_ratios(road.name))
     res = solve_clairvoyant(model, road.v, objective=objective, W=LQR_W, Rf=LQR_RF,
                             row_scale=scale, force_limit=limit)
     if res.status not in ("Solved", "AlmostSolved"):  # AlmostSolved: Clarabel's reduced tolerances

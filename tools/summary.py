@@ -64,7 +64,7 @@ def build_summary(args: argparse.Namespace, folder: Path, rig_results: dict[int,
     ``campaign_ran``: whether the rig commanded a campaign (None: unless ``args.model``); a
     campaign that ran must have left a valid integrity record for the run to be valid.
     """
-    from sim.metrics import PAPER_ACTIVE, PAPER_PASSIVE
+    from fullcar.paper import PAPER_ACTIVE, PAPER_PASSIVE
 
     plant, ctrl = read_json(folder / "plant.json"), read_json(folder / "controller.json")
     roads: dict[str, dict[str, Any]] = {}

@@ -15,12 +15,12 @@ from _lockstep import ROOT
 from controller.api import ControllerSetup
 from controller.lookahead import LookaheadController
 from controller.lqg_controller import LqgController
+from fullcar.paper import rms_rows
 from sim.lookahead import LookaheadConfig
 from sim.metrics import trace_metrics
 from sim.plant import Plant
 from sim.roads import make_road
 from sim.vehicle import resolve_vehicle
-from tools.limits import metric_rows
 from tools.offline import controlled_road_test
 
 #: The look-ahead controller may lose at most this fraction of any RMS row to the LQG.
@@ -39,7 +39,7 @@ def test_lookahead_never_loses_to_lqg_by_more_than_the_margin(model: Path,
         plant = Plant(vehicle, imu_noise="realistic", seed=2)
         trace = controlled_road_test(ctrl, plant, road, LookaheadConfig(), seed=2)
         m = trace_metrics(trace, plant.params, plant.rate_hz)
-        rows[name] = metric_rows(m)
+        rows[name] = rms_rows(m)
         assert max(m["peak_mu"]) < 1.0, name
     assert (rows["lookahead"] <= (1 + MARGIN) * rows["lqg"]).all(), rows
     assert np.mean(rows["lookahead"] / rows["lqg"]) < 0.9  # and gains on the rows on average
@@ -64,4 +64,4 @@ def test_lookahead_over_a_lockstep_bus_matches_offline(model: Path, tmp_path: Pa
     trace = controlled_road_test(LookaheadController(setup), plant_off, road, LookaheadConfig(),
                                  seed=0)
     offline = trace_metrics(trace, plant_off.params, plant_off.rate_hz)
-    assert metric_rows(bus) == pytest.approx(metric_rows(offline), rel=5e-3)
+    assert rms_rows(bus) == pytest.approx(rms_rows(offline), rel=5e-3)

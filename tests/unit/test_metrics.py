@@ -7,9 +7,9 @@ import pytest
 import scipy.signal
 
 from fullcar import FullCarParams
+from fullcar.paper import PAPER_PASSIVE
 from sim.metrics import (
     METRIC_NAMES,
-    PAPER_PASSIVE,
     compute_metrics,
     trace_metrics,
     wk_analog,

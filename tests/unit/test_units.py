@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from sim.metrics import METRIC_NAMES, PAPER_ACTIVE, PAPER_PASSIVE
+from fullcar.paper import PAPER_ACTIVE, PAPER_PASSIVE
+from sim.metrics import METRIC_NAMES
 from tools.summary import table2_rows
 from tools.units import METRIC_LABELS, metric_label
 

@@ -16,8 +16,9 @@ from typing import Any
 
 import numpy as np
 
+from fullcar.paper import paper_row_ratios
 from tools.cmd_simulate import build_road, build_vehicle
-from tools.limits import CONTROLLERS, paper_ratios, run_limit
+from tools.limits import CONTROLLERS, run_limit
 from tools.report.figures import _save, plt
 from tools.report.plan import TABLE2_ROADS, road_key
 
@@ -89,7 +90,7 @@ def limits_table(results: dict[str, Any]) -> dict[str, Any]:
                      for c in LABELS if c in bound]
             rows += [_row(f"{vehicle} {road}: {label}", lim, bound)
                      for label, lim in _causal(results, vehicle, road)]
-    paper = ", ".join(f"{road} {' '.join(f'{v:.3f}' for v in paper_ratios(road))}"
+    paper = ", ".join(f"{road} {' '.join(f'{v:.3f}' for v in paper_row_ratios(road))}"
                       for road in TABLE2_ROADS)
     return {"title": "The ladder of limits (realistic IMU, 5 kN, rattle space hard)",
             "columns": COLUMNS, "rows": rows,

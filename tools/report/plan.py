@@ -1,7 +1,7 @@
 """Which studies a report runs (quick or full).
 
-The paper's Table 2 (reference data, not results of ours) is ``sim.metrics.PAPER_PASSIVE`` and
-``sim.metrics.PAPER_ACTIVE``.
+The paper's Table 2 (reference data, not results of ours) is ``fullcar.paper.PAPER_PASSIVE`` and
+``fullcar.paper.PAPER_ACTIVE``.
 """
 
 from __future__ import annotations

@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from sim.metrics import PAPER_ACTIVE, PAPER_PASSIVE
+from fullcar.paper import PAPER_ACTIVE, PAPER_PASSIVE
 from tools.report.plan import ROBUSTNESS, TABLE2_ROADS, road_key
 from tools.units import metric_label
 
