@@ -24,7 +24,7 @@ python-control's.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -41,8 +41,9 @@ from controller.design_road import (  # noqa: F401  (re-exported)
     bumpy_road,
     simulate_design,
 )
-from controller.kalman import SteadyStateKalman, design_kalman
+from controller.kalman import design_kalman
 from controller.lqr import LqrGain, dlqr_gain, output_cost
+from controller.runtime import Lqg, RoadAdaptive, box_project  # noqa: F401  (re-exported)
 from controller.weights import (  # noqa: F401  (re-exported)
     ROAD_VELOCITY_STD,
     TUNED_WEIGHTS,
@@ -60,9 +61,12 @@ BLACKBOX_FORCE_START = 0.01
 #: Black-box route: acceleration weights [az, pitch, roll] (pitch raised: the rear rattle space
 #: on the bumpy road is spent by pitch; see docs/control.md).
 BLACKBOX_ACC_WEIGHTS = (1.0, 4.0, 4.0)
+
+
 @dataclass(frozen=True)
 class DesignReport:
-    """What the design did: the final weights and the design-model bumpy response."""
+    """What the design did: the final weights and the design-model bumpy response; for the
+    road-adaptive default also the rough-road gain's weights and the detector's levels."""
 
     weights: DesignWeights
     peak_mu: float
@@ -70,111 +74,8 @@ class DesignReport:
     rms: dict[str, float]
     iterations: int
     spectral_radius: float
-
-
-@dataclass
-class Lqg:
-    """The runtime LQG: Kalman filter + LQR gain + clipping, in the one-sample-delay timeline.
-
-    Call :meth:`on_measurement` with each sample ``y_k`` (bias removed, (3,)) and the force
-    ``F_k`` that acted at tick k; it returns the clipped ``F_k+1``. :meth:`on_missing` advances
-    the estimator by a tick without a measurement.
-
-    Saturation: with ``H`` (the LQR's Hessian in the force, ``R + Bf' S Bf``, (4, 4)) a force
-    vector outside the box is replaced by the box point nearest to it in the ``H`` metric (the
-    minimiser of the LQR's one-step cost-to-go over the admissible forces), not clipped per
-    actuator: clipping one corner changes the direction of the force vector and mostly spends
-    the roll and pitch moments. Without ``H``: per-actuator clipping.
-    """
-
-    kf: SteadyStateKalman
-    K: FloatArray
-    force_limit: float
-    H: FloatArray | None = None
-    x_prior: FloatArray = field(init=False)
-    x_post: FloatArray = field(init=False)
-    _step: FloatArray = field(init=False, repr=False)
-    _z: FloatArray = field(init=False, repr=False)
-
-    def __post_init__(self) -> None:
-        # One tick as one product: [x_k|k; x_k+1|k; -K x_k+1|k] = W [x_k|k-1; y_k; F_k]
-        kf = self.kf
-        n, m = kf.n_states, kf.Bf.shape[1]
-        post = np.hstack([np.eye(n) - kf.M @ kf.C, kf.M, -kf.M @ kf.Df])
-        prior = kf.A @ post
-        prior[:, n + kf.C.shape[0]:] += kf.Bf
-        self._step = np.ascontiguousarray(np.vstack([post, prior, -self.K @ prior]))
-        self._z = np.zeros(n + kf.C.shape[0] + m)
-        self.reset()
-
-    def reset(self, x0: FloatArray | None = None) -> None:
-        n = self.kf.n_states
-        self.x_prior = np.zeros(n) if x0 is None else np.asarray(x0, dtype=float).copy()
-        self.x_post = self.x_prior.copy()
-
-    def on_measurement(self, y: FloatArray, F: FloatArray) -> FloatArray:
-        """Update with ``y_k``, predict with ``F_k``; return ``F_k+1 = clip(-K x_k+1|k)``.
-
-        The same as :meth:`SteadyStateKalman.update`, then ``predict``, then :meth:`command`,
-        in one matrix product (a tick's arithmetic in ~2 us instead of ~15)."""
-        n, z = self.x_prior.shape[0], self._z
-        z[:n] = self.x_prior
-        p = z.shape[0] - n - F.shape[0]
-        z[n:n + p] = y
-        z[n + p:] = F
-        out = self._step @ z
-        self.x_post, self.x_prior = out[:n], out[n:2 * n]
-        return self._limit(out[2 * n:])
-
-    def on_missing(self, F: FloatArray) -> None:
-        """No sample at tick k: time update only, ``x_k+1|k = A x_k|k-1 + Bf F_k``."""
-        self.x_post = self.x_prior
-        self.x_prior = self.kf.predict(self.x_prior, F)
-
-    def command(self) -> FloatArray:
-        """The admissible force for the predicted state, N (4,)."""
-        return self._limit(-self.K @ self.x_prior)
-
-    def _limit(self, F: FloatArray) -> FloatArray:
-        lim = self.force_limit
-        values = F.tolist()  # four values: plain floats beat numpy's reductions
-        if max(values) <= lim and min(values) >= -lim:
-            return F
-        if self.H is None:
-            return np.clip(F, -lim, lim)
-        return box_project(F, self.H, lim)
-
-    def output_estimate(self, F: FloatArray) -> FloatArray:
-        """Filtered IMU output estimate ``C x_k|k + Df F_k`` (3,)."""
-        return self.kf.output(self.x_post, F)
-
-
-def box_project(F: FloatArray, H: FloatArray, limit: float) -> FloatArray:
-    """The point of the box ``|F_i| <= limit`` nearest to ``F`` in the metric ``H`` (SPD).
-
-    ``argmin (G - F)' H (G - F)`` over the box, by a primal active-set method (4 unknowns: a
-    few small solves).
-    """
-    F = np.asarray(F, dtype=float)
-    G = np.clip(F, -limit, limit)
-    fixed = np.abs(F) > limit
-    for _ in range(2 * F.shape[0] + 2):  # active set: a few 4x4 solves
-        free = ~fixed
-        if free.any():
-            rhs = H[np.ix_(free, fixed)] @ (G[fixed] - F[fixed])
-            G[free] = F[free] - np.linalg.solve(H[np.ix_(free, free)], rhs)
-        over = free & (np.abs(G) > limit * (1 + 1e-12))
-        if over.any():
-            i = int(np.argmax(np.where(over, np.abs(G), 0.0)))
-            G[i] = np.sign(G[i]) * limit
-            fixed[i] = True
-            continue
-        grad = H @ (G - F)  # KKT at a bound: moving inwards must not lower the cost
-        wrong = fixed & (np.sign(G) * grad > 1e-12 * limit * np.max(np.abs(np.diag(H))))
-        if not wrong.any():
-            break
-        fixed[int(np.argmax(np.where(wrong, np.abs(grad), 0.0)))] = False
-    return np.clip(G, -limit, limit)
+    rough_weights: DesignWeights | None = None
+    roughness_levels: tuple[float, float] | None = None
 
 
 def build_lqg(model: DesignModel, noise_var: FloatArray, W: FloatArray, Rf: FloatArray,
@@ -232,6 +133,13 @@ def _plain_builder(model: DesignModel, noise_var: FloatArray, W: FloatArray, Rf:
                    w: DesignWeights, force_limit: float) -> tuple[Lqg, LqrGain]:
     return build_lqg(model, noise_var, W, Rf, w.road_std_vector(), force_limit, w.state_noise,
                      w.road_corr_s, w.road_gm_std, w.road_lr_corr)
+
+
+def plain_lqg(model: DesignModel, noise_var: FloatArray, w: DesignWeights,
+              force_limit: float = 5000.0) -> Lqg:
+    """The plain LQG for the weight set ``w`` as it is (no search)."""
+    W, Rf = _weights_vectors(model, w)
+    return _plain_builder(model, noise_var, W, Rf, w, force_limit)[0]
 
 
 def _evaluate(model: DesignModel, noise_var: FloatArray, w: DesignWeights, q: FloatArray,
@@ -360,9 +268,42 @@ def design_lqg(model: DesignModel, noise_var: FloatArray, *, method: str = "grey
                 break
         best, final_w = min(trials, key=lambda t: t[0][2])
         return best[0], _report(model, final_w, best[2], best[3], len(trials), best[1])
+    if weights is None and preview_speed is None:
+        return _minimax_design(model, noise_var, q, force_limit)
     best, final_w, it = _search(model, noise_var, w, q, force_limit, "mu", w.target_peak_mu,
                                 max_iter, builder, None)
     return best[0], _report(model, final_w, best[2], best[3], it, best[1])
+
+
+def _minimax_design(model: DesignModel, noise_var: FloatArray, q: FloatArray,
+                    force_limit: float) -> tuple[Lqg, DesignReport]:
+    """The default grey-box design (:mod:`controller.minimax`): the smooth-road gain by the
+    minimax on the bumpy design road, the rough-road gain by the minimax of the ISO C design
+    road's rows over passive, one observer, blended by the road's roughness
+    (:class:`RoadAdaptive`)."""
+    from controller.design_loop import roughness_levels
+    from controller.minimax import ROUGH_EVALUATIONS, minimax_weights, rough_start
+
+    def build(w: DesignWeights) -> Lqg:
+        return plain_lqg(model, noise_var, w, force_limit)
+
+    smooth = minimax_weights(model, noise_var, build, force_limit, design_road=q,
+                             iso_margin=None)
+    rough = minimax_weights(model, noise_var, build, force_limit, rough_start(smooth.weights),
+                            ROUGH_EVALUATIONS, q, iso_margin=None, observer=False,
+                            road="iso-C")
+    lqg, gain, peak_mu, sim = _evaluate(model, noise_var, smooth.weights, q, force_limit)
+    rough_lqg = build(rough.weights)
+    levels = roughness_levels(model, lqg, rough_lqg, noise_var, q)
+    if levels is None:  # the detector cannot tell the roads apart: the rough gain throughout
+        lqg, gain, peak_mu, sim = _evaluate(model, noise_var, rough.weights, q, force_limit)
+    else:
+        lqg = Lqg(kf=lqg.kf, K=lqg.K, force_limit=force_limit, H=lqg.H,
+                  rough=RoadAdaptive(rough_lqg.K, rough_lqg.H, levels, 1.0 / model.dt))
+    peak_mu = smooth.peak_mu if levels else rough.peak_mu  # on the 15-state twin
+    report = _report(model, smooth.weights if levels else rough.weights, peak_mu, sim,
+                     smooth.evaluations + rough.evaluations + 2, gain)
+    return lqg, replace(report, rough_weights=rough.weights, roughness_levels=levels)
 
 
 def _report(model: DesignModel, w: DesignWeights, peak_mu: float, sim: dict[str, FloatArray],

@@ -42,6 +42,9 @@ class DesignModel:
         Sample time, s.
     wheelbase : float
         a + b, m (for the design road and the preview).
+    full : DesignModel or None
+        A physical model's 15-state twin, warp mode included
+        (:func:`physical_design_model`); None for any other model.
     """
 
     A: FloatArray
@@ -55,6 +58,7 @@ class DesignModel:
     z_names: tuple[str, ...]
     dt: float
     wheelbase: float
+    full: DesignModel | None = None
 
     @property
     def n_states(self) -> int:
@@ -65,12 +69,21 @@ class DesignModel:
         return [i for i, n in enumerate(self.z_names) if n.startswith(prefix)]
 
 
-def physical_design_model(p: FullCarParams, dt: float, rates: bool = True) -> DesignModel:
-    """The 14-state warp-free ZOH model of ``p`` with physical performance outputs."""
+def physical_design_model(p: FullCarParams, dt: float, rates: bool = True,
+                          warp: bool = False) -> DesignModel:
+    """The 14-state warp-free ZOH model of ``p`` with physical performance outputs.
+
+    Its :attr:`DesignModel.full` is the same car on all 15 states (``warp=True``): the road's
+    warp (the static mode no force or body motion reaches) still loads the tyres, which the
+    weight search must count (:mod:`controller.minimax`); no LQR can be designed on it.
+    """
     A, B = continuous_model(p)
     C, D = imu_output(p, rates=rates)
     Cb, Db = body_acceleration_output(p)
-    Az, Bz, V = warp_free(A, B, p)
+    if warp:
+        Az, Bz, V = A, B, np.eye(A.shape[0])
+    else:
+        Az, Bz, V = warp_free(A, B, p)
     Ad, Bd = discretize_zoh(Az, Bz, dt)
     loads = np.array(p.static_wheel_loads())
     C15 = np.zeros((11, 15))
@@ -84,6 +97,7 @@ def physical_design_model(p: FullCarParams, dt: float, rates: bool = True) -> De
     return DesignModel(
         A=Ad, Bq=Bd[:, :4], Bf=Bd[:, 4:], C=C @ V, Dq=D[:, :4], Df=D[:, 4:],
         Cz=C15 @ V, Dz=D15[:, 4:], z_names=names, dt=dt, wheelbase=p.wheelbase,
+        full=None if warp else physical_design_model(p, dt, rates, warp=True),
     )
 
 

@@ -24,7 +24,8 @@ SHAPES: dict[str, tuple[int | str, ...]] = {
     "kf_M": ("n", 3), "kf_L": ("n", 3), "kf_P": ("n", "n"), "K": (4, "n"),
     "bias": (3,), "noise_variance": (3,),
 }  # fmt: skip
-OPTIONAL_SHAPES: dict[str, tuple[int | str, ...]] = {"lqr_H": (4, 4)}
+OPTIONAL_SHAPES: dict[str, tuple[int | str, ...]] = {
+    "lqr_H": (4, 4), "rough_K": (4, "n"), "rough_H": (4, 4), "rough_levels": (2,)}
 SCALARS = ("rate_hz", "force_limit", "calibration_samples", "method")
 
 
@@ -40,8 +41,10 @@ def load_model_file(path: str | Path) -> dict[str, Any]:
     dict
         ``kf_A (n, n)``, ``kf_Bf (n, 4)``, ``kf_C (3, n)``, ``kf_Df (3, 4)``, ``kf_M, kf_L
         (n, 3)``, ``kf_P (n, n)``, ``K (4, n)`` N per state unit, ``bias, noise_variance (3,)``,
-        ``lqr_H (4, 4)`` or absent, ``rate_hz`` Hz, ``force_limit`` N,
-        ``calibration_samples`` int, ``method`` str; plus any other arrays stored.
+        ``lqr_H (4, 4)`` or absent, ``rough_K (4, n)``, ``rough_H (4, 4)`` and
+        ``rough_levels (2,)`` (m/s^2)^2 or absent (a road-adaptive LQG), ``rate_hz`` Hz,
+        ``force_limit`` N, ``calibration_samples`` int, ``method`` str; plus any other arrays
+        stored.
 
     Raises
     ------
@@ -99,10 +102,18 @@ def check_model_arrays(data: dict[str, Any], src: Path) -> None:
                         f"{unit}")
     if np.any(data["noise_variance"] < 0):
         raise _fail(src, "noise_variance < 0: expected variances >= 0")
+    if ("rough_K" in data) != ("rough_levels" in data):
+        raise _fail(src, "rough_K without rough_levels (or the reverse): expected both or "
+                    "neither")
+    if "rough_levels" in data and not 0 < data["rough_levels"][0] < data["rough_levels"][1]:
+        raise _fail(src, f"rough_levels {data['rough_levels'].tolist()}: expected 0 < lo < hi")
     A, Bf, C, K, L = (np.asarray(data[k], dtype=float)
                       for k in ("kf_A", "kf_Bf", "kf_C", "K", "kf_L"))
-    for what, M in (("state feedback A - Bf K", A - Bf @ K), ("Kalman predictor A - L C",
-                                                              A - L @ C)):
+    checks = [("state feedback A - Bf K", A - Bf @ K), ("Kalman predictor A - L C", A - L @ C)]
+    if "rough_K" in data:
+        checks.append(("rough-road feedback A - Bf rough_K",
+                       A - Bf @ np.asarray(data["rough_K"], dtype=float)))
+    for what, M in checks:
         try:
             rho = float(np.max(np.abs(np.linalg.eigvals(M))))
         except np.linalg.LinAlgError:

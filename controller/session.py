@@ -36,7 +36,14 @@ from numpy.typing import NDArray
 
 from controller.api import Command
 from controller.calibration import NoiseCalibration
-from controller.design import DesignModel, DesignReport, DesignWeights, Lqg, design_lqg
+from controller.design import (
+    DesignModel,
+    DesignReport,
+    DesignWeights,
+    Lqg,
+    RoadAdaptive,
+    design_lqg,
+)
 from controller.excitation import ExcitationPlan, multisine_plan
 from controller.frf import FrfEstimate, StreamingFrf
 from controller.identify import IdentifiedModel, identify
@@ -321,6 +328,11 @@ class ControllerSession:
             data[f"kf_{name}"] = getattr(self.lqg.kf, name)
         if self.lqg.H is not None:  # the saturation metric (see Lqg)
             data["lqr_H"] = self.lqg.H
+        if self.lqg.rough is not None:  # the road-adaptive gain (see RoadAdaptive)
+            data["rough_K"] = self.lqg.rough.K
+            data["rough_levels"] = np.array(self.lqg.rough.levels)
+            if self.lqg.rough.H is not None:
+                data["rough_H"] = self.lqg.rough.H
         if self.identified is not None:
             data.update(self.identified.arrays())
         if self.frf is not None:
@@ -348,7 +360,11 @@ class ControllerSession:
                              f"{base.rate_hz} Hz")
         session = cls(base, plan=None)
         session.calibration = cal
-        session.engage(Lqg(kf=kf, K=K, force_limit=limit, H=H))
+        rough = None
+        if "rough_K" in z:
+            lo, hi = (float(v) for v in z["rough_levels"])
+            rough = RoadAdaptive(z["rough_K"], z.get("rough_H"), (lo, hi), rate)
+        session.engage(Lqg(kf=kf, K=K, force_limit=limit, H=H, rough=rough))
         return session
 
 

@@ -292,6 +292,8 @@ def _identified_results(session: ControllerSession, plant: Plant, road: Road,
         "design": None if report is None else {
             "deflection_weight": report.weights.mu, "force_weight": report.weights.force,
             "design_peak_mu": report.peak_mu, "design_peak_force_n": report.peak_force_n,
+            "road_adaptive_levels": (None if report.roughness_levels is None
+                                     else list(report.roughness_levels)),
         },
     }
 

@@ -31,10 +31,11 @@ def test_no_stabilising_solution_on_all_15_states() -> None:
 
 
 def lqg_closed_loop(true: FullCarParams, design: FullCarParams) -> np.ndarray:
-    """Eigenvalues of plant (true) + LQG (designed on `design`), one-sample delay included."""
+    """Eigenvalues of plant (true) + LQG (designed on `design`), one-sample delay included;
+    those of each gain of a road-adaptive LQG (both share the observer), concatenated."""
     mt, md = physical_design_model(true, DT), physical_design_model(design, DT)
     lqg, _ = design_lqg(md, NOISE_VAR)
-    kf, K = lqg.kf, lqg.K
+    kf = lqg.kf
     n, m = mt.n_states, md.n_states
     # States: true x_k, estimator prior xh_k|k-1, force F_k (one tick of delay).
     # xh_k|k = (I - M C) xh + M (C x + (Df_true - Df) F); xh_k+1|k = A xh_k|k + Bf F;
@@ -42,11 +43,14 @@ def lqg_closed_loop(true: FullCarParams, design: FullCarParams) -> np.ndarray:
     Mx = kf.M @ mt.C
     Xh = kf.A @ (np.eye(m) - kf.M @ kf.C)
     Ff = kf.A @ kf.M @ (mt.Df - kf.Df) + kf.Bf
-    big = np.zeros((n + m + 4, n + m + 4))
-    big[:n, :n], big[:n, n + m:] = mt.A, mt.Bf
-    big[n:n + m, :n], big[n:n + m, n:n + m], big[n:n + m, n + m:] = kf.A @ Mx, Xh, Ff
-    big[n + m:] = -K @ big[n:n + m]
-    return np.linalg.eigvals(big)
+    eigs = []
+    for K in (lqg.K, *(() if lqg.rough is None else (lqg.rough.K,))):
+        big = np.zeros((n + m + 4, n + m + 4))
+        big[:n, :n], big[:n, n + m:] = mt.A, mt.Bf
+        big[n:n + m, :n], big[n:n + m, n:n + m], big[n:n + m, n + m:] = kf.A @ Mx, Xh, Ff
+        big[n + m:] = -K @ big[n:n + m]
+        eigs.append(np.linalg.eigvals(big))
+    return np.concatenate(eigs)
 
 
 def test_stable_on_the_true_model() -> None:

@@ -107,6 +107,10 @@ def test_save_and_restart_from_model(run: dict, tmp_path: Path) -> None:
     # the saturation metric survives the file: saturated commands agree too
     assert s.lqg is not None and loaded.lqg is not None
     assert s.lqg.H is not None and np.allclose(s.lqg.H, loaded.lqg.H)
+    # so does the road-adaptive gain: the rough inputs below blend it in on both
+    assert s.lqg.rough is not None and loaded.lqg.rough is not None
+    assert np.array_equal(s.lqg.rough.K, loaded.lqg.rough.K)
+    assert s.lqg.rough.levels == loaded.lqg.rough.levels
     saturated = 0
     for k in range(50, 80):
         y = np.r_[0, 0, 9.81 + 30.0 * np.sin(k), 0, 0.5 * np.cos(k), 0.5 * np.sin(k)]
@@ -114,6 +118,7 @@ def test_save_and_restart_from_model(run: dict, tmp_path: Path) -> None:
         assert np.allclose(a.forces, b.forces)
         saturated += int(np.max(np.abs(a.forces)) >= s.lqg.force_limit - 1e-6)
     assert saturated > 0
+    assert s.lqg.rough.alpha > 0 and loaded.lqg.rough.alpha == s.lqg.rough.alpha
     with pytest.raises(FileNotFoundError):
         ControllerSession.from_model(tmp_path / "nope.npz")
 

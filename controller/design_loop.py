@@ -1,0 +1,177 @@
+"""The linear closed loop of an LQG on its car and its rows on the design roads.
+
+:func:`closed_loop` builds the loop of any :class:`controller.design.Lqg` on a model from the
+LQG's one-tick product; :func:`noise_variance` (discrete Lyapunov) gives the IMU noise's share
+of the 7 rows (heave at the IMU, pitch, roll, tyre loads 1-4), :func:`iso_variance` the rows on
+the ISO 8608 class C design road (frequency response), :func:`simulate_loop` the bumpy design
+road with the force limit, :func:`roughness_levels` the road-adaptive detector's levels. Used by
+the weight search (:mod:`controller.minimax`). Written by hand: the block algebra and the
+design road's spectrum; the Lyapunov solution and the filters are scipy's.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+import scipy.linalg
+import scipy.signal
+from numpy.typing import NDArray
+
+from controller.design_road import bumpy_road
+
+if TYPE_CHECKING:
+    from controller.design import DesignModel, Lqg
+
+FloatArray = NDArray[np.float64]
+
+#: ISO 8608 design road: speed (m/s), class C Gd(n0) (m^3) at n0 = 0.1 cycle/m, band (cycle/m).
+ISO_SPEED, ISO_GD_N0, ISO_N0, ISO_BAND = 10.0, 256e-6, 0.1, (0.011, 2.83)
+
+
+@dataclass(frozen=True)
+class ClosedLoop:
+    """The linear closed loop of an LQG on its model, states ``[x_k; x_k|k-1; F_k]``.
+
+    ``xc+ = A xc + Bq q + Bv v``; the 7 rows ``r = Cr xc + Dr q`` (heave at the IMU, pitch and
+    roll accelerations, tyre loads 1-4); ``v`` the IMU noise (3,).
+    """
+
+    A: FloatArray
+    Bq: FloatArray
+    Bv: FloatArray
+    Cr: FloatArray
+    Dr: FloatArray
+
+
+def row_matrices(model: DesignModel) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """``(Cx, Df, Dq)`` of the 7 rows in the model's states, force and road, (7, n) (7, 4)
+    (7, 4): heave is the IMU's vertical acceleration, pitch and roll the body's, then eta."""
+    eta = model.index("eta")
+    Cx = np.vstack([model.C[:1], model.Cz[1:3], model.Cz[eta]])
+    Df = np.vstack([model.Df[:1], model.Dz[1:3], model.Dz[eta]])
+    Dq = np.zeros((7, 4))
+    Dq[0] = model.Dq[0]
+    return Cx, Df, Dq
+
+
+def closed_loop(model: DesignModel, lqg: Lqg) -> ClosedLoop:
+    """The loop of :class:`controller.design.Lqg` on ``model``, linear (no saturation).
+
+    Built from the LQG's one-tick product ``[x_k|k; x_k+1|k; F_k+1] = W [x_k|k-1; y_k; F_k]``
+    (any observer and any force feedback it holds), with ``y_k = C x_k + Dq q_k + Df F_k + v_k``.
+    """
+    W = lqg.step_matrix
+    n, m, p = model.n_states, lqg.kf.n_states, model.C.shape[0]
+    Wx, Wy, Wf = W[m:, :m], W[m:, m:m + p], W[m:, m + p:]  # rows: prior, then the force
+    N = n + m + 4
+    A = np.zeros((N, N))
+    A[:n, :n], A[:n, n + m:] = model.A, model.Bf
+    A[n:, :n] = Wy @ model.C
+    A[n:, n:n + m] = Wx
+    A[n:, n + m:] = Wf + Wy @ model.Df
+    Bq = np.vstack([model.Bq, Wy @ model.Dq])
+    Bv = np.vstack([np.zeros((n, p)), Wy])
+    Cx, Df, Dq = row_matrices(model)
+    Cr = np.hstack([Cx, np.zeros((7, m)), Df])
+    return ClosedLoop(A, Bq, Bv, Cr, Dq)
+
+
+def noise_variance(loop: ClosedLoop, noise_var: FloatArray) -> FloatArray:
+    """Stationary variance of the 7 rows driven by IMU noise of variance ``noise_var`` (3,)."""
+    P = scipy.linalg.solve_discrete_lyapunov(loop.A, loop.Bv @ np.diag(noise_var) @ loop.Bv.T)
+    return np.einsum("ij,jk,ik->i", loop.Cr, P, loop.Cr)
+
+
+def iso_frequencies(n_freq: int = 240) -> FloatArray:
+    """The ISO design road's frequency grid, Hz (log-spaced over the ISO band at its speed)."""
+    return np.geomspace(ISO_BAND[0] * ISO_SPEED, ISO_BAND[1] * ISO_SPEED, n_freq)
+
+
+def iso_variance(A: FloatArray, Bq: FloatArray, Cr: FloatArray, Dr: FloatArray, dt: float,
+                 wheelbase: float, n_freq: int = 240,
+                 weight: FloatArray | None = None) -> FloatArray:
+    """Variance of the rows ``Cr x + Dr q`` of ``x+ = A x + Bq q`` on the ISO C design road.
+
+    Road velocity one-sided PSD ``(2 pi n0)^2 Gd(n0) V`` (waviness 2: white) in the ISO band
+    times V; left and right tracks independent; rear input the front's ``wheelbase / V``
+    later. Trapezoid on a log grid of ``n_freq`` frequencies (:func:`iso_frequencies`);
+    ``weight`` (n_freq,) multiplies the PSD (a filter's squared gain).
+    """
+    f = iso_frequencies(n_freq)
+    g_v = (2.0 * np.pi * ISO_N0) ** 2 * ISO_GD_N0 * ISO_SPEED
+    zk = np.exp(2j * np.pi * f * dt)
+    n = A.shape[0]
+    H = np.linalg.solve(zk[:, None, None] * np.eye(n) - A, np.broadcast_to(Bq, (f.size, *Bq.shape)))
+    H = Cr @ H + Dr  # (f, 7, 4)
+    lag = np.exp(-2j * np.pi * f * wheelbase / ISO_SPEED)[:, None]
+    left = H[:, :, 0] + lag * H[:, :, 2]
+    right = H[:, :, 1] + lag * H[:, :, 3]
+    psd = (np.abs(left) ** 2 + np.abs(right) ** 2) * g_v
+    if weight is not None:
+        psd = psd * np.asarray(weight)[:, None]
+    return np.asarray(np.trapezoid(psd, f, axis=0), dtype=float)
+
+
+def simulate_loop(loop: ClosedLoop, lqg: Lqg, q: FloatArray) -> FloatArray:
+    """States of ``loop`` over road velocities ``q`` (n, 4), noise-free, each new force
+    limited as :class:`controller.design.Lqg` limits it; shape (n, N)."""
+    A = np.ascontiguousarray(loop.A)
+    f0 = A.shape[0] - 4
+    u = q @ loop.Bq.T
+    xs = np.empty((q.shape[0], A.shape[0]))
+    x = np.zeros(A.shape[0])
+    lim = lqg.force_limit
+    for k in range(q.shape[0]):
+        xs[k] = x
+        x = A @ x + u[k]
+        F = x[f0:]
+        if max(F.tolist()) > lim or min(F.tolist()) < -lim:
+            x[f0:] = lqg.limit(F)
+    return xs
+
+
+def passive_rows(model: DesignModel, q: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """RMS of the 7 rows without force: the bumpy road ``q`` (n, 4) and the ISO C road."""
+    Cx, _, Dq = row_matrices(model)
+    x = np.zeros(model.n_states)
+    xs = np.empty((q.shape[0], model.n_states))
+    for k in range(q.shape[0]):
+        xs[k] = x
+        x = model.A @ x + model.Bq @ q[k]
+    bumpy = np.sqrt(np.mean((xs @ Cx.T + q @ Dq.T) ** 2, axis=0))
+    iso = np.sqrt(iso_variance(model.A, model.Bq, Cx, Dq, model.dt, model.wheelbase))
+    return bumpy, iso
+
+
+def roughness_levels(model: DesignModel, smooth: Lqg, rough: Lqg, noise_var: FloatArray,
+                     design_road: FloatArray | None = None) -> tuple[float, float] | None:
+    """``(lo, hi)`` of :class:`controller.runtime.RoadAdaptive`'s roughness from the design
+    roads, or None when the detector cannot tell them apart.
+
+    ``hi``: a quarter of the ISO C design road's band-passed vertical acceleration variance
+    with the rough gain (an ISO B road, a quarter of C's PSD, is already rough); ``lo``: four
+    times the largest moving mean square on the bumpy design road with the smooth gain (noise
+    included), at least ``hi / 16``.
+    """
+    from controller.runtime import ROUGH_BAND_HZ, ROUGH_TAU_S
+
+    car = model.full or model
+    fs = 1.0 / model.dt
+    sos = scipy.signal.butter(2, ROUGH_BAND_HZ, btype="band", fs=fs, output="sos")
+    q = bumpy_road(fs, model.wheelbase) if design_road is None else design_road
+    loop = closed_loop(car, smooth)
+    az = simulate_loop(loop, smooth, q) @ loop.Cr[0] + q @ loop.Dr[0]
+    decay = np.exp(-1.0 / (fs * ROUGH_TAU_S))
+    r = scipy.signal.lfilter([1.0 - decay], [1.0, -decay], scipy.signal.sosfilt(sos, az) ** 2)
+    impulse = scipy.signal.sosfilt(sos, np.r_[1.0, np.zeros(int(fs))])
+    floor = float(noise_var[0]) * float(np.sum(impulse**2))
+    f = iso_frequencies()
+    _, h = scipy.signal.sosfreqz(sos, worN=f, fs=fs)
+    road = closed_loop(car, rough)
+    iso = iso_variance(road.A, road.Bq, road.Cr[:1], road.Dr[:1], model.dt, model.wheelbase,
+                       weight=np.abs(h) ** 2)
+    hi = 0.25 * float(iso[0])
+    lo = max(4.0 * (float(np.max(r)) + floor), hi / 16.0)
+    return (lo, hi) if lo < hi else None
