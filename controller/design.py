@@ -196,8 +196,8 @@ def _search(model: DesignModel, noise_var: FloatArray, w: DesignWeights, q: Floa
 def design_lqg(model: DesignModel, noise_var: FloatArray, *, method: str = "grey-box",
                weights: DesignWeights | None = None, force_limit: float = 5000.0,
                design_road: FloatArray | None = None, max_iter: int = 12,
-               nominal: FullCarParams | None = None, preview_speed: float | None = None
-               ) -> tuple[Lqg, DesignReport]:
+               nominal: FullCarParams | None = None, preview_speed: float | None = None,
+               force_rate_limit: float | None = None) -> tuple[Lqg, DesignReport]:
     """Design the LQG on ``model``.
 
     Parameters
@@ -226,6 +226,9 @@ def design_lqg(model: DesignModel, noise_var: FloatArray, *, method: str = "grey
     preview_speed : float, optional
         Vehicle speed, m/s: design the wheelbase-preview LQG of :mod:`controller.preview`
         (grey-box only).
+    force_rate_limit : float, optional
+        The actuators' rate limit, N/s: the default design's search simulates its commands
+        held to it, as the runtime holds them (:attr:`Lqg.rate_step`).
     """
     if not force_limit > 0:
         raise ValueError(f"force_limit={force_limit!r}: expected a force > 0 N")
@@ -269,41 +272,66 @@ def design_lqg(model: DesignModel, noise_var: FloatArray, *, method: str = "grey
         best, final_w = min(trials, key=lambda t: t[0][2])
         return best[0], _report(model, final_w, best[2], best[3], len(trials), best[1])
     if weights is None and preview_speed is None:
-        return _minimax_design(model, noise_var, q, force_limit)
+        step = None if force_rate_limit is None else force_rate_limit * model.dt
+        return _minimax_design(model, noise_var, q, force_limit, step)
     best, final_w, it = _search(model, noise_var, w, q, force_limit, "mu", w.target_peak_mu,
                                 max_iter, builder, None)
     return best[0], _report(model, final_w, best[2], best[3], it, best[1])
 
 
 def _minimax_design(model: DesignModel, noise_var: FloatArray, q: FloatArray,
-                    force_limit: float) -> tuple[Lqg, DesignReport]:
+                    force_limit: float, rate_step: float | None) -> tuple[Lqg, DesignReport]:
     """The default grey-box design (:mod:`controller.minimax`): the smooth-road gain by the
     minimax on the bumpy design road, the rough-road gain by the minimax of the ISO C design
     road's rows over passive, one observer, blended by the road's roughness
     (:class:`RoadAdaptive`)."""
-    from controller.design_loop import roughness_levels
     from controller.minimax import ROUGH_EVALUATIONS, minimax_weights, rough_start
 
     def build(w: DesignWeights) -> Lqg:
-        return plain_lqg(model, noise_var, w, force_limit)
+        lqg = plain_lqg(model, noise_var, w, force_limit)
+        lqg.rate_step = rate_step
+        return lqg
 
     smooth = minimax_weights(model, noise_var, build, force_limit, design_road=q,
                              iso_margin=None)
     rough = minimax_weights(model, noise_var, build, force_limit, rough_start(smooth.weights),
                             ROUGH_EVALUATIONS, q, iso_margin=None, observer=False,
                             road="iso-C")
-    lqg, gain, peak_mu, sim = _evaluate(model, noise_var, smooth.weights, q, force_limit)
-    rough_lqg = build(rough.weights)
+    lqg, report = adaptive_lqg(model, noise_var, smooth.weights, rough.weights, force_limit,
+                               rate_step, q)
+    peak_mu = smooth.peak_mu if report.roughness_levels else rough.peak_mu  # 15-state twin
+    return lqg, replace(report, peak_mu=peak_mu,
+                        iterations=smooth.evaluations + rough.evaluations + 2)
+
+
+def adaptive_lqg(model: DesignModel, noise_var: FloatArray, smooth: DesignWeights,
+                 rough: DesignWeights, force_limit: float = 5000.0,
+                 rate_step: float | None = None, design_road: FloatArray | None = None
+                 ) -> tuple[Lqg, DesignReport]:
+    """The road-adaptive LQG of two weight sets on ``model``, as they are (no search).
+
+    The smooth-road gain of ``smooth``, the rough-road gain of ``rough`` (the same observer:
+    the observer fields of ``rough`` are not used), the detector's levels from the design
+    roads (:func:`controller.design_loop.roughness_levels`); the rough gain alone when the
+    detector cannot tell the roads apart. ``rate_step``: :attr:`Lqg.rate_step`, N per tick.
+    The oracle uses it: the identified design's weights on the true model.
+    """
+    from controller.design_loop import roughness_levels
+
+    q = (design_road if design_road is not None
+         else bumpy_road(1.0 / model.dt, model.wheelbase))
+    rough = replace(rough, road_std=smooth.road_std, road_lr_corr=smooth.road_lr_corr)
+    lqg, gain, peak_mu, sim = _evaluate(model, noise_var, smooth, q, force_limit)
+    rough_lqg = plain_lqg(model, noise_var, rough, force_limit)
     levels = roughness_levels(model, lqg, rough_lqg, noise_var, q)
     if levels is None:  # the detector cannot tell the roads apart: the rough gain throughout
-        lqg, gain, peak_mu, sim = _evaluate(model, noise_var, rough.weights, q, force_limit)
+        lqg, gain, peak_mu, sim = _evaluate(model, noise_var, rough, q, force_limit)
     else:
         lqg = Lqg(kf=lqg.kf, K=lqg.K, force_limit=force_limit, H=lqg.H,
                   rough=RoadAdaptive(rough_lqg.K, rough_lqg.H, levels, 1.0 / model.dt))
-    peak_mu = smooth.peak_mu if levels else rough.peak_mu  # on the 15-state twin
-    report = _report(model, smooth.weights if levels else rough.weights, peak_mu, sim,
-                     smooth.evaluations + rough.evaluations + 2, gain)
-    return lqg, replace(report, rough_weights=rough.weights, roughness_levels=levels)
+    lqg.rate_step = rate_step
+    report = _report(model, smooth if levels else rough, peak_mu, sim, 2, gain)
+    return lqg, replace(report, rough_weights=rough, roughness_levels=levels)
 
 
 def _report(model: DesignModel, w: DesignWeights, peak_mu: float, sim: dict[str, FloatArray],

@@ -116,18 +116,21 @@ def iso_variance(A: FloatArray, Bq: FloatArray, Cr: FloatArray, Dr: FloatArray, 
 
 def simulate_loop(loop: ClosedLoop, lqg: Lqg, q: FloatArray) -> FloatArray:
     """States of ``loop`` over road velocities ``q`` (n, 4), noise-free, each new force
-    limited as :class:`controller.design.Lqg` limits it; shape (n, N)."""
+    limited as :class:`controller.design.Lqg` limits it (force and rate); shape (n, N)."""
     A = np.ascontiguousarray(loop.A)
     f0 = A.shape[0] - 4
     u = q @ loop.Bq.T
     xs = np.empty((q.shape[0], A.shape[0]))
     x = np.zeros(A.shape[0])
     lim = lqg.force_limit
+    step = lqg.rate_step
     for k in range(q.shape[0]):
         xs[k] = x
         x = A @ x + u[k]
         F = x[f0:]
-        if max(F.tolist()) > lim or min(F.tolist()) < -lim:
+        if step is not None:
+            x[f0:] = lqg.limit(F, prev=xs[k, f0:])
+        elif max(F.tolist()) > lim or min(F.tolist()) < -lim:
             x[f0:] = lqg.limit(F)
     return xs
 

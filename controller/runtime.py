@@ -113,6 +113,7 @@ class Lqg:
     force_limit: float
     H: FloatArray | None = None
     rough: RoadAdaptive | None = None
+    rate_step: float | None = None
     x_prior: FloatArray = field(init=False)
     x_post: FloatArray = field(init=False)
     _step: FloatArray = field(init=False, repr=False)
@@ -158,10 +159,10 @@ class Lqg:
         out = self._step @ z
         self.x_post, self.x_prior = out[:n], out[n:2 * n]
         if self.rough is None:
-            return self.limit(out[2 * n:])
+            return self.limit(out[2 * n:], prev=F)
         a = self.rough.update(float(y[0]))
         m = F.shape[0]
-        return self._blend(out[2 * n:2 * n + m], out[2 * n + m:], a)
+        return self._blend(out[2 * n:2 * n + m], out[2 * n + m:], a, F)
 
     def on_missing(self, F: FloatArray) -> None:
         """No sample at tick k: time update only, ``x_k+1|k = A x_k|k-1 + Bf F_k``."""
@@ -175,55 +176,74 @@ class Lqg:
             return self.limit(smooth)
         return self._blend(smooth, -self.rough.K @ self.x_prior, self.rough.alpha)
 
-    def _blend(self, smooth: FloatArray, rough: FloatArray, a: float) -> FloatArray:
+    def _blend(self, smooth: FloatArray, rough: FloatArray, a: float,
+               prev: FloatArray | None = None) -> FloatArray:
         assert self.rough is not None
         if a == 0.0:
-            return self.limit(smooth)
+            return self.limit(smooth, prev=prev)
         F = rough if a == 1.0 else smooth + a * (rough - smooth)
-        return self.limit(F, self.rough.H if a > 0.5 else self.H)
+        return self.limit(F, self.rough.H if a > 0.5 else self.H, prev)
 
-    def limit(self, F: FloatArray, H: FloatArray | None = None) -> FloatArray:
+    def limit(self, F: FloatArray, H: FloatArray | None = None,
+              prev: FloatArray | None = None) -> FloatArray:
         """The admissible force nearest to ``F`` (the saturation rule above; in the metric
-        ``H``, default the LQG's), N (4,)."""
+        ``H``, default the LQG's; within :attr:`rate_step` of ``prev`` when both are set), N
+        (4,)."""
         lim = self.force_limit
         values = F.tolist()  # four values: plain floats beat numpy's reductions
-        if max(values) <= lim and min(values) >= -lim:
-            return F
+        step = self.rate_step
+        if step is None or prev is None:
+            if max(values) <= lim and min(values) >= -lim:
+                return F
+            lower = upper = None
+        else:
+            p = prev.tolist()
+            if all(-lim <= v <= lim and -step <= v - q <= step for v, q in zip(values, p,
+                                                                              strict=True)):
+                return F
+            lower, upper = prev - step, prev + step
         H = self.H if H is None else H
         if H is None:
-            return np.clip(F, -lim, lim)
-        return box_project(F, H, lim)
+            lo = -lim if lower is None else np.maximum(lower, -lim)
+            hi = lim if upper is None else np.minimum(upper, lim)
+            return np.clip(F, lo, hi)
+        return box_project(F, H, lim, lower, upper)
 
     def output_estimate(self, F: FloatArray) -> FloatArray:
         """Filtered IMU output estimate ``C x_k|k + Df F_k`` (3,)."""
         return self.kf.output(self.x_post, F)
 
 
-def box_project(F: FloatArray, H: FloatArray, limit: float) -> FloatArray:
-    """The point of the box ``|F_i| <= limit`` nearest to ``F`` in the metric ``H`` (SPD).
+def box_project(F: FloatArray, H: FloatArray, limit: float,
+                lower: FloatArray | None = None, upper: FloatArray | None = None) -> FloatArray:
+    """The point of the box ``|F_i| <= limit`` (and ``lower <= F <= upper`` if given) nearest
+    to ``F`` in the metric ``H`` (SPD).
 
     ``argmin (G - F)' H (G - F)`` over the box, by a primal active-set method (4 unknowns: a
     few small solves).
     """
     F = np.asarray(F, dtype=float)
-    G = np.clip(F, -limit, limit)
-    fixed = np.abs(F) > limit
+    lo = np.full(F.shape, -limit) if lower is None else np.maximum(lower, -limit)
+    hi = np.full(F.shape, limit) if upper is None else np.minimum(upper, limit)
+    tol = 1e-12 * limit
+    G = np.clip(F, lo, hi)
+    fixed = (lo > F) | (hi < F)
     for _ in range(2 * F.shape[0] + 2):  # active set: a few 4x4 solves
         free = ~fixed
         if free.any():
             rhs = H[np.ix_(free, fixed)] @ (G[fixed] - F[fixed])
             G[free] = F[free] - np.linalg.solve(H[np.ix_(free, free)], rhs)
-        over = free & (np.abs(G) > limit * (1 + 1e-12))
-        if over.any():
-            i = int(np.argmax(np.where(over, np.abs(G), 0.0)))
-            G[i] = np.sign(G[i]) * limit
+        excess = np.where(free, np.maximum(G - hi, lo - G), 0.0)
+        if np.max(excess) > tol:
+            i = int(np.argmax(excess))
+            G[i] = min(max(G[i], lo[i]), hi[i])
             fixed[i] = True
             continue
         grad = H @ (G - F)  # KKT at a bound: moving inwards must not lower the cost
-        wrong = fixed & (np.sign(G) * grad > 1e-12 * limit * np.max(np.abs(np.diag(H))))
+        g_tol = 1e-12 * limit * np.max(np.abs(np.diag(H)))
+        at_hi = fixed & (hi - tol <= G)
+        wrong = (at_hi & (grad > g_tol)) | (fixed & ~at_hi & (grad < -g_tol))
         if not wrong.any():
             break
         fixed[int(np.argmax(np.where(wrong, np.abs(grad), 0.0)))] = False
-    return np.clip(G, -limit, limit)
-
-
+    return np.clip(G, lo, hi)

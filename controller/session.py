@@ -49,7 +49,7 @@ from controller.frf import FrfEstimate, StreamingFrf
 from controller.identify import IdentifiedModel, identify
 from controller.kalman import SteadyStateKalman
 from controller.model_file import load_model_file
-from fullcar import FullCarParams
+from fullcar import ACTUATOR_RATE_LIMIT, FullCarParams
 
 FloatArray = NDArray[np.float64]
 #: IMU channel indices of the three measured outputs [az, q (pitch rate), p (roll rate)].
@@ -70,6 +70,9 @@ class SessionConfig:
         The user's nominal vehicle: grey-box starting guess, rattle space, wheelbase.
     force_limit : float
         Actuator saturation, N.
+    force_rate_limit : float or None
+        The actuators' largest force change, N/s: the LQG's commands respect it (None: no rate
+        limit; set it to the plant's ``--force-rate-limit`` when that is changed).
     weights : DesignWeights or None
         LQR/observer weights (None: the defaults for the calibrated noise).
     preview_speed : float or None
@@ -89,6 +92,7 @@ class SessionConfig:
     method: str = "grey-box"
     nominal: FullCarParams = field(default_factory=FullCarParams)
     force_limit: float = 5000.0
+    force_rate_limit: float | None = ACTUATOR_RATE_LIMIT
     weights: DesignWeights | None = None
     preview_speed: float | None = None
     hold_ticks: int = 3
@@ -102,6 +106,10 @@ class SessionConfig:
             v = getattr(self, name)
             if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
                 raise ValueError(f"controller {name}={v!r}: expected a finite number > 0")
+        r = self.force_rate_limit
+        if r is not None and not (isinstance(r, int | float) and math.isfinite(r) and r > 0):
+            raise ValueError(f"controller force_rate_limit={r!r}: expected a finite number > 0 "
+                             "N/s or None")
 
 
 class ControllerSession:
@@ -220,12 +228,16 @@ class ControllerSession:
                                  method=self.config.method, weights=self.config.weights,
                                  force_limit=self.config.force_limit,
                                  nominal=self.config.nominal,
-                                 preview_speed=self.config.preview_speed)
+                                 preview_speed=self.config.preview_speed,
+                                 force_rate_limit=self.config.force_rate_limit)
         self.engage(lqg, report)
         return lqg
 
     def engage(self, lqg: Lqg, report: DesignReport | None = None) -> None:
-        """Enter closed loop with ``lqg`` (estimator from rest)."""
+        """Enter closed loop with ``lqg`` (estimator from rest; its commands held to the
+        configured force rate limit)."""
+        rate = self.config.force_rate_limit
+        lqg.rate_step = None if rate is None else rate / self.config.rate_hz
         self.lqg, self.report = lqg, report
         self.lqg.reset()
         self._misses = 0

@@ -16,9 +16,10 @@ from fullcar.model import (
     warp_free,
     warp_right_vector,
 )
-from fullcar.params import FullCarParams, check_params, param_names
+from fullcar.params import ACTUATOR_RATE_LIMIT, FullCarParams, check_params, param_names
 
 __all__ = [
+    "ACTUATOR_RATE_LIMIT",
     "INPUT_NAMES",
     "N_INPUTS",
     "N_STATES",

@@ -13,6 +13,11 @@ from dataclasses import dataclass, fields, replace
 #: The parameters that must be strictly positive.
 POSITIVE = ("ms", "mf", "mr", "kf", "kr", "kt", "cf", "cr", "track", "Iy", "Ix", "zmax")
 
+#: Largest force change of an actuator, N/s: 5 kN in 20 ms, an electro-hydraulic
+#: active-suspension actuator's order (a 2 kN amplitude at 20 Hz). The plant's actuators apply
+#: it and the controller's commands respect it (the force it assumes is the force applied).
+ACTUATOR_RATE_LIMIT = 2.5e5
+
 
 @dataclass(frozen=True)
 class FullCarParams:

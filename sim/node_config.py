@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from fullcar import ACTUATOR_RATE_LIMIT
 from sim.lookahead import LookaheadConfig
 
 BIT_E2E, BIT_CLIP, BIT_POST = 1 << 4, 1 << 5, 1 << 6
@@ -20,9 +21,8 @@ class PlantNodeConfig:
     seed: int = 0
     cg_shift: float = 0.0
     force_limit: float = 5000.0
-    #: N/s: 5 kN in 20 ms, an electro-hydraulic active-suspension actuator's order (a 2 kN
-    #: amplitude at 20 Hz); the built-in LQG commands at most ~220 kN/s, the skyhook ~60 kN/s
-    force_rate_limit: float = 2.5e5
+    #: N/s (:data:`fullcar.ACTUATOR_RATE_LIMIT`; the built-in LQG's commands respect it)
+    force_rate_limit: float = ACTUATOR_RATE_LIMIT
     force_ramp_s: float = 0.04  # fallback to zero and re-engagement, s
     post_disp_limit: float = 0.15
     post_vel_limit: float = 6.5

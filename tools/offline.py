@@ -33,6 +33,7 @@ from bridge.codec import Codec
 from controller.api import Controller, as_command
 from controller.design import (
     Lqg,
+    adaptive_lqg,
     blackbox_design_model,
     design_lqg,
     physical_design_model,
@@ -102,7 +103,9 @@ def road_test(session: ControllerSession, plant: Plant, road: Road) -> tuple[Pla
 
 
 def oracle_lqg(plant: Plant, session: ControllerSession) -> Lqg:
-    """The same design procedure on the true model with the same sensor calibration."""
+    """The same design on the true model with the same sensor calibration: the road-adaptive
+    default's two weight sets as the identified model's search found them (the oracle measures
+    the identification, not the search), any other design's procedure as it is."""
     cfg = session.config
     assert session.calibration is not None
     dt = 1.0 / cfg.rate_hz
@@ -112,9 +115,15 @@ def oracle_lqg(plant: Plant, session: ControllerSession) -> Lqg:
                                       np.hstack([true.Dq, true.Df]), dt, cfg.nominal.wheelbase)
     else:
         model = physical_design_model(plant.params, dt)
+    report = session.report
+    if report is not None and report.rough_weights is not None:  # the same two weight sets
+        step = None if cfg.force_rate_limit is None else cfg.force_rate_limit * dt
+        lqg, _ = adaptive_lqg(model, session.calibration.variance, report.weights,
+                              report.rough_weights, cfg.force_limit, step)
+        return lqg
     lqg, _ = design_lqg(model, session.calibration.variance, method=cfg.method,
                         weights=cfg.weights, force_limit=cfg.force_limit, nominal=cfg.nominal,
-                        preview_speed=cfg.preview_speed)
+                        preview_speed=cfg.preview_speed, force_rate_limit=cfg.force_rate_limit)
     return lqg
 
 
@@ -267,13 +276,14 @@ def _identified_results(session: ControllerSession, plant: Plant, road: Road,
     oracle_session.engage(oracle_lqg(plant, session))
     oracle, _ = road_test(oracle_session, plant, road)
     ident = session.identified
-    assert ident is not None
+    assert ident is not None and session.calibration is not None
     identification: dict[str, Any] = {
         "method": session.config.method,
         "fit_percent": _validation_fit(session, passive_trace),
         "order": ident.order,
         "hankel_singular_values": [float(v) for v in ident.hankel_singular_values],
         "campaign_s": campaign_ticks / rate,
+        "noise_variance": [float(v) for v in session.calibration.variance],
         "observer_accuracy_percent": nrmse_percent(_truth_outputs(active), est),
     }
     if ident.greybox is not None:

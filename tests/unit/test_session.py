@@ -111,13 +111,21 @@ def test_save_and_restart_from_model(run: dict, tmp_path: Path) -> None:
     assert s.lqg.rough is not None and loaded.lqg.rough is not None
     assert np.array_equal(s.lqg.rough.K, loaded.lqg.rough.K)
     assert s.lqg.rough.levels == loaded.lqg.rough.levels
-    saturated = 0
-    for k in range(50, 80):
-        y = np.r_[0, 0, 9.81 + 30.0 * np.sin(k), 0, 0.5 * np.cos(k), 0.5 * np.sin(k)]
+    saturated = rate_limited = 0
+    step = s.config.force_rate_limit / s.config.rate_hz
+    assert loaded.lqg.rate_step == pytest.approx(step)  # the actuators' rate limit, per tick
+    last = s._sent.copy()
+    for k in range(50, 150):
+        y = np.r_[0, 0, 9.81 + 30.0 * np.sign(np.sin(0.1 * k)), 0, 0.5 * np.cos(k),
+                  0.5 * np.sin(k)]
         a, b = s.on_sample(k, y), loaded.on_sample(k, y)
         assert np.allclose(a.forces, b.forces)
         saturated += int(np.max(np.abs(a.forces)) >= s.lqg.force_limit - 1e-6)
-    assert saturated > 0
+        change = np.max(np.abs(a.forces - last))
+        assert change <= step + 1e-6
+        rate_limited += int(change >= step - 1e-6)
+        last = a.forces
+    assert saturated > 0 and rate_limited > 0
     assert s.lqg.rough.alpha > 0 and loaded.lqg.rough.alpha == s.lqg.rough.alpha
     with pytest.raises(FileNotFoundError):
         ControllerSession.from_model(tmp_path / "nope.npz")
