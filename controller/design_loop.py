@@ -84,6 +84,25 @@ def noise_variance(loop: ClosedLoop, noise_var: FloatArray) -> FloatArray:
     return np.einsum("ij,jk,ik->i", loop.Cr, P, loop.Cr)
 
 
+def force_step_variance(road: ClosedLoop, noise: ClosedLoop, noise_var: FloatArray, dt: float,
+                        wheelbase: float) -> FloatArray:
+    """Variance of each actuator's force change per tick, N^2 (4,): on the ISO C design road
+    through ``road`` plus the IMU noise through ``noise`` (both loops end with the force)."""
+    out = np.zeros(4)
+    for loop, driven_by_road in ((road, True), (noise, False)):
+        f0 = loop.A.shape[0] - 4
+        C = loop.A[f0:].copy()
+        C[:, f0:] -= np.eye(4)  # F_k+1 - F_k
+        if driven_by_road:
+            out += iso_variance(loop.A, loop.Bq, C, loop.Bq[f0:], dt, wheelbase)
+        else:
+            R = np.diag(noise_var)
+            P = scipy.linalg.solve_discrete_lyapunov(loop.A, loop.Bv @ R @ loop.Bv.T)
+            Dv = loop.Bv[f0:]
+            out += np.einsum("ij,jk,ik->i", C, P, C) + np.einsum("ij,jk,ik->i", Dv, R, Dv)
+    return out
+
+
 def iso_frequencies(n_freq: int = 240) -> FloatArray:
     """The ISO design road's frequency grid, Hz (log-spaced over the ISO band at its speed)."""
     return np.geomspace(ISO_BAND[0] * ISO_SPEED, ISO_BAND[1] * ISO_SPEED, n_freq)

@@ -31,6 +31,7 @@ from numpy.typing import NDArray
 
 from controller.design_loop import (
     closed_loop,
+    force_step_variance,
     iso_variance,
     noise_variance,
     passive_rows,
@@ -41,7 +42,7 @@ from controller.weights import TUNED_WEIGHTS, DesignWeights
 from fullcar.paper import paper_row_ratios
 
 if TYPE_CHECKING:
-    from controller.design import DesignModel, Lqg
+    from controller.design import DesignModel
 
 FloatArray = NDArray[np.float64]
 
@@ -109,8 +110,10 @@ class MinimaxSearch:
         self.best: MinimaxResult | None = None
         self._best_score = float("inf")
 
-    def rows(self, w: DesignWeights) -> tuple[FloatArray, FloatArray, float, Lqg]:
-        """Bumpy and ISO C rows (active / passive, (7,) each), bumpy peak_mu, the LQG.
+    def rows(self, w: DesignWeights) -> tuple[FloatArray, FloatArray, float, float]:
+        """Bumpy and ISO C rows (active / passive, (7,) each), bumpy peak_mu, and the ISO C
+        design road's force slew (with the ISO C objective and a rate limit: three standard
+        deviations of the largest force change per tick over the rate step; else 0).
 
         The roads drive the car's 15-state twin (:attr:`DesignModel.full`, when the model has
         one): the road's warp loads the tyres although the design model leaves it out."""
@@ -119,12 +122,12 @@ class MinimaxSearch:
             lqg = self.build(w)  # type: ignore[operator]
         except (ValueError, ArithmeticError, np.linalg.LinAlgError):
             inf = np.full(7, np.inf)  # no stabilising Riccati solution for these weights
-            return inf, inf, float("inf"), None  # type: ignore[return-value]
+            return inf, inf, float("inf"), float("inf")
         m, car = self.model, self.car
         loop = closed_loop(m, lqg)
         if np.max(np.abs(np.linalg.eigvals(loop.A))) >= 1.0:
             inf = np.full(7, np.inf)
-            return inf, inf, float("inf"), lqg
+            return inf, inf, float("inf"), float("inf")
         nv = noise_variance(loop, self.noise_var)
         road = closed_loop(car, lqg)
         xs = simulate_loop(road, lqg, self.q)
@@ -135,10 +138,14 @@ class MinimaxSearch:
         mu = car.index("mu")
         defl = xs[:, :car.n_states] @ car.Cz[mu].T + xs[:, -4:] @ car.Dz[mu].T
         peak_mu = float(np.max(np.abs(defl)))
-        return bumpy, iso, peak_mu, lqg
+        slew = 0.0
+        if self.road == "iso-C" and lqg.rate_step is not None:
+            var = force_step_variance(road, loop, self.noise_var, m.dt, m.wheelbase)
+            slew = 3.0 * float(np.sqrt(np.max(var))) / lqg.rate_step
+        return bumpy, iso, peak_mu, slew
 
     def fit_rattle(self, w: DesignWeights) -> tuple[DesignWeights, FloatArray, FloatArray,
-                                                    float]:
+                                                    float, float]:
         """``w`` with the deflection weight that puts peak_mu in :data:`PEAK_MU_BAND`.
 
         Secant steps on ``log mu_weight`` against ``log peak_mu`` from the last point found
@@ -147,16 +154,16 @@ class MinimaxSearch:
         rattle space on the bumpy road, only respect it)."""
         lo, hi = PEAK_MU_BAND if self.road == "bumpy" else (0.0, PEAK_MU_BAND[1])
         target = np.log(lo + 0.7 * (hi - lo))  # near the top: the rattle space is for use
-        tried: list[tuple[float, DesignWeights, FloatArray, FloatArray, float]] = []
+        tried: list[tuple[float, DesignWeights, FloatArray, FloatArray, float, float]] = []
         log_mu, slope = self._log_mu, -0.5  # peak_mu falls as the weight rises
         for _ in range(4):
             trial = replace(w, mu=float(np.exp(log_mu)))
-            bumpy, iso, peak, _ = self.rows(trial)
-            tried.append((log_mu, trial, bumpy, iso, peak))
+            bumpy, iso, peak, slew = self.rows(trial)
+            tried.append((log_mu, trial, bumpy, iso, peak, slew))
             if lo <= peak <= hi or not np.isfinite(peak):
                 break
             if len(tried) >= 2:
-                (l0, *_, p0), (l1, *_, p1) = tried[-2], tried[-1]
+                (l0, *_, p0, _), (l1, *_, p1, _) = tried[-2], tried[-1]
                 if p1 != p0 and l1 != l0:
                     slope = min(-0.05, (np.log(p1) - np.log(p0)) / (l1 - l0))
             log_mu = float(np.clip(log_mu + (np.log(peak) - target) / -slope, log_mu - 4.0,
@@ -165,26 +172,29 @@ class MinimaxSearch:
         pick = (max(feasible, key=lambda t: t[4]) if feasible
                 else min(tried, key=lambda t: t[4]))
         self._log_mu = pick[0]
-        return pick[1], pick[2], pick[3], pick[4]
+        return pick[1], pick[2], pick[3], pick[4], pick[5]
 
     def objective(self, bumpy: FloatArray, iso: FloatArray) -> float:
         """Bumpy: the worst row over the paper's; ISO C: the worst row over passive."""
         return float(np.max(bumpy / self.paper) if self.road == "bumpy" else np.max(iso))
 
-    def score(self, bumpy: FloatArray, iso: FloatArray, peak_mu: float) -> float:
-        """:meth:`objective` plus the penalties of the constraints."""
+    def score(self, bumpy: FloatArray, iso: FloatArray, peak_mu: float,
+              slew: float = 0.0) -> float:
+        """:meth:`objective` plus the penalties of the constraints (ISO C margin, peak_mu, and
+        a force slew over 1: a rough-road gain the actuators' rate limit would clip)."""
         if not (np.all(np.isfinite(bumpy)) and np.all(np.isfinite(iso))):
             return float("inf")
         s = self.objective(bumpy, iso)
         if self.iso_margin is not None:
             s += ISO_PENALTY * max(0.0, float(np.max(iso)) - self.iso_margin)
         s += ISO_PENALTY * max(0.0, peak_mu - PEAK_MU_BAND[1])
+        s += ISO_PENALTY * max(0.0, slew - 1.0)
         return s
 
     def evaluate(self, w: DesignWeights) -> float:
         """Fit the rattle weight for ``w``, score it, keep the best."""
-        w, bumpy, iso, peak = self.fit_rattle(w)
-        s = self.score(bumpy, iso, peak)
+        w, bumpy, iso, peak, slew = self.fit_rattle(w)
+        s = self.score(bumpy, iso, peak, slew)
         if self.best is None or s < self._best_score:
             self._best_score = s
             self.best = MinimaxResult(w, self.objective(bumpy, iso), bumpy, iso, peak,

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -12,7 +14,12 @@ from controller.design import (
     plain_lqg,
     simulate_design,
 )
-from controller.design_loop import closed_loop, noise_variance, row_matrices
+from controller.design_loop import (
+    closed_loop,
+    force_step_variance,
+    noise_variance,
+    row_matrices,
+)
 from controller.minimax import (
     ISO_MARGIN,
     PEAK_MU_BAND,
@@ -68,11 +75,18 @@ def test_the_noise_share_is_the_sample_variance_of_a_noisy_run(model) -> None:
     v = rng.normal(size=(n, 3)) * np.sqrt(NOISE_VAR)
     xc = np.zeros(loop.A.shape[0])
     rows = np.empty((n, 7))
+    forces = np.empty((n, 4))
     for k in range(n):
         rows[k] = loop.Cr @ xc
+        forces[k] = xc[-4:]
         xc = loop.A @ xc + loop.Bv @ v[k]
     sample = np.var(rows[5000:], axis=0)
     np.testing.assert_allclose(sample, noise_variance(loop, NOISE_VAR), rtol=0.08)
+    # the force change per tick: road-free loop (no road input) for the road's share
+    quiet = replace(loop, Bq=np.zeros_like(loop.Bq))
+    steps = np.diff(forces, axis=0)[5000:]
+    np.testing.assert_allclose(np.var(steps, axis=0),
+                               force_step_variance(quiet, loop, NOISE_VAR, DT, 2.68), rtol=0.08)
 
 
 def test_rows_of_the_passive_car_are_one(model) -> None:
@@ -89,8 +103,8 @@ def test_the_search_meets_its_constraints_and_improves_on_its_start(model, searc
     assert np.max(found.iso) <= ISO_MARGIN
     assert found.evaluations == designs
     start = MinimaxSearch(model, NOISE_VAR, lambda w: plain_lqg(model, NOISE_VAR, w), 5000.0)
-    _, bumpy0, iso0, peak0 = start.fit_rattle(DesignWeights())
-    assert found.score < start.score(bumpy0, iso0, peak0)
+    _, bumpy0, iso0, peak0, slew0 = start.fit_rattle(DesignWeights())
+    assert found.score < start.score(bumpy0, iso0, peak0, slew0)
 
 
 def test_the_search_is_reproducible(model, search_result) -> None:
