@@ -11,6 +11,7 @@ factories; :class:`controller.api.Passive` is the third built-in.
 
 from __future__ import annotations
 
+import sys
 import threading
 from dataclasses import replace
 
@@ -23,6 +24,9 @@ from controller.session import ControllerSession, SessionConfig
 
 _ZERO4 = np.zeros(4)
 _IDLE = ("waiting", "stopped", "fault")
+
+#: GIL switch interval while the background identification and design run, s.
+WORKER_SWITCH_INTERVAL_S = 1e-4
 
 
 class LqgController:
@@ -135,8 +139,19 @@ class LqgController:
 
     # -- background identification ----------------------------------------------------------
     def _fit_and_design(self) -> None:
-        s = self.session
         follow_main_priority()  # below the loop, above other processes (GIL hand-over)
+        # The design's search is seconds of Python bytecode: at the default 5 ms switch
+        # interval the loop thread waits for the GIL longer than a tick (the campaign's end
+        # saw 216 late answers and 24 one-tick fallbacks); at 0.1 ms: 49 and 8 (20 us: no better).
+        interval = sys.getswitchinterval()
+        sys.setswitchinterval(min(interval, WORKER_SWITCH_INTERVAL_S))
+        try:
+            self._identify_and_design()
+        finally:
+            sys.setswitchinterval(interval)
+
+    def _identify_and_design(self) -> None:
+        s = self.session
         try:
             s.identify()
         except (ValueError, np.linalg.LinAlgError, RuntimeError) as exc:
