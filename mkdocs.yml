@@ -78,3 +78,4 @@ nav:
       - notes/2026-12-17-mcap-writer-memory.md
       - notes/2026-12-16-fuzz-campaign.md
       - notes/2026-12-21-scenario-times.md
+      - notes/2026-12-25-loop-road-adaptive.md
