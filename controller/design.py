@@ -1,15 +1,18 @@
-"""LQG assembly: design model, weights, the peak_mu-guaranteeing weight search, the runtime LQG.
+"""LQG assembly: design model, weights, the weight searches; the runtime LQG is
+:mod:`controller.runtime`.
 
 Two routes (``method``):
 
 * ``grey-box`` (default): the design model is the fitted physical full car in its 14 warp-free
   coordinates. The LQR cost weights the body accelerations at the CG (through the output
   equation, with the force feed-through cross term), the relative tyre loads ``eta_i``, the
-  relative suspension deflections ``mu_i = x_i / zmax`` and the forces. The deflection weight is
-  raised (doubling, then bisection in log scale) until the bumpy road of the paper (h = 0.1 m,
-  lambda = 20 m, 20 m/s, right track 1.0 m behind the left, rear tau = (a + b) / V behind the
-  front), simulated on the design model itself in closed loop with the LQG and the actuator
-  clipping, gives ``peak_mu <= 0.9``.
+  relative suspension deflections ``mu_i = x_i / zmax`` and the forces. Without ``weights`` the
+  design is road-adaptive (:func:`adaptive_lqg`): a smooth-road and a rough-road gain on one
+  observer, each weight set found by :mod:`controller.minimax` on the design model, blended by
+  :class:`RoadAdaptive`. With ``weights``: one gain, its deflection weight raised (x4, then
+  bisection in log scale) until the paper's bumpy road (h = 0.1 m, lambda = 20 m, 20 m/s, right
+  track 1.0 m behind the left, rear tau = (a + b) / V behind the front), simulated on the design
+  model in closed loop with the LQG and the actuator limit, gives ``peak_mu <= 0.9``.
 * ``black-box`` (the paper's baseline): the states of an identified model are not physical, so
   only the IMU outputs can be weighted: vertical acceleration at the IMU and the pitch and roll
   accelerations (forward difference of the identified rate outputs), plus a fixed force weight
@@ -17,8 +20,8 @@ Two routes (``method``):
   deflection is computable, so no search).
 
 The observer is :mod:`controller.kalman` (road velocity as process noise, IMU noise from the
-calibration). Written by hand: the glue, the weights and the search; Riccati solutions are
-python-control's.
+calibration). Written by hand: the glue, the weights and the rattle-space search; Riccati
+solutions are python-control's.
 """
 
 from __future__ import annotations
