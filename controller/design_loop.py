@@ -20,14 +20,15 @@ import scipy.signal
 from numpy.typing import NDArray
 
 from controller.design_road import bumpy_road
+from fullcar.iso8608 import ISO_BAND, N0, iso_gd_n0
 
 if TYPE_CHECKING:
     from controller.design import DesignModel, Lqg
 
 FloatArray = NDArray[np.float64]
 
-#: ISO 8608 design road: speed (m/s), class C Gd(n0) (m^3) at n0 = 0.1 cycle/m, band (cycle/m).
-ISO_SPEED, ISO_GD_N0, ISO_N0, ISO_BAND = 10.0, 256e-6, 0.1, (0.011, 2.83)
+#: ISO 8608 design road: speed (m/s) and the class C Gd(n0) (m^3).
+ISO_SPEED, ISO_GD_N0 = 10.0, iso_gd_n0("C")
 
 
 @dataclass(frozen=True)
@@ -119,7 +120,7 @@ def iso_variance(A: FloatArray, Bq: FloatArray, Cr: FloatArray, Dr: FloatArray, 
     ``weight`` (n_freq,) multiplies the PSD (a filter's squared gain).
     """
     f = iso_frequencies(n_freq)
-    g_v = (2.0 * np.pi * ISO_N0) ** 2 * ISO_GD_N0 * ISO_SPEED
+    g_v = (2.0 * np.pi * N0) ** 2 * ISO_GD_N0 * ISO_SPEED
     zk = np.exp(2j * np.pi * f * dt)
     n = A.shape[0]
     H = np.linalg.solve(zk[:, None, None] * np.eye(n) - A, np.broadcast_to(Bq, (f.size, *Bq.shape)))

@@ -28,16 +28,15 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from fullcar.iso8608 import ISO_BAND, ISO_CLASSES, N0, iso_gd_n0  # noqa: F401  (re-exported)
+
 FloatArray = NDArray[np.float64]
 
-ISO_CLASSES = "ABCDEFGH"
-N0 = 0.1  # reference spatial frequency, cycle/m
 BUMP_HEIGHT = 0.1  # m
 BUMP_WAVELENGTH = 20.0  # m
 BUMP_RIGHT_OFFSET = 1.0  # m, the right track meets the bump this much after the left
 BUMPY_DEFAULTS = (20.0, 4.3)  # speed m/s, duration s (the paper's metric window)
 ISO_DEFAULTS = (10.0, 10.0)
-ISO_BAND = (0.011, 2.83)  # cycle/m
 
 
 @dataclass(frozen=True)
@@ -68,14 +67,6 @@ class Road:
     @property
     def duration_s(self) -> float:
         return self.z.shape[0] / self.rate_hz
-
-
-def iso_gd_n0(road_class: str) -> float:
-    """Geometric-mean ``Gd(n0)`` of an ISO 8608 class A-H, m^3: ``16e-6 * 4**index``."""
-    c = road_class.upper()
-    if len(c) != 1 or c not in ISO_CLASSES:
-        raise ValueError(f"ISO 8608 road class {road_class!r}: expected one of A-H")
-    return 16e-6 * 4.0 ** ISO_CLASSES.index(c)
 
 
 def iso_psd(n: FloatArray, gd_n0: float, waviness: float = 2.0) -> FloatArray:
