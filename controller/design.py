@@ -295,9 +295,9 @@ def _minimax_design(model: DesignModel, noise_var: FloatArray, q: FloatArray,
         lqg.rate_step = rate_step
         return lqg
 
-    smooth = minimax_weights(model, noise_var, build, force_limit, design_road=q,
+    smooth = minimax_weights(model, noise_var, build, design_road=q,
                              iso_margin=None)
-    rough = minimax_weights(model, noise_var, build, force_limit, rough_start(smooth.weights),
+    rough = minimax_weights(model, noise_var, build, rough_start(smooth.weights),
                             ROUGH_EVALUATIONS, q, iso_margin=None, observer=False,
                             road="iso-C")
     lqg, report = adaptive_lqg(model, noise_var, smooth.weights, rough.weights, force_limit,

@@ -93,11 +93,11 @@ class MinimaxSearch:
     """
 
     def __init__(self, model: DesignModel, noise_var: FloatArray, build: object,
-                 force_limit: float, design_road: FloatArray | None = None,
+                 design_road: FloatArray | None = None,
                  iso_margin: float | None = ISO_MARGIN, road: str = "bumpy") -> None:
         if road not in ("bumpy", "iso-C"):
             raise ValueError(f"minimax road {road!r}: expected 'bumpy' or 'iso-C'")
-        self.model, self.build, self.force_limit = model, build, force_limit
+        self.model, self.build = model, build
         self.iso_margin, self.road = iso_margin, road
         self.noise_var = np.asarray(noise_var, dtype=float)
         self.q = (bumpy_road(1.0 / model.dt, model.wheelbase) if design_road is None
@@ -221,7 +221,7 @@ def _weights_at(base: DesignWeights, u: FloatArray) -> DesignWeights:
 
 
 def minimax_weights(model: DesignModel, noise_var: FloatArray, build: object,
-                    force_limit: float = 5000.0, start: DesignWeights = TUNED_WEIGHTS,
+                    start: DesignWeights = TUNED_WEIGHTS,
                     max_evaluations: int = MAX_EVALUATIONS,
                     design_road: FloatArray | None = None,
                     iso_margin: float | None = ISO_MARGIN, observer: bool = True,
@@ -235,9 +235,8 @@ def minimax_weights(model: DesignModel, noise_var: FloatArray, build: object,
     noise_var : ndarray, shape (3,)
         Calibrated IMU noise variance ``[az (m/s^2)^2, q, p (rad/s)^2]``.
     build : callable
-        ``build(weights) -> Lqg``: one LQG design for a weight set.
-    force_limit : float
-        Actuator limit, N (the design-road closed loop saturates there).
+        ``build(weights) -> Lqg``: one LQG design for a weight set (its force and rate limits
+        are the ones the design-road closed loop respects).
     start : DesignWeights
         The first point (its other fields are kept).
     max_evaluations : int
@@ -255,8 +254,7 @@ def minimax_weights(model: DesignModel, noise_var: FloatArray, build: object,
     """
     if not model.index("mu") or not model.index("eta"):
         raise ValueError("minimax_weights: expected a grey-box model (eta and mu outputs)")
-    search = MinimaxSearch(model, noise_var, build, force_limit, design_road, iso_margin,
-                           road)
+    search = MinimaxSearch(model, noise_var, build, design_road, iso_margin, road)
     full = _coordinates(start)
     dims = len(_FIELDS) if observer else len(_FIELDS) - 2
     u0 = full[:dims]

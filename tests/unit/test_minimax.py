@@ -90,7 +90,7 @@ def test_the_noise_share_is_the_sample_variance_of_a_noisy_run(model) -> None:
 
 
 def test_rows_of_the_passive_car_are_one(model) -> None:
-    search = MinimaxSearch(model, NOISE_VAR, None, 5000.0)
+    search = MinimaxSearch(model, NOISE_VAR, None)
     Cx, Df, Dq = row_matrices(model)
     assert Cx.shape == (7, model.n_states) and Df.shape == Dq.shape == (7, 4)
     assert np.all(search.passive_bumpy > 0) and np.all(search.passive_iso > 0)
@@ -102,7 +102,7 @@ def test_the_search_meets_its_constraints_and_improves_on_its_start(model, searc
     assert PEAK_MU_BAND[0] <= found.peak_mu <= PEAK_MU_BAND[1]
     assert np.max(found.iso) <= ISO_MARGIN
     assert found.evaluations == designs
-    start = MinimaxSearch(model, NOISE_VAR, lambda w: plain_lqg(model, NOISE_VAR, w), 5000.0)
+    start = MinimaxSearch(model, NOISE_VAR, lambda w: plain_lqg(model, NOISE_VAR, w))
     _, bumpy0, iso0, peak0, slew0 = start.fit_rattle(DesignWeights())
     assert found.score < start.score(bumpy0, iso0, peak0, slew0)
 
