@@ -125,8 +125,8 @@ class StreamingFrf:
         self._sum2 = np.zeros((n_blocks, nbins, 3))
         self._count = np.zeros(n_blocks, dtype=int)
         self._tick = 0
-        self._ubuf: list[FloatArray] = []
-        self._ybuf: list[FloatArray] = []
+        self._ubuf = np.zeros((plan.period_samples, 8))  # one period, filled row by row: the
+        self._ybuf = np.zeros((plan.period_samples, 3))  # period's close is two FFTs, no concat
         self._buffered = 0
         self._cal: list[FloatArray] = []
 
@@ -176,8 +176,8 @@ class StreamingFrf:
                 continue
             need = p.period_samples - self._buffered
             take = min(n - start, need)
-            self._ubuf.append(u[start:start + take])
-            self._ybuf.append(y[start:start + take])
+            self._ubuf[self._buffered:self._buffered + take] = u[start:start + take]
+            self._ybuf[self._buffered:self._buffered + take] = y[start:start + take]
             self._buffered += take
             self._advance(take)
             start += take
@@ -188,9 +188,9 @@ class StreamingFrf:
         self._tick += n
 
     def _close_period(self, block: int) -> None:
-        U = np.fft.rfft(np.concatenate(self._ubuf), axis=0)  # (nbins, 8)
-        Y = np.fft.rfft(np.concatenate(self._ybuf), axis=0)  # (nbins, 3)
-        self._ubuf, self._ybuf, self._buffered = [], [], 0
+        U = np.fft.rfft(self._ubuf, axis=0)  # (nbins, 8)
+        Y = np.fft.rfft(self._ybuf, axis=0)  # (nbins, 3)
+        self._buffered = 0
         exc = self._excited[block]
         lines = np.any(exc, axis=1)
         # One excited input per line in a block (orthogonal grids): H_m = Y / U_j.
