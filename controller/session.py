@@ -308,8 +308,12 @@ class ControllerSession:
     def _closed_loop(self, k: int, y: FloatArray, gap: int) -> Command:
         assert self.lqg is not None
         bias = self.calibration.bias if self.calibration is not None else np.zeros(3)
-        for _ in range(gap):  # ticks nobody reported: the plant held the last command
-            self.lqg.on_missing(self._sent)
+        if gap > self.config.resync_ticks:  # a long silence (a design): from rest, not a
+            self.lqg.reset()                # prediction tick by tick through it, in one tick;
+            self._sent = _ZERO4.copy()      # the plant's actuator timeout zeroed the forces
+            self._misses += gap
+        for _ in range(gap if gap <= self.config.resync_ticks else 0):
+            self.lqg.on_missing(self._sent)  # ticks nobody reported: the plant held the command
             self._misses += 1
         if self._misses > self.config.hold_ticks:
             self._resync = max(self._resync, self.config.resync_ticks)

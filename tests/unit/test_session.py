@@ -90,6 +90,26 @@ def test_missing_samples_hold_then_zero_then_resync() -> None:
     assert s.on_sample(40, imu()).mode == "resync"
 
 
+def test_a_long_silence_restarts_the_estimator_from_rest() -> None:
+    """Longer than the resync: the estimator starts from rest at zero force (the plant's
+    timeout zeroed it) instead of predicting through every silent tick in one tick."""
+    s, fresh = closed_loop_session(), closed_loop_session()
+    rng = np.random.default_rng(1)
+    imu = lambda: np.r_[0, 0, 9.81 + rng.normal(0, 0.5), rng.normal(0, 0.05, 3)]  # noqa: E731
+    for k in range(20):
+        last = s.on_sample(k, imu())
+    assert np.any(last.forces != 0)
+    y = imu()
+    after = s.on_sample(20 + 10_000, y)
+    first = fresh.on_sample(0, y)
+    assert after.mode == "resync" and not np.any(after.forces)
+    assert s.lqg is not None and fresh.lqg is not None
+    np.testing.assert_array_equal(s.lqg.x_prior, fresh.lqg.x_prior)
+    assert first.mode == "active"
+    modes = [s.on_sample(20 + 10_001 + j, imu()).mode for j in range(5)]
+    assert modes == ["resync"] * 4 + ["active"]
+
+
 def test_save_and_restart_from_model(run: dict, tmp_path: Path) -> None:
     s = run["session"]
     path = s.save_model(tmp_path / "model.npz")
