@@ -17,7 +17,8 @@ The node does the rest: the bus and its frames, the timing, the safety (zero for
 force without asking the controller), logging. Optional attributes a controller may have, read
 with ``getattr``: ``phase`` (one of :data:`bridge.protocol.Phase`'s names, default
 ``"closed_loop"``; ``"waiting"`` asks the rig for a campaign), ``progress`` (0..1), ``error``
-(why it is in phase ``fault``), ``campaign_ticks``, ``save_model(path)`` and
+(why it is in phase ``fault``), ``campaign_ticks``, ``save_model(path)``, ``close()`` (called
+once when ``bench control`` stops: end the controller's own processes or files) and
 ``on_lookahead(k, sample)``: the look-ahead road sensor's sample that came with tick ``k``
 (after that tick's IMU sample; :class:`controller.lookahead.LookaheadSample`), in active road
 tests on a plant that has the sensor.

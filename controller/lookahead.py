@@ -22,7 +22,10 @@ Written by hand: the buffer and the glue.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
+from functools import partial
+from typing import Any
 
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
@@ -31,7 +34,12 @@ from bridge.protocol import LOOKAHEAD_HEIGHT_INVALID, LOOKAHEAD_HEIGHT_STEP
 from controller.api import Command, ControllerSetup, FloatArray
 from controller.design import box_project
 from controller.design_model import DesignModel, physical_design_model
-from controller.lookahead_design import LookaheadDesign, LookaheadWeights, design_lookahead
+from controller.lookahead_design import (
+    LookaheadDesign,
+    LookaheadWeights,
+    design_lookahead,
+    lqg_and_lookahead,
+)
 from controller.lqg_controller import LqgController
 from controller.model_file import load_model_file
 
@@ -319,16 +327,20 @@ class LookaheadController(LqgController):
                                        self.setup.force_limit, self.design_speed)
         self.law = LookaheadLqg(self.design, self.setup.force_limit, self.preview)
 
-    def _fit_and_design(self) -> None:  # the background worker on a bus
-        super()._fit_and_design()
-        if self.session.identified is not None and self._worker_error is None:
-            try:
-                self._design(self.session.identified.model)
-            except (ValueError, np.linalg.LinAlgError) as exc:
-                self._worker_error = f"look-ahead design failed: {exc}"
+    def _design_job(self) -> Callable[[], Any]:  # the LQG's and the look-ahead's, in the child
+        s = self.session
+        assert s.identified is not None and s.calibration is not None
+        return partial(lqg_and_lookahead, s.design_job(), s.identified.model,
+                       s.calibration.variance, self.weights, self.setup.force_limit,
+                       self.design_speed)
+
+    def _adopt_design(self, result: Any) -> None:
+        lqg_design, self.design = result
+        self.law = LookaheadLqg(self.design, self.setup.force_limit, self.preview)
+        super()._adopt_design(lqg_design)
 
     def _ready(self) -> bool:
-        if self.law is None and self.phase == "closed_loop" and self._worker is None:
+        if self.law is None and self.phase == "closed_loop" and self._stage is None:
             ident = self.session.identified
             if ident is None:
                 return False

@@ -28,7 +28,9 @@ solutions are python-control's.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -214,3 +216,10 @@ def design_lookahead(model: DesignModel, noise_var: FloatArray,
     return LookaheadDesign(K=K, Kff=Kff, H=H, rough=rough, kf=kf, kf_rough=kf_rough,
                            Bq=model.Bq, weights=w, peak_force_n=peak_f, peak_mu=peak_mu,
                            iterations=it)
+
+
+def lqg_and_lookahead(lqg_job: Callable[[], Any], model: DesignModel, noise_var: FloatArray,
+                      weights: LookaheadWeights, force_limit: float, speed: float
+                      ) -> tuple[Any, LookaheadDesign]:
+    """The LQG's design job and the look-ahead design (one job of the child process)."""
+    return lqg_job(), design_lookahead(model, noise_var, weights, force_limit, speed)

@@ -2,31 +2,32 @@
 
 :class:`LqgController` wraps a :class:`controller.session.ControllerSession`: it waits for a
 campaign (phase ``waiting`` asks the rig for one), runs the noise calibration and the multisine
-campaign (commands with ``posts``), identifies and designs (in a background thread on a bus, so
-the loop keeps answering: zero force, posts held, meanwhile; inline offline), then closes the loop
-with the LQG (or the wheelbase-preview LQG); each road test restarts the estimator from rest.
-From a saved model it starts in closed loop. :func:`lqg` and :func:`preview_lqg` are its
-factories; :class:`controller.api.Passive` is the third built-in.
+campaign (commands with ``posts``), identifies and designs (on a bus in a child process,
+:class:`controller.worker.JobProcess`, so the loop keeps answering: zero force, posts held,
+meanwhile; inline offline), then closes the loop with the LQG (or the wheelbase-preview LQG);
+each road test restarts the estimator from rest. From a saved model it starts in closed loop.
+:func:`lqg` and :func:`preview_lqg` are its factories; :class:`controller.api.Passive` is the
+third built-in.
 """
 
 from __future__ import annotations
 
-import sys
-import threading
+import time
+from collections.abc import Callable
 from dataclasses import replace
+from typing import Any
 
 import numpy as np
 
-from bridge.clock import follow_main_priority
 from controller.api import Command, ControllerSetup, FloatArray
 from controller.excitation import multisine_plan
 from controller.session import ControllerSession, SessionConfig
+from controller.worker import JobError, JobProcess
 
 _ZERO4 = np.zeros(4)
 _IDLE = ("waiting", "stopped", "fault")
-
-#: GIL switch interval while the background identification and design run, s.
-WORKER_SWITCH_INTERVAL_S = 1e-4
+#: What the job process imports while the rig waits (identification and design).
+_WARM = ("controller.identify", "controller.design")
 
 
 class LqgController:
@@ -39,8 +40,9 @@ class LqgController:
     preview : bool
         The wheelbase-preview LQG (needs ``setup.speed_mps``).
     background : bool, optional
-        Identify and design in a thread (a bus node) instead of inline on the next sample
-        (default: in a thread unless ``setup.offline``).
+        Identify and design in a child process (a bus node) instead of inline on the next
+        sample (default: in a child process unless ``setup.offline``); the process starts with
+        the controller (it imports while the rig waits) and ends with :meth:`close`.
     session_config : SessionConfig, optional
         Full session settings (hold and resync ticks, weights, ...); default from ``setup``.
     """
@@ -66,19 +68,20 @@ class LqgController:
                      else {"n_periods": int(setup.campaign_periods)})
             plan = multisine_plan(cfg.rate_hz, seed=setup.seed, **extra)  # type: ignore[arg-type]
             self.session = ControllerSession(cfg, plan)
-        self._worker: threading.Thread | None = None
-        self._worker_error: str | None = None
+        self._jobs: JobProcess | None = None
+        self._stage: str | None = None  # "identifying" or "designing" while a job runs
         self._post_hold = _ZERO4.copy()
         self.error = ""
+        if background and setup.model is None:
+            self._jobs = JobProcess(_WARM)
 
     # -- what the node reads -----------------------------------------------------------------
     @property
     def phase(self) -> str:
-        """The session's phase; ``identifying`` while the background fit runs."""
-        self._poll()
-        if self._worker is not None:
-            return "designing" if self.session.phase == "designing" else "identifying"
-        return self.session.phase
+        """The session's phase (``identifying``, ``designing`` while the child works)."""
+        if self._stage is not None:
+            self._poll(0.0)
+        return self._stage or self.session.phase
 
     @property
     def progress(self) -> float:
@@ -96,9 +99,17 @@ class LqgController:
 
     def wait(self, timeout: float | None = None) -> str:
         """Wait for a background identification and design to end; returns the phase."""
-        if self._worker is not None:
-            self._worker.join(timeout)
+        end = None if timeout is None else time.monotonic() + timeout
+        while self._poll(None if end is None else max(end - time.monotonic(), 0.0)):
+            if end is not None and time.monotonic() >= end:
+                break
         return self.phase
+
+    def close(self) -> None:
+        """End the job process (a running design is abandoned)."""
+        if self._jobs is not None:
+            self._jobs.close()
+            self._jobs = None
 
     # -- the Controller protocol ------------------------------------------------------------
     def new_sequence(self, kind: str) -> None:
@@ -113,7 +124,7 @@ class LqgController:
         """The session's command for tick ``k+1`` (zero force outside its active phases)."""
         s = self.session
         phase = self.phase
-        if phase in ("identifying", "designing") and self._worker is not None:
+        if self._stage is not None:
             return Command(_ZERO4, self._post_hold, _ZERO4, "identifying", posts=True)
         if phase in _IDLE:
             return Command(_ZERO4, _ZERO4, _ZERO4, phase)
@@ -124,11 +135,9 @@ class LqgController:
                 s.restart_closed_loop()
                 return Command(_ZERO4, _ZERO4, _ZERO4, "restart")
         cmd = s.on_sample(k, imu)
-        if s.phase == "identifying" and self.background:
+        if s.phase == "identifying" and self._jobs is not None:
             self._post_hold = cmd.post_disp.copy()
-            self._worker = threading.Thread(target=self._fit_and_design, name="identify",
-                                            daemon=True)
-            self._worker.start()
+            self._submit("identifying", s.identify_job())
         return cmd
 
     def on_missing(self, k: int) -> Command:
@@ -138,38 +147,46 @@ class LqgController:
         return Command(_ZERO4, _ZERO4, _ZERO4, "idle")
 
     # -- background identification ----------------------------------------------------------
-    def _fit_and_design(self) -> None:
-        follow_main_priority()  # below the loop, above other processes (GIL hand-over)
-        # The design's search is seconds of Python bytecode: at the default 5 ms switch
-        # interval the loop thread waits for the GIL longer than a tick (the campaign's end
-        # saw 216 late answers and 24 one-tick fallbacks); at 0.1 ms: 49 and 8 (20 us: no better).
-        interval = sys.getswitchinterval()
-        sys.setswitchinterval(min(interval, WORKER_SWITCH_INTERVAL_S))
-        try:
-            self._identify_and_design()
-        finally:
-            sys.setswitchinterval(interval)
+    def _design_job(self) -> Callable[[], Any]:
+        """The design job; its result goes to :meth:`_adopt_design`."""
+        return self.session.design_job()
 
-    def _identify_and_design(self) -> None:
-        s = self.session
-        try:
-            s.identify()
-        except (ValueError, np.linalg.LinAlgError, RuntimeError) as exc:
-            self._worker_error = f"identification failed: {exc}"
-            return
-        try:
-            s.design()
-        except (ValueError, np.linalg.LinAlgError, RuntimeError) as exc:
-            self._worker_error = f"design failed: {exc}"
+    def _adopt_design(self, result: Any) -> None:
+        self.session.engage(*result)
 
-    def _poll(self) -> None:
-        w = self._worker
-        if w is None or w.is_alive():
-            return
-        self._worker = None
-        if self._worker_error is not None:
-            self.error = self._worker_error
-            self.session.phase, self.session.error = "fault", self.error
+    def _submit(self, stage: str, job: Callable[[], Any]) -> None:
+        assert self._jobs is not None
+        self._stage = stage
+        try:
+            self._jobs.submit(job)
+        except JobError as exc:
+            self._fail(str(exc))
+
+    def _poll(self, timeout: float | None) -> bool:
+        """Take a finished job's result; returns whether a job still runs."""
+        if self._stage is None or self._jobs is None:
+            return False
+        stage = self._stage
+        try:
+            done, result = self._jobs.result(timeout)
+        except JobError as exc:
+            self._fail(str(exc))
+            return False
+        if not done:
+            return True
+        if stage == "identifying":
+            self.session.adopt_identified(result)
+            self._submit("designing", self._design_job())
+        else:
+            self._stage = None
+            self._adopt_design(result)
+        return self._stage is not None
+
+    def _fail(self, why: str) -> None:
+        what = "identification" if self._stage == "identifying" else "design"
+        self._stage = None
+        self.error = f"{what} failed: {why}"
+        self.session.phase, self.session.error = "fault", self.error
 
 
 def lqg(setup: ControllerSetup) -> LqgController:

@@ -11,9 +11,9 @@ controller's (default: :class:`controller.lqg_controller.LqgController` built fr
 
 Phases (``CTRL_Status.Phase`` at 10 Hz and at every change, and ``phase`` events in the MCAP):
 the controller's ``phase`` (``closed_loop`` if it has none). The built-in LQG: waiting (for the
-rig's ``start_campaign``) -> calibrating -> exciting -> identifying -> designing (in its own
-thread; the loop answers zero force meanwhile) -> closed_loop -> stopped; ``--model`` starts in
-closed_loop. Once the controller reaches closed_loop after a campaign its model is saved
+rig's ``start_campaign``) -> calibrating -> exciting -> identifying -> designing (in a
+child process; the loop answers zero force meanwhile) -> closed_loop -> stopped; ``--model``
+starts in closed_loop. Once the controller reaches closed_loop after a campaign its model is saved
 (``model_out``, if it has ``save_model``); a controller in phase fault raises FaultFlags bit 2
 (identification) or 3 (design) by its ``error``.
 
@@ -90,7 +90,7 @@ class ControllerNodeConfig:
 
 
 def default_controller(config: ControllerNodeConfig) -> LqgController:
-    """The built-in LQG for ``config`` (identification in a background thread)."""
+    """The built-in LQG for ``config`` (identification and design in a child process)."""
     s = config.session
     setup = ControllerSetup(rate_hz=s.rate_hz, nominal=s.nominal, force_limit=s.force_limit,
                             seed=config.plan_seed, method=s.method,

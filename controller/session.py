@@ -11,8 +11,9 @@ zero (noise calibration); every campaign sample is fed to a
 :class:`~controller.frf.StreamingFrf`; with ``stop_early`` the campaign ends once every input has
 converged. Identification (grey-box by default, :mod:`controller.greybox`; or black-box,
 ``controller.blackbox`` + ``controller.reduction``) and design (:mod:`controller.design`) run
-inline on the next sample (offline), or from a worker thread via :meth:`identify` and
-:meth:`design` with ``auto_advance=False`` (bus node); meanwhile the command is zero force.
+inline on the next sample (offline), or, with ``auto_advance=False``, wherever the caller runs
+:meth:`identify_job` and :meth:`design_job` (the bus node: a child process); meanwhile the
+command is zero force.
 
 Missing samples (a gap in ``k``, a NaN sample, or :meth:`on_missing`): in closed loop the
 estimator only time-updates (with the forces the plant actually held); the force is *held* for
@@ -27,7 +28,9 @@ Written by hand: the state machine and the bookkeeping.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -211,25 +214,38 @@ class ControllerSession:
         self._last_k = k
         return self._campaign_sample(k, self._last_y, missing=True)
 
-    def identify(self) -> IdentifiedModel:
-        """Fit the model to the campaign's FRFs (phase ``identifying`` -> ``designing``)."""
+    def identify_job(self) -> Callable[[], IdentifiedModel]:
+        """The identification as a picklable job (run it anywhere, give its result to
+        :meth:`adopt_identified`); the campaign's FRFs and noise calibration are fixed here."""
         self.frf = self.frf_estimator.estimate()
         self.calibration = self.calibration or self.frf_estimator.calibration()
         cfg = self.config
-        self.identified = identify(self.frf, cfg.method, cfg.nominal, cfg.rate_hz)
+        return partial(identify, self.frf, cfg.method, cfg.nominal, cfg.rate_hz)
+
+    def adopt_identified(self, model: IdentifiedModel) -> IdentifiedModel:
+        """Take the identified model (phase ``identifying`` -> ``designing``)."""
+        self.identified = model
         self.phase = "designing"
-        return self.identified
+        return model
+
+    def identify(self) -> IdentifiedModel:
+        """Fit the model to the campaign's FRFs (phase ``identifying`` -> ``designing``)."""
+        return self.adopt_identified(self.identify_job()())
+
+    def design_job(self) -> Callable[[], tuple[Lqg, DesignReport]]:
+        """The design on the identified model as a picklable job (its result goes to
+        :meth:`engage`)."""
+        if self.identified is None or self.calibration is None:
+            raise ValueError("design: expected an identified model and a noise calibration")
+        cfg = self.config
+        return partial(design_lqg, self.identified.model, self.calibration.variance,
+                       method=cfg.method, weights=cfg.weights, force_limit=cfg.force_limit,
+                       nominal=cfg.nominal, preview_speed=cfg.preview_speed,
+                       force_rate_limit=cfg.force_rate_limit)
 
     def design(self) -> Lqg:
         """Design the LQG on the identified model (phase ``designing`` -> ``closed_loop``)."""
-        if self.identified is None or self.calibration is None:
-            raise ValueError("design: expected an identified model and a noise calibration")
-        lqg, report = design_lqg(self.identified.model, self.calibration.variance,
-                                 method=self.config.method, weights=self.config.weights,
-                                 force_limit=self.config.force_limit,
-                                 nominal=self.config.nominal,
-                                 preview_speed=self.config.preview_speed,
-                                 force_rate_limit=self.config.force_rate_limit)
+        lqg, report = self.design_job()()
         self.engage(lqg, report)
         return lqg
 

@@ -165,7 +165,7 @@ class ProgressView:
 def run(args: argparse.Namespace) -> int:
     rate = check_rate(args.rate)
     node_options(args)  # every option checked before the bus opens
-    sys.setswitchinterval(1e-4)  # the worker thread must not hold the GIL for 5 ms at a time
+    sys.setswitchinterval(1e-4)  # helper threads (log pump, bus) must not hold the GIL for 5 ms
     cfg = ControllerNodeConfig(
         session=session_config(args, rate), plan_seed=args.plan_seed, clock=args.clock,
         campaign_periods=args.campaign_periods,
@@ -226,6 +226,9 @@ def run(args: argparse.Namespace) -> int:
                 rc = EXIT_LOG_FAILED
     finally:
         view.close()
+        close = getattr(controller, "close", None)
+        if close is not None:
+            close()
         stats = node.stats() if node is not None else {}
         stats.update(guard_stats(bus, codec))
         stats["bus"] = bus_description(bus)

@@ -79,6 +79,12 @@ def mcap_settings(path: Path) -> dict[str, str]:
     return {} if found is None else dict(found.metadata)
 
 
+def _close(node: ControllerNode) -> None:
+    close = getattr(node.controller, "close", None)
+    if close is not None:
+        close()
+
+
 def identify_log(path: Path, config: ControllerNodeConfig) -> ControllerNode:
     """Feed the log's campaign frames to a controller node; returns it after the design.
 
@@ -96,6 +102,7 @@ def identify_log(path: Path, config: ControllerNodeConfig) -> ControllerNode:
                 early.append(msg)
                 continue
             if msg.arbitration_id in CAMPAIGN_IDS_FD:
+                _close(node)
                 node = ControllerNode(_NoBus(), Codec(node="CONTROLLER", fd=True), config)
                 ids = CAMPAIGN_IDS_FD
             elif msg.arbitration_id in CAMPAIGN_IDS:
@@ -118,6 +125,7 @@ def identify_log(path: Path, config: ControllerNodeConfig) -> ControllerNode:
     wait = getattr(node.controller, "wait", None)
     if wait is not None:
         wait()
+    _close(node)
     node.sync()
     if node.phase != "closed_loop":
         raise BenchError(f"{path}: identification ended in phase {node.phase}: {node.error}")
