@@ -20,6 +20,7 @@ import pytest
 from tools import cmd_report
 from tools.errors import BenchError
 from tools.report.executor import run_all
+from tools.report.limits import LOOKAHEAD_LABEL
 from tools.report.page import fmt
 from tools.report.plan import TABLE2_ROADS, road_key
 from tools.report.studies import run_study
@@ -196,4 +197,7 @@ def test_limits_table_puts_every_design_above_the_clairvoyant_bound(
     for row in causal:
         assert row[cost] > 1.0, row[0]
         assert row[_col(table, "worst/paper")] > bound[_col(table, "worst/paper")], row[0]
+    # the look-ahead LQG knows the road 10 m ahead, still not the whole run: above the QP too
+    ahead = _row(table, f"paper_sedan bumpy: {LOOKAHEAD_LABEL}")
+    assert 1.0 < ahead[cost] < min(row[cost] for row in causal)
     assert "limits.png" in report["json"]["figures"]

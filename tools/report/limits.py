@@ -2,7 +2,8 @@
 
 The ``limits`` study runs :func:`tools.limits.run_limit` (clairvoyant programs, full-state LQR)
 for one vehicle on the paper's roads; the table puts them beside the causal rungs the other
-studies already ran (the grey-box LQG and its oracle, the preview LQG): each design's 7 RMS
+studies already ran (the grey-box LQG and its oracle, the preview LQG, the look-ahead preview
+LQG with the road sensor's defaults): each design's 7 RMS
 ratios to passive, its worst / paper (the largest ratio over the paper's, < 1 beats the paper
 on all 7 rows), its distance to the clairvoyant bound on that number (worst / paper over the
 minimax program's) and its objective cost over the clairvoyant QP's optimum. Only glue.
@@ -29,6 +30,7 @@ COLUMNS = ["design", "heave", "pitch", "roll", "eta1", "eta2", "eta3", "eta4", "
 LABELS = {"clairvoyant-minimax": "clairvoyant, minimax worst/paper (bound)",
           "clairvoyant": "clairvoyant, LQR cost (QP bound on the cost)",
           "full-state-lqr": "full-state LQR (true state, no preview)"}
+LOOKAHEAD_LABEL = "look-ahead preview LQG (road sensor 10 m ahead, identified)"
 
 
 def limits_study(spec: Spec) -> dict[str, Any]:
@@ -74,6 +76,9 @@ def _causal(results: dict[str, Any], vehicle: str, road: str) -> list[tuple[str,
     prev = results.get(f"preview-lqg {road}", {}).get("roads", {}).get(key, {})
     if vehicle == "paper_sedan" and "limits" in prev:
         out.append(("preview LQG (identified)", prev["limits"]))
+    ahead = results.get(f"lookahead {vehicle}", {}).get("roads", {}).get(key, {})
+    if "limits" in ahead:
+        out.append((LOOKAHEAD_LABEL, ahead["limits"]))
     return out
 
 

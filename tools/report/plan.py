@@ -104,6 +104,11 @@ def study_specs(quick: bool, tiny: bool = False) -> list[Spec]:
                    "oracle": False} for road, r in TABLE2_ROADS.items()]
     limit_cars = ("paper_sedan",) if quick or tiny else ("paper_sedan", *VEHICLES)
     limit_roads = ["bumpy"] if tiny else list(TABLE2_ROADS)
+    # the look-ahead road sensor and its preview LQG (the sensor's defaults), a causal rung
+    specs += [{"kind": "baseline", "id": f"lookahead {car}", "controller": "lookahead",
+               "vehicle": None if car == "paper_sedan" else car,
+               "campaign_periods": s["periods"],
+               "roads": [TABLE2_ROADS[road] for road in limit_roads]} for car in limit_cars]
     specs += [{"kind": "limits", "id": f"limits {car} {road}", "vehicle": car,
                "roads": [TABLE2_ROADS[road]],
                # the test's setting leaves out the minimax program (the costliest solve)

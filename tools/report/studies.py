@@ -303,8 +303,10 @@ def baseline(spec: Spec) -> dict[str, Any]:
     for r in spec["roads"]:
         road = build_road(r[0], float(r[1]), float(r[2]), vehicle, RATE_HZ, int(r[3]))
         out = run_controlled(vehicle, road, spec["controller"], rate_hz=RATE_HZ,
-                             seed=int(spec.get("seed", 0)), imu_noise=spec.get("imu_noise"))
-        roads[road_key(r)] = {"passive": out["passive_metrics"], "active": out["metrics"]}
+                             seed=int(spec.get("seed", 0)), imu_noise=spec.get("imu_noise"),
+                             campaign_periods=spec.get("campaign_periods"))
+        roads[road_key(r)] = {"passive": out["passive_metrics"], "active": out["metrics"],
+                              "limits": out["limits"]}
     return {"roads": roads}
 
 
