@@ -122,9 +122,7 @@ def iso_variance(A: FloatArray, Bq: FloatArray, Cr: FloatArray, Dr: FloatArray, 
     f = iso_frequencies(n_freq)
     g_v = (2.0 * np.pi * N0) ** 2 * ISO_GD_N0 * ISO_SPEED
     zk = np.exp(2j * np.pi * f * dt)
-    n = A.shape[0]
-    H = np.linalg.solve(zk[:, None, None] * np.eye(n) - A, np.broadcast_to(Bq, (f.size, *Bq.shape)))
-    H = Cr @ H + Dr  # (f, 7, 4)
+    H = frequency_response(A, Bq, Cr, zk) + Dr  # (f, rows, 4)
     lag = np.exp(-2j * np.pi * f * wheelbase / ISO_SPEED)[:, None]
     left = H[:, :, 0] + lag * H[:, :, 2]
     right = H[:, :, 1] + lag * H[:, :, 3]
@@ -132,6 +130,22 @@ def iso_variance(A: FloatArray, Bq: FloatArray, Cr: FloatArray, Dr: FloatArray, 
     if weight is not None:
         psd = psd * np.asarray(weight)[:, None]
     return np.asarray(np.trapezoid(psd, f, axis=0), dtype=float)
+
+
+def frequency_response(A: FloatArray, B: FloatArray, C: FloatArray, z: NDArray[np.complex128]
+                       ) -> NDArray[np.complex128]:
+    """``C (z I - A)^-1 B`` at each ``z``, shape (len(z), rows of C, columns of B).
+
+    Through the complex Schur form ``A = U T U^H`` (backward stable, also for the delay line's
+    defective eigenvalues): one triangular solve per frequency, O(n^2) instead of O(n^3).
+    """
+    T, U = scipy.linalg.schur(A.astype(complex), output="complex")
+    Bt, Ct = U.conj().T @ B, C @ U
+    eye = np.eye(A.shape[0])
+    out = np.empty((z.size, C.shape[0], B.shape[1]), dtype=complex)
+    for i, zi in enumerate(z):
+        out[i] = Ct @ scipy.linalg.solve_triangular(zi * eye - T, Bt, check_finite=False)
+    return out
 
 
 def simulate_loop(loop: ClosedLoop, lqg: Lqg, q: FloatArray) -> FloatArray:

@@ -17,6 +17,7 @@ from controller.design import (
 from controller.design_loop import (
     closed_loop,
     force_step_variance,
+    frequency_response,
     noise_variance,
     row_matrices,
 )
@@ -87,6 +88,22 @@ def test_the_noise_share_is_the_sample_variance_of_a_noisy_run(model) -> None:
     steps = np.diff(forces, axis=0)[5000:]
     np.testing.assert_allclose(np.var(steps, axis=0),
                                force_step_variance(quiet, loop, NOISE_VAR, DT, 2.68), rtol=0.08)
+
+
+def test_the_frequency_response_is_the_resolvent_s_also_for_a_delay_line() -> None:
+    """Schur form against a dense solve at every frequency, with a shift block (a delay line:
+    one eigenvalue 0 of multiplicity 40, defective) beside a random stable block."""
+    rng = np.random.default_rng(3)
+    n = 60
+    A = np.zeros((n, n))
+    A[:20, :20] = rng.normal(size=(20, 20)) / np.sqrt(20) * 0.8
+    A[20:, 20:] = np.diag(np.ones(39), -1)
+    A[:20, -1] = rng.normal(size=20)  # the line's end feeds the car
+    B, C = rng.normal(size=(n, 4)), rng.normal(size=(7, n))
+    z = np.exp(2j * np.pi * np.geomspace(0.5, 40.0, 50) / 500.0)
+    dense = C @ np.linalg.solve(z[:, None, None] * np.eye(n) - A, np.broadcast_to(B, (50, n, 4)))
+    np.testing.assert_allclose(frequency_response(A, B, C, z), dense, rtol=1e-9,
+                               atol=1e-9 * np.abs(dense).max())
 
 
 def test_rows_of_the_passive_car_are_one(model) -> None:
