@@ -279,7 +279,16 @@ def design_lqg(model: DesignModel, noise_var: FloatArray, *, method: str = "grey
         return _minimax_design(model, noise_var, q, force_limit, step)
     best, final_w, it = _search(model, noise_var, w, q, force_limit, "mu", w.target_peak_mu,
                                 max_iter, builder, None)
-    return best[0], _report(model, final_w, best[2], best[3], it, best[1])
+    report = _report(model, final_w, best[2], best[3], it, best[1])
+    if weights is not None or preview_speed is None:
+        return best[0], report
+    from controller.preview import adaptive_preview_lqg
+
+    step = None if force_rate_limit is None else force_rate_limit * model.dt
+    lqg, rough_w, levels, spent = adaptive_preview_lqg(model, noise_var, best[0], final_w,
+                                                       force_limit, speed, step, q)
+    return lqg, replace(report, rough_weights=rough_w, roughness_levels=levels,
+                        iterations=it + spent)
 
 
 def _minimax_design(model: DesignModel, noise_var: FloatArray, q: FloatArray,

@@ -86,16 +86,17 @@ def noise_variance(loop: ClosedLoop, noise_var: FloatArray) -> FloatArray:
 
 
 def force_step_variance(road: ClosedLoop, noise: ClosedLoop, noise_var: FloatArray, dt: float,
-                        wheelbase: float) -> FloatArray:
+                        wheelbase: float, speed: float = ISO_SPEED) -> FloatArray:
     """Variance of each actuator's force change per tick, N^2 (4,): on the ISO C design road
-    through ``road`` plus the IMU noise through ``noise`` (both loops end with the force)."""
+    (at ``speed``, m/s) through ``road`` plus the IMU noise through ``noise`` (both loops end
+    with the force)."""
     out = np.zeros(4)
     for loop, driven_by_road in ((road, True), (noise, False)):
         f0 = loop.A.shape[0] - 4
         C = loop.A[f0:].copy()
         C[:, f0:] -= np.eye(4)  # F_k+1 - F_k
         if driven_by_road:
-            out += iso_variance(loop.A, loop.Bq, C, loop.Bq[f0:], dt, wheelbase)
+            out += iso_variance(loop.A, loop.Bq, C, loop.Bq[f0:], dt, wheelbase, speed=speed)
         else:
             R = np.diag(noise_var)
             P = scipy.linalg.solve_discrete_lyapunov(loop.A, loop.Bv @ R @ loop.Bv.T)
@@ -104,26 +105,28 @@ def force_step_variance(road: ClosedLoop, noise: ClosedLoop, noise_var: FloatArr
     return out
 
 
-def iso_frequencies(n_freq: int = 240) -> FloatArray:
-    """The ISO design road's frequency grid, Hz (log-spaced over the ISO band at its speed)."""
-    return np.geomspace(ISO_BAND[0] * ISO_SPEED, ISO_BAND[1] * ISO_SPEED, n_freq)
+def iso_frequencies(n_freq: int = 240, speed: float = ISO_SPEED) -> FloatArray:
+    """The ISO design road's frequency grid, Hz (log-spaced over the ISO band at ``speed``,
+    m/s)."""
+    return np.geomspace(ISO_BAND[0] * speed, ISO_BAND[1] * speed, n_freq)
 
 
 def iso_variance(A: FloatArray, Bq: FloatArray, Cr: FloatArray, Dr: FloatArray, dt: float,
                  wheelbase: float, n_freq: int = 240,
-                 weight: FloatArray | None = None) -> FloatArray:
+                 weight: FloatArray | None = None, speed: float = ISO_SPEED) -> FloatArray:
     """Variance of the rows ``Cr x + Dr q`` of ``x+ = A x + Bq q`` on the ISO C design road.
 
     Road velocity one-sided PSD ``(2 pi n0)^2 Gd(n0) V`` (waviness 2: white) in the ISO band
     times V; left and right tracks independent; rear input the front's ``wheelbase / V``
     later. Trapezoid on a log grid of ``n_freq`` frequencies (:func:`iso_frequencies`);
-    ``weight`` (n_freq,) multiplies the PSD (a filter's squared gain).
+    ``weight`` (n_freq,) multiplies the PSD (a filter's squared gain); ``speed``: the car's,
+    m/s (default the design road's 10).
     """
-    f = iso_frequencies(n_freq)
-    g_v = (2.0 * np.pi * N0) ** 2 * ISO_GD_N0 * ISO_SPEED
+    f = iso_frequencies(n_freq, speed)
+    g_v = (2.0 * np.pi * N0) ** 2 * ISO_GD_N0 * speed
     zk = np.exp(2j * np.pi * f * dt)
     H = frequency_response(A, Bq, Cr, zk) + Dr  # (f, rows, 4)
-    lag = np.exp(-2j * np.pi * f * wheelbase / ISO_SPEED)[:, None]
+    lag = np.exp(-2j * np.pi * f * wheelbase / speed)[:, None]
     left = H[:, :, 0] + lag * H[:, :, 2]
     right = H[:, :, 1] + lag * H[:, :, 3]
     psd = (np.abs(left) ** 2 + np.abs(right) ** 2) * g_v
@@ -169,8 +172,10 @@ def simulate_loop(loop: ClosedLoop, lqg: Lqg, q: FloatArray) -> FloatArray:
     return xs
 
 
-def passive_rows(model: DesignModel, q: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """RMS of the 7 rows without force: the bumpy road ``q`` (n, 4) and the ISO C road."""
+def passive_rows(model: DesignModel, q: FloatArray, speed: float = ISO_SPEED
+                 ) -> tuple[FloatArray, FloatArray]:
+    """RMS of the 7 rows without force: the bumpy road ``q`` (n, 4) and the ISO C road at
+    ``speed`` (m/s)."""
     Cx, _, Dq = row_matrices(model)
     x = np.zeros(model.n_states)
     xs = np.empty((q.shape[0], model.n_states))
@@ -178,14 +183,16 @@ def passive_rows(model: DesignModel, q: FloatArray) -> tuple[FloatArray, FloatAr
         xs[k] = x
         x = model.A @ x + model.Bq @ q[k]
     bumpy = np.sqrt(np.mean((xs @ Cx.T + q @ Dq.T) ** 2, axis=0))
-    iso = np.sqrt(iso_variance(model.A, model.Bq, Cx, Dq, model.dt, model.wheelbase))
+    iso = np.sqrt(iso_variance(model.A, model.Bq, Cx, Dq, model.dt, model.wheelbase,
+                               speed=speed))
     return bumpy, iso
 
 
 def roughness_levels(model: DesignModel, smooth: Lqg, rough: Lqg, noise_var: FloatArray,
-                     design_road: FloatArray | None = None) -> tuple[float, float] | None:
+                     design_road: FloatArray | None = None, speed: float = ISO_SPEED
+                     ) -> tuple[float, float] | None:
     """``(lo, hi)`` of :class:`controller.runtime.RoadAdaptive`'s roughness from the design
-    roads, or None when the detector cannot tell them apart.
+    roads (ISO C at ``speed``, m/s), or None when the detector cannot tell them apart.
 
     ``hi``: a quarter of the ISO C design road's band-passed vertical acceleration variance
     with the rough gain (an ISO B road, a quarter of C's PSD, is already rough); ``lo``: four
@@ -204,11 +211,11 @@ def roughness_levels(model: DesignModel, smooth: Lqg, rough: Lqg, noise_var: Flo
     r = scipy.signal.lfilter([1.0 - decay], [1.0, -decay], scipy.signal.sosfilt(sos, az) ** 2)
     impulse = scipy.signal.sosfilt(sos, np.r_[1.0, np.zeros(int(fs))])
     floor = float(noise_var[0]) * float(np.sum(impulse**2))
-    f = iso_frequencies()
+    f = iso_frequencies(speed=speed)
     _, h = scipy.signal.sosfreqz(sos, worN=f, fs=fs)
     road = closed_loop(car, rough)
     iso = iso_variance(road.A, road.Bq, road.Cr[:1], road.Dr[:1], model.dt, model.wheelbase,
-                       weight=np.abs(h) ** 2)
+                       weight=np.abs(h) ** 2, speed=speed)
     hi = 0.25 * float(iso[0])
     lo = max(4.0 * (float(np.max(r)) + floor), hi / 16.0)
     return (lo, hi) if lo < hi else None

@@ -30,6 +30,7 @@ import scipy.optimize
 from numpy.typing import NDArray
 
 from controller.design_loop import (
+    ISO_SPEED,
     closed_loop,
     force_step_variance,
     iso_variance,
@@ -94,16 +95,17 @@ class MinimaxSearch:
 
     def __init__(self, model: DesignModel, noise_var: FloatArray, build: object,
                  design_road: FloatArray | None = None,
-                 iso_margin: float | None = ISO_MARGIN, road: str = "bumpy") -> None:
+                 iso_margin: float | None = ISO_MARGIN, road: str = "bumpy",
+                 iso_speed: float = ISO_SPEED) -> None:
         if road not in ("bumpy", "iso-C"):
             raise ValueError(f"minimax road {road!r}: expected 'bumpy' or 'iso-C'")
         self.model, self.build = model, build
-        self.iso_margin, self.road = iso_margin, road
+        self.iso_margin, self.road, self.iso_speed = iso_margin, road, iso_speed
         self.noise_var = np.asarray(noise_var, dtype=float)
         self.q = (bumpy_road(1.0 / model.dt, model.wheelbase) if design_road is None
                   else np.asarray(design_road, dtype=float))
         self.car = model.full or model
-        self.passive_bumpy, self.passive_iso = passive_rows(self.car, self.q)
+        self.passive_bumpy, self.passive_iso = passive_rows(self.car, self.q, iso_speed)
         self.paper = paper_row_ratios("bumpy")
         self.evaluations = 0
         self._log_mu = float(np.log(TUNED_WEIGHTS.mu))
@@ -133,14 +135,15 @@ class MinimaxSearch:
         xs = simulate_loop(road, lqg, self.q)
         r = xs @ road.Cr.T + self.q @ road.Dr.T
         bumpy = np.sqrt(np.mean(r**2, axis=0) + nv) / self.passive_bumpy
-        iso = np.sqrt(iso_variance(road.A, road.Bq, road.Cr, road.Dr, m.dt, m.wheelbase)
-                      + nv) / self.passive_iso
+        iso = np.sqrt(iso_variance(road.A, road.Bq, road.Cr, road.Dr, m.dt, m.wheelbase,
+                                   speed=self.iso_speed) + nv) / self.passive_iso
         mu = car.index("mu")
         defl = xs[:, :car.n_states] @ car.Cz[mu].T + xs[:, -4:] @ car.Dz[mu].T
         peak_mu = float(np.max(np.abs(defl)))
         slew = 0.0
         if self.road == "iso-C" and lqg.rate_step is not None:
-            var = force_step_variance(road, loop, self.noise_var, m.dt, m.wheelbase)
+            var = force_step_variance(road, loop, self.noise_var, m.dt, m.wheelbase,
+                                      self.iso_speed)
             slew = 3.0 * float(np.sqrt(np.max(var))) / lqg.rate_step
         return bumpy, iso, peak_mu, slew
 
@@ -225,7 +228,7 @@ def minimax_weights(model: DesignModel, noise_var: FloatArray, build: object,
                     max_evaluations: int = MAX_EVALUATIONS,
                     design_road: FloatArray | None = None,
                     iso_margin: float | None = ISO_MARGIN, observer: bool = True,
-                    road: str = "bumpy") -> MinimaxResult:
+                    road: str = "bumpy", iso_speed: float = ISO_SPEED) -> MinimaxResult:
     """Search the weights of the plain LQG for the minimax score on ``model``.
 
     Parameters
@@ -251,10 +254,12 @@ def minimax_weights(model: DesignModel, noise_var: FloatArray, build: object,
     road : {"bumpy", "iso-C"}
         The objective: the worst bumpy row over the paper's, or the worst ISO C row over
         passive (a rough-road gain).
+    iso_speed : float
+        The ISO C design road's speed, m/s (a preview LQG's: its design speed).
     """
     if not model.index("mu") or not model.index("eta"):
         raise ValueError("minimax_weights: expected a grey-box model (eta and mu outputs)")
-    search = MinimaxSearch(model, noise_var, build, design_road, iso_margin, road)
+    search = MinimaxSearch(model, noise_var, build, design_road, iso_margin, road, iso_speed)
     full = _coordinates(start)
     dims = len(_FIELDS) if observer else len(_FIELDS) - 2
     u0 = full[:dims]

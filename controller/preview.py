@@ -16,7 +16,9 @@ the front road from the IMU and, because the delay line is part of the state, ke
 stored values (a fixed-lag smoother for free), so the filter knows the road the rear wheels are
 on; the LQR on the augmented model is the classic preview LQR (the gain on the delay line is the
 feed-forward of the road the rear will meet). Its default weights are
-:data:`controller.weights.PREVIEW_WEIGHTS` (measured in docs/control.md).
+:data:`controller.weights.PREVIEW_WEIGHTS`; designed with them, it is road-adaptive like the
+default LQG (:func:`adaptive_preview_lqg`: a rough-road gain on the same observer, found on the
+ISO C design road at the design speed; measured in docs/control.md).
 
 The runtime is the plain :class:`controller.design.Lqg` with the augmented matrices; per tick it
 is one (n_aug x n_aug) matrix-vector product (n_aug = 14 + 2 (N + 1), 148 at 500 Hz and
@@ -133,6 +135,46 @@ def build_preview_lqg(model: DesignModel, noise_var: FloatArray, W: FloatArray, 
                        np.asarray(noise_var, dtype=float), state_noise=weights.state_noise)
     H = R + aug.Bf.T @ gain.S @ aug.Bf
     return Lqg(kf=kf, K=gain.K, force_limit=force_limit, H=0.5 * (H + H.T)), gain
+
+
+def adaptive_preview_lqg(model: DesignModel, noise_var: FloatArray, smooth: Lqg,
+                         smooth_weights: DesignWeights, force_limit: float, speed: float,
+                         rate_step: float | None, design_road: FloatArray
+                         ) -> tuple[Lqg, DesignWeights, tuple[float, float] | None, int]:
+    """The road-adaptive preview LQG: ``smooth`` (the bumpy-road preview gain) and a rough-road
+    preview gain on the same observer, blended by the road's roughness
+    (:class:`controller.runtime.RoadAdaptive`), as the default LQG does.
+
+    The rough gain's weights come from the minimax of the ISO C design road's rows over
+    passive, at the design ``speed`` (the delay line's), on the model's 15-state twin
+    (:func:`controller.minimax.minimax_weights`, observer held). Returns the LQG, the rough
+    weights, the detector's levels (None: the rough gain alone, the detector cannot tell the
+    roads apart) and the designs spent.
+    """
+    from controller.design import _weights_vectors
+    from controller.design_loop import roughness_levels
+    from controller.minimax import ROUGH_EVALUATIONS, minimax_weights, rough_start
+    from controller.runtime import RoadAdaptive
+
+    aug = preview_model(model, speed, smooth_weights.preview_corr_s)
+
+    def build(w: DesignWeights) -> Lqg:  # the smooth gain's observer: only the regulator
+        Q, R, N = output_cost(aug.Cz, aug.Dz, *_weights_vectors(model, w))
+        gain = dlqr_gain(aug.A, aug.Bf, Q, R, N)
+        H = R + aug.Bf.T @ gain.S @ aug.Bf
+        return Lqg(kf=smooth.kf, K=gain.K, force_limit=force_limit, H=0.5 * (H + H.T),
+                   rate_step=rate_step)
+
+    found = minimax_weights(model, noise_var, build, rough_start(smooth_weights),
+                            ROUGH_EVALUATIONS, design_road, iso_margin=None, observer=False,
+                            road="iso-C", iso_speed=speed)
+    rough = build(found.weights)
+    smooth.rate_step = rate_step
+    levels = roughness_levels(model, smooth, rough, noise_var, design_road, speed)
+    lqg = rough if levels is None else Lqg(
+        kf=smooth.kf, K=smooth.K, force_limit=force_limit, H=smooth.H, rate_step=rate_step,
+        rough=RoadAdaptive(rough.K, rough.H, levels, 1.0 / model.dt))
+    return lqg, found.weights, levels, found.evaluations
 
 
 def preview_builder(speed: float) -> Callable[..., tuple[Lqg, LqrGain]]:

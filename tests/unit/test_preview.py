@@ -8,13 +8,16 @@ import numpy as np
 
 from controller.design import (
     DesignWeights,
+    Lqg,
     _weights_vectors,
     bumpy_road,
+    design_lqg,
     physical_design_model,
     simulate_design,
 )
+from controller.design_loop import closed_loop, iso_variance, noise_variance, passive_rows
 from controller.preview import build_preview_lqg, preview_model
-from fullcar import FullCarParams
+from fullcar import ACTUATOR_RATE_LIMIT, FullCarParams
 
 DT = 1 / 500
 NOISE_VAR = np.array([0.0093, 1.38e-3, 1.38e-3]) ** 2
@@ -73,3 +76,28 @@ def test_preview_closed_loop_is_stable_and_fast() -> None:
     for _ in range(200):
         prev.on_measurement(np.zeros(3), np.zeros(4))
     assert (time.perf_counter() - t0) / 200 < 2e-3  # loose: the real figure is in the docs
+
+
+def _iso_rows(m, lqg: Lqg, speed: float) -> np.ndarray:
+    """The 7 ISO C design-road rows at ``speed`` over passive (the car's 15-state twin)."""
+    car = m.full or m
+    road = closed_loop(car, lqg)
+    var = iso_variance(road.A, road.Bq, road.Cr, road.Dr, m.dt, m.wheelbase, speed=speed)
+    noise = noise_variance(closed_loop(m, lqg), NOISE_VAR)
+    return np.sqrt(var + noise) / passive_rows(car, bumpy_road(500.0, m.wheelbase), speed)[1]
+
+
+def test_the_default_preview_lqg_holds_the_rough_road_with_a_gain_of_its_own() -> None:
+    """Without weights the preview LQG is road-adaptive: a rough-road gain on the same observer
+    (found by the ISO C minimax at the design speed) with every ISO C row below passive, where
+    the bumpy-road preview gain raises the tyre loads."""
+    m = physical_design_model(FullCarParams(), DT)
+    lqg, report = design_lqg(m, NOISE_VAR, preview_speed=SPEED,
+                             force_rate_limit=ACTUATOR_RATE_LIMIT)
+    assert lqg.rough is not None and report.roughness_levels == lqg.rough.levels
+    assert report.rough_weights is not None and report.rough_weights != report.weights
+    smooth = Lqg(kf=lqg.kf, K=lqg.K, force_limit=lqg.force_limit, H=lqg.H)
+    rough = Lqg(kf=lqg.kf, K=lqg.rough.K, force_limit=lqg.force_limit, H=lqg.rough.H)
+    on_smooth, on_rough = _iso_rows(m, smooth, SPEED), _iso_rows(m, rough, SPEED)
+    assert np.max(on_rough) < 1.0
+    assert np.all(on_rough[3:] < on_smooth[3:])  # the tyre loads, which the smooth gain spends
