@@ -76,7 +76,8 @@ class LookaheadWeights:
     eta: float = 2.0
     eta_rear_ratio: float = 1.0
     eta_corner: tuple[float, float, float, float] = (0.5, 2.0, 2.0, 1.0)
-    rough_eta_corner: tuple[float, float, float, float] = (1.0, 2.0, 2.0, 1.0)
+    # a rough road is a tyre-load problem: set on ISO C over the three cars (docs/control.md)
+    rough_eta_corner: tuple[float, float, float, float] = (64.0, 64.0, 32.0, 32.0)
     mu: float = 0.05
     mu_rear_ratio: float = 1.0
     force: float = 2.5e-3

@@ -23,11 +23,10 @@ from sim.roads import make_road
 from sim.vehicle import resolve_vehicle
 from tools.offline import controlled_road_test
 
-#: On the bumpy road the look-ahead controller may lose at most this fraction of a tyre-load
-#: row to the LQG (the road-adaptive LQG's front-left tyre load is ~15 % lower); on ISO C its
-#: tyre loads are not held (the LQG's rough-road gain keeps them below passive, the look-ahead
-#: does not: docs/control.md).
-TYRE_MARGIN = {"bumpy": 0.20, "iso-C": None}
+#: The look-ahead controller may lose at most this fraction of a tyre-load row to the LQG: on
+#: the bumpy road 20 % (the road-adaptive LQG's front-left tyre load is ~15 % lower), on ISO C
+#: 5 % (both rough-road gains hold the tyre loads below passive: docs/control.md).
+TYRE_MARGIN = {"bumpy": 0.20, "iso-C": 0.05}
 
 
 @pytest.mark.parametrize("road_name", ["bumpy", "iso-C"])
@@ -46,9 +45,7 @@ def test_lookahead_beats_the_lqg_on_the_body_and_on_average(model: Path,
         assert max(m["peak_mu"]) < 1.0, name
     ratio = rows["lookahead"] / rows["lqg"]
     assert (ratio[:3] < 1.0).all(), rows  # heave, pitch and roll better
-    margin = TYRE_MARGIN[road_name]
-    if margin is not None:
-        assert (ratio[3:] <= 1 + margin).all(), rows
+    assert (ratio[3:] <= 1 + TYRE_MARGIN[road_name]).all(), rows
     assert np.mean(ratio) < 0.9  # and gains on the rows on average
 
 
