@@ -97,6 +97,9 @@ class ControllerSetup:
     offline : bool
         An offline lockstep run (``bench simulate``): long work (a fit) may run inline, as no
         real-time loop waits for the answer.
+    clock : {"realtime", "lockstep"}
+        The bus loop's clock: under lockstep the plant waits for each answer, so background
+        work need not yield the CPU to the loop.
     """
 
     rate_hz: float = 500.0
@@ -109,6 +112,7 @@ class ControllerSetup:
     model: Path | None = None
     options: dict[str, str] = field(default_factory=dict)
     offline: bool = False
+    clock: str = "realtime"
 
     @property
     def dt(self) -> float:

@@ -22,7 +22,7 @@ import numpy as np
 from controller.api import Command, ControllerSetup, FloatArray
 from controller.excitation import multisine_plan
 from controller.session import ControllerSession, SessionConfig
-from controller.worker import JobError, JobProcess
+from controller.worker import CHILD_NICE, JobError, JobProcess
 
 _ZERO4 = np.zeros(4)
 _IDLE = ("waiting", "stopped", "fault")
@@ -72,8 +72,8 @@ class LqgController:
         self._stage: str | None = None  # "identifying" or "designing" while a job runs
         self._post_hold = _ZERO4.copy()
         self.error = ""
-        if background and setup.model is None:
-            self._jobs = JobProcess(_WARM)
+        if background and setup.model is None:  # below the loop, unless the plant waits
+            self._jobs = JobProcess(_WARM, nice=0 if setup.clock == "lockstep" else CHILD_NICE)
 
     # -- what the node reads -----------------------------------------------------------------
     @property

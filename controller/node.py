@@ -94,7 +94,8 @@ def default_controller(config: ControllerNodeConfig) -> LqgController:
     s = config.session
     setup = ControllerSetup(rate_hz=s.rate_hz, nominal=s.nominal, force_limit=s.force_limit,
                             seed=config.plan_seed, method=s.method,
-                            campaign_periods=config.campaign_periods, model=config.model_in)
+                            campaign_periods=config.campaign_periods, model=config.model_in,
+                            clock=config.clock)
     return LqgController(setup, session_config=s)
 
 

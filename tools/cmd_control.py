@@ -101,7 +101,8 @@ def controller_setup(args: argparse.Namespace, rate: float) -> ControllerSetup:
                            seed=args.plan_seed, method=args.method,
                            campaign_periods=args.campaign_periods,
                            model=None if args.model is None else Path(args.model),
-                           options=parse_options(getattr(args, "controller_option", None)))
+                           options=parse_options(getattr(args, "controller_option", None)),
+                           clock=args.clock)
 
 
 def session_config(args: argparse.Namespace, rate: float) -> SessionConfig:

@@ -73,6 +73,18 @@ def test_the_child_runs_below_the_node() -> None:
         p.close()
 
 
+@pytest.mark.parametrize(("clock", "extra"), [("realtime", CHILD_NICE), ("lockstep", 0)])
+def test_the_lqg_s_child_yields_only_to_a_real_time_loop(clock: str, extra: int) -> None:
+    """A lockstep plant waits for each answer: the design need not run below the loop."""
+    ctrl = LqgController(ControllerSetup(clock=clock), background=True)
+    try:
+        assert ctrl._jobs is not None
+        ctrl._jobs.submit(partial(os.nice, 0))
+        assert _wait(ctrl._jobs) == (True, min(os.nice(0) + extra, 19))
+    finally:
+        ctrl.close()
+
+
 def test_a_dead_child_is_an_error_not_a_hang() -> None:
     p = JobProcess()
     try:
