@@ -1,7 +1,7 @@
 """One child process that runs a node's slow jobs (identification, design) off its loop.
 
 A job is a picklable callable without arguments (a :func:`functools.partial` of a
-module-level function); its result (or its error, as one line) comes back through a pipe that
+module-level function); its result (or its error, as one line) comes back over a socket that
 the loop polls without blocking. The child, ``python -m controller.worker``, is a fresh
 interpreter (no copy of the node's threads or locks), imports ``warm`` modules before the
 first job (the rig's wait, not the campaign's end, pays for scipy and python-control), leaves
@@ -22,6 +22,7 @@ from __future__ import annotations
 import contextlib
 import importlib
 import os
+import pickle
 import queue
 import socket
 import subprocess
@@ -66,11 +67,11 @@ def _serve(conn: Connection, parent: int, warm: tuple[str, ...], nice: int) -> N
         importlib.import_module(name)
     while True:
         try:
-            job = conn.recv()
+            data = conn.recv_bytes()
         except (EOFError, OSError):
             return
         try:
-            reply: tuple[bool, Any] = (True, job())
+            reply: tuple[bool, Any] = (True, pickle.loads(data)())
         except Exception as exc:  # any failure is the job's result, sent back as one line
             text = " ".join(str(exc).split()) or type(exc).__name__
             reply = (False, text)
@@ -133,7 +134,7 @@ class JobProcess:
             try:
                 self._conn.send(job)
                 self._reply = self._conn.recv()
-            except (EOFError, OSError, ValueError) as exc:
+            except Exception as exc:  # the child gone, or a job that does not pickle
                 self._reply = exc
             self._done.set()
 
@@ -151,9 +152,11 @@ class JobProcess:
         if not (self._done.is_set() or (timeout != 0.0 and self._done.wait(timeout))):
             return False, None
         self._busy, reply, self._reply = False, self._reply, None
-        if isinstance(reply, BaseException) or reply is None:
+        if isinstance(reply, EOFError | OSError) or reply is None:
             why = str(reply or "") or "end of input"
             raise JobError(f"the job process is gone ({why}, exit code {self._proc.poll()})")
+        if isinstance(reply, BaseException):
+            raise JobError(f"the job could not be sent: {type(reply).__name__}: {reply}")
         ok, value = reply
         if not ok:
             raise JobError(value)

@@ -61,6 +61,15 @@ def test_a_failing_job_raises_its_message_in_one_line(jobs: JobProcess) -> None:
     assert _wait(jobs) == (True, (2, 0))
 
 
+def test_a_job_that_does_not_pickle_is_an_error_and_the_child_serves_on(
+        jobs: JobProcess) -> None:
+    jobs.submit(lambda: 1)  # a lambda does not pickle
+    with pytest.raises(JobError, match="could not be sent"):
+        _wait(jobs)
+    jobs.submit(partial(divmod, 9, 4))
+    assert _wait(jobs) == (True, (2, 1))
+
+
 def test_the_child_runs_below_the_node() -> None:
     p = JobProcess(nice=CHILD_NICE)
     try:
