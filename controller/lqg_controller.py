@@ -176,7 +176,13 @@ class LqgController:
             return True
         if stage == "identifying":
             self.session.adopt_identified(result)
-            self._submit("designing", self._design_job())
+            self._stage = "designing"
+            try:
+                job = self._design_job()
+            except ValueError as exc:  # nothing to design from
+                self._fail(str(exc))
+                return False
+            self._submit("designing", job)
         else:
             self._stage = None
             self._adopt_design(result)
