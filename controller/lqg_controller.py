@@ -137,7 +137,8 @@ class LqgController:
         cmd = s.on_sample(k, imu)
         if s.phase == "identifying" and self._jobs is not None:
             self._post_hold = cmd.post_disp.copy()
-            self._submit("identifying", s.identify_job())
+            # the FRF estimate too is built off the tick (the session only answers from now)
+            self._submit("identifying", s.identify_job, build=True)
         return cmd
 
     def on_missing(self, k: int) -> Command:
@@ -154,11 +155,11 @@ class LqgController:
     def _adopt_design(self, result: Any) -> None:
         self.session.engage(*result)
 
-    def _submit(self, stage: str, job: Callable[[], Any]) -> None:
+    def _submit(self, stage: str, job: Callable[[], Any], build: bool = False) -> None:
         assert self._jobs is not None
         self._stage = stage
         try:
-            self._jobs.submit(job)
+            self._jobs.submit(job, build)
         except JobError as exc:
             self._fail(str(exc))
 

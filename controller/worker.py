@@ -102,7 +102,7 @@ class JobProcess:
         finally:
             theirs.close()
         self._conn = Connection(mine.detach())
-        self._jobs: queue.SimpleQueue[Callable[[], Any] | None] = queue.SimpleQueue()
+        self._jobs: queue.SimpleQueue[tuple[Callable[[], Any], bool] | None] = queue.SimpleQueue()
         self._done = threading.Event()
         self._busy = False
         self._reply: tuple[bool, Any] | BaseException | None = None
@@ -120,17 +120,30 @@ class JobProcess:
         """A job was submitted and its result not yet taken."""
         return self._busy
 
-    def submit(self, job: Callable[[], Any]) -> None:
-        """Send ``job`` to the child (one at a time)."""
+    def submit(self, job: Callable[[], Any], build: bool = False) -> None:
+        """Send ``job`` to the child (one at a time).
+
+        ``build``: ``job()`` returns the job, and the helper thread calls it (preparing a job
+        is then no work of the caller's tick either; it must not touch what the caller
+        changes meanwhile).
+        """
         if self._busy:
             raise RuntimeError("JobProcess.submit: a job is still running")
         self._busy = True
         self._done.clear()
-        self._jobs.put(job)
+        self._jobs.put((job, build))
 
     def _serve_jobs(self) -> None:
         follow_main_priority()  # it holds the GIL while it (un)pickles: not preemptible
-        while (job := self._jobs.get()) is not None:
+        while (item := self._jobs.get()) is not None:
+            job, build = item
+            try:
+                if build:
+                    job = job()
+            except Exception as exc:  # the job's own failure, as the child would report it
+                self._reply = (False, " ".join(str(exc).split()) or type(exc).__name__)
+                self._done.set()
+                continue
             try:
                 self._conn.send(job)
                 self._reply = self._conn.recv()

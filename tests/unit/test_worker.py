@@ -70,6 +70,15 @@ def test_a_job_that_does_not_pickle_is_an_error_and_the_child_serves_on(
     assert _wait(jobs) == (True, (2, 1))
 
 
+def test_a_job_built_in_the_helper_thread_runs_and_its_failure_is_reported(
+        jobs: JobProcess) -> None:
+    jobs.submit(partial(partial, divmod, 7, 3), build=True)  # builds partial(divmod, 7, 3)
+    assert _wait(jobs) == (True, (2, 1))
+    jobs.submit(partial(int, "not a job"), build=True)
+    with pytest.raises(JobError, match="invalid literal"):
+        _wait(jobs)
+
+
 def test_the_child_runs_below_the_node() -> None:
     p = JobProcess(nice=CHILD_NICE)
     try:
@@ -182,3 +191,4 @@ def test_the_lqg_designs_in_the_child_what_it_designs_inline() -> None:
         assert ctrl.session.lqg is not None
         gains.append(ctrl.session.lqg.K)
     np.testing.assert_allclose(gains[1], gains[0], rtol=1e-9, atol=0)
+
