@@ -13,9 +13,11 @@ Phases (``CTRL_Status.Phase`` at 10 Hz and at every change, and ``phase`` events
 the controller's ``phase`` (``closed_loop`` if it has none). The built-in LQG: waiting (for the
 rig's ``start_campaign``) -> calibrating -> exciting -> identifying -> designing (in a
 child process; the loop answers zero force meanwhile) -> closed_loop -> stopped; ``--model``
-starts in closed_loop. Once the controller reaches closed_loop after a campaign its model is saved
-(``model_out``, if it has ``save_model``); a controller in phase fault raises FaultFlags bit 2
-(identification) or 3 (design) by its ``error``.
+starts in closed_loop. Once the controller reaches closed_loop after a campaign its model is
+saved (``model_out``, if it has ``save_model``) by a helper thread, so the loop does not wait
+for the write (:meth:`ControllerNode.sync` and the end of :meth:`ControllerNode.run` do); a
+controller in phase fault raises FaultFlags bit 2 (identification) or 3 (design) by its
+``error``.
 
 Sequences: the plant sends ``PLANT_Status`` (FD: ``PLANT_FD``) with ``Tick = 0, SimTime = 0``
 at tick 0 of each new sequence (campaign or road test); the node then maps the next ``Seq`` to
@@ -58,6 +60,7 @@ from bridge.mcap_log import McapLogger
 from bridge.mcap_proc import ProcessLog
 from bridge.protocol import BenchCommand, ControllerMode, Phase, PlantMode
 from controller.api import Command, Controller, ControllerSetup, as_command
+from controller.background import Background
 from controller.frames import ControllerFrames
 from controller.lookahead import sample_from_frame, sample_tick
 from controller.lqg_controller import LqgController
@@ -136,6 +139,7 @@ class ControllerNode:
         self._fault_seen = 0
         self.error = ""
         self.model_saved: Path | None = None
+        self._saver = Background("save-model")  # a ~2 ms npz write: two ticks at 1 kHz
         self.latency = Durations()
         self.latency_phase: dict[str, Durations] = {}
         self.sent: dict[str, int] = {}
@@ -319,6 +323,7 @@ class ControllerNode:
     def sync(self) -> str:
         """Report the controller's phase now (status, events, model saved); returns it."""
         self._sync_phase()
+        self._saver.wait()
         return self.phase
 
     def _sync_phase(self, **fields: Any) -> None:
@@ -337,7 +342,7 @@ class ControllerNode:
             self.campaign_ticks = int(getattr(self.controller, "campaign_ticks", 0))
             if self.phase == "identifying":
                 self._set_phase("designing")
-            self.save_model()
+            self._saver.start(self.save_model)
         self._set_phase(phase, **fields)
 
     def save_model(self) -> None:
@@ -414,6 +419,8 @@ class ControllerNode:
                 self._set_phase("stopped")
             except (can.CanError, OSError):
                 pass
+            finally:
+                self._saver.wait()
 
     def stats(self) -> dict[str, Any]:
         """Frames, latency and phase for the run summary."""

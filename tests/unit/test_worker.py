@@ -192,3 +192,21 @@ def test_the_lqg_designs_in_the_child_what_it_designs_inline() -> None:
         gains.append(ctrl.session.lqg.K)
     np.testing.assert_allclose(gains[1], gains[0], rtol=1e-9, atol=0)
 
+
+def test_background_work_runs_off_the_caller_and_its_error_comes_back_at_wait() -> None:
+    from controller.background import Background
+
+    bg, done = Background("test"), []
+    t0 = time.monotonic()
+    bg.start(lambda: (time.sleep(0.3), done.append(1)))
+    assert time.monotonic() - t0 < 0.2 and not done  # the caller did not wait
+    bg.wait()
+    assert done == [1]
+
+    def fails() -> None:
+        raise OSError("disk full")
+
+    bg.start(fails)
+    with pytest.raises(OSError, match="disk full"):
+        bg.wait()
+    bg.wait()  # reported once
