@@ -158,10 +158,7 @@ class LqgController:
     def _submit(self, stage: str, job: Callable[[], Any], build: bool = False) -> None:
         assert self._jobs is not None
         self._stage = stage
-        try:
-            self._jobs.submit(job, build)
-        except JobError as exc:
-            self._fail(str(exc))
+        self._jobs.submit(job, build)  # its failures come back from result()
 
     def _poll(self, timeout: float | None) -> bool:
         """Take a finished job's result; returns whether a job still runs."""
@@ -177,7 +174,7 @@ class LqgController:
             return True
         if stage == "identifying":
             self.session.adopt_identified(result)
-            self._stage = "designing"
+            self._stage = "designing"  # a failure from here on is the design's
             try:
                 job = self._design_job()
             except ValueError as exc:  # nothing to design from

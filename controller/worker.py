@@ -1,8 +1,8 @@
 """One child process that runs a node's slow jobs (identification, design) off its loop.
 
 A job is a picklable callable without arguments (a :func:`functools.partial` of a
-module-level function); its result (or its error, as one line) comes back over a socket that
-the loop polls without blocking. The child, ``python -m controller.worker``, is a fresh
+module-level function); its result (or its error, as one line) comes back over a socket, and
+the loop asks for it without blocking. The child, ``python -m controller.worker``, is a fresh
 interpreter (no copy of the node's threads or locks), imports ``warm`` modules before the
 first job (the rig's wait, not the campaign's end, pays for scipy and python-control), leaves
 SCHED_FIFO for the normal policy at ``nice`` below it, and exits when the node exits or dies.
@@ -46,6 +46,10 @@ class JobError(BenchError):
     """A job raised in the child, or the child died; the message is one line."""
 
 
+def _one_line(exc: BaseException) -> str:
+    return " ".join(str(exc).split()) or type(exc).__name__
+
+
 def _leave_realtime(nice: int) -> None:
     with contextlib.suppress(OSError, AttributeError):  # not Linux: keep what it has
         if os.sched_getscheduler(0) != os.SCHED_OTHER:
@@ -73,8 +77,7 @@ def _serve(conn: Connection, parent: int, warm: tuple[str, ...], nice: int) -> N
         try:
             reply: tuple[bool, Any] = (True, pickle.loads(data)())
         except Exception as exc:  # any failure is the job's result, sent back as one line
-            text = " ".join(str(exc).split()) or type(exc).__name__
-            reply = (False, text)
+            reply = (False, _one_line(exc))
         try:
             conn.send(reply)
         except (OSError, ValueError):
@@ -141,7 +144,7 @@ class JobProcess:
                 if build:
                     job = job()
             except Exception as exc:  # the job's own failure, as the child would report it
-                self._reply = (False, " ".join(str(exc).split()) or type(exc).__name__)
+                self._reply = (False, _one_line(exc))
                 self._done.set()
                 continue
             try:
