@@ -328,9 +328,10 @@ class ControllerSession:
             self.lqg.reset()                # prediction tick by tick through it, in one tick;
             self._sent = _ZERO4.copy()      # the plant's actuator timeout zeroed the forces
             self._misses += gap
-        for _ in range(gap if gap <= self.config.resync_ticks else 0):
-            self.lqg.on_missing(self._sent)  # ticks nobody reported: the plant held the command
-            self._misses += 1
+        else:
+            for _ in range(gap):  # ticks nobody reported: the plant held the last command
+                self.lqg.on_missing(self._sent)
+                self._misses += 1
         if self._misses > self.config.hold_ticks:
             self._resync = max(self._resync, self.config.resync_ticks)
         self._misses = 0
