@@ -1,21 +1,25 @@
 """A node's MCAP log written by a child process, so logging costs the node's loop almost nothing.
 
 :class:`ProcessLog` has the methods of :class:`bridge.mcap_log.McapLogger` that the nodes use.
-The node's loop only appends ``(op, args)`` to a deque (~0.2 us). A pump thread turns each item
-into a tuple of plain values (~1-2 us a frame), pickles a batch every ``batch_s`` and writes it,
-length-prefixed, to a non-blocking pipe; while the pipe is full the batches wait as bytes, which
-the garbage collector does not walk. The writer, ``python -m bridge.mcap_proc``
-(:mod:`bridge.mcap_writer`), does the expensive part (JSON, decoding, the ``mcap`` writer, zstd
-chunks) in its own process: on another core, and without holding the node's GIL.
+The node's loop only appends ``(op, args)`` to a deque (~0.2 us). A *pump* turns each item into
+a tuple of plain values (~1-2 us a frame), pickles a batch and writes it, length-prefixed, to a
+non-blocking pipe; while the pipe is full the batches wait as bytes, which the garbage collector
+does not walk. The pump is a thread (every ``batch_s``), or, with ``pump="caller"``, the loop
+itself calling :meth:`ProcessLog.pump` in its slack after each tick's work: a real-time loop's
+choice, since a pump thread holds the node's GIL at moments the loop does not choose. The
+writer, ``python -m bridge.mcap_proc`` (:mod:`bridge.mcap_writer`), does the expensive part
+(JSON, decoding, the ``mcap`` writer, zstd chunks) in its own process: on another core, and
+without holding the node's GIL.
 
 Order is kept (one deque, one pipe). The writer opens no file: the node opens ``path`` (so a bad
 path fails at once, in the node, with the usual message) and hands the descriptor over. The
 writer runs in its own session and ignores SIGINT: it stops at end of input, which comes when
 the node closes the log *or dies*, so a node killed by SIGKILL still leaves a finished MCAP
 holding everything that reached the pipe (what was still queued in the node dies with it: at
-least ``batch_s`` of records). When the node runs under SCHED_FIFO, the pump thread follows it,
-9 levels below (:func:`bridge.clock.follow_main_priority`): it holds the node's GIL, so it must
-not be preempted by ordinary processes.
+least ``batch_s`` of records, or what came since the last :meth:`ProcessLog.pump`). When the
+node runs under SCHED_FIFO, a pump thread follows it, 9 levels below
+(:func:`bridge.clock.follow_main_priority`): it holds the node's GIL, so it must not be
+preempted by ordinary processes.
 
 Written by hand: the batching and the pipe protocol are a few lines. ``multiprocessing.Queue``
 pickles item by item through a feeder thread and cannot pass an open file descriptor to a
@@ -98,13 +102,18 @@ class ProcessLog:
     foxglove_port : int or None
         Also serve every topic live over the Foxglove WebSocket protocol on
         ``127.0.0.1:PORT``, from the writer process (:mod:`bridge.foxglove_live`).
+    pump : {"thread", "caller"}
+        Who hands the records to the writer: a thread of this object every ``batch_s``
+        (default), or the caller, through :meth:`pump` (see it), then :meth:`close`.
     """
 
     def __init__(self, path: str | Path, *, decoded: bool = False, batch_s: float = 0.005,
                  flush_s: float = 1.0, chunk_size: int = 8 << 20, node: str = "",
-                 foxglove_port: int | None = None) -> None:
+                 foxglove_port: int | None = None, pump: str = "thread") -> None:
         if not batch_s > 0 or not flush_s > 0:
             raise ValueError(f"batch_s={batch_s!r}, flush_s={flush_s!r}: expected > 0 s")
+        if pump not in ("thread", "caller"):
+            raise ValueError(f"pump={pump!r}: expected 'thread' or 'caller'")
         self.path = Path(path)
         fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
         try:
@@ -137,45 +146,66 @@ class ProcessLog:
         self.max_out_bytes = 0
         self.sent = 0  # items handed to the writer
         self.dropped = 0  # items discarded after the writer failed
-        self._thread = threading.Thread(target=self._pump, name="mcap-pump", daemon=True)
-        self._thread.start()
+        self._fd = self._pipe.fileno()
+        os.set_blocking(self._fd, False)  # a full pipe must not stop the serialising
+        self._checked = 0.0  # when the writer's life (and our priority) was last looked at
+        self._thread: threading.Thread | None = None
+        if pump == "thread":
+            self._thread = threading.Thread(target=self._pump_thread, name="mcap-pump",
+                                            daemon=True)
+            self._thread.start()
 
-    # -- the pump thread ------------------------------------------------------------------
-    def _pump(self) -> None:
-        q, dumps, pack = self._q, pickle.dumps, _LEN.pack
-        fd = self._pipe.fileno()
-        os.set_blocking(fd, False)  # a full pipe must not stop the serialising
-        followed = 0.0
+    # -- the pump ---------------------------------------------------------------------------
+    def pump(self) -> None:
+        """Hand what is queued to the writer now, without blocking (``pump="caller"``).
+
+        Call it from the loop's thread in the slack after each tick's work: it costs ~1-2 us a
+        queued frame plus one ``pickle.dumps`` and one ``write``, and what it has not handed
+        over when the node dies is lost. A no-op with a pump thread."""
+        if self._thread is None and not self._stop.is_set():
+            self._round(time.monotonic(), follow=False)
+
+    def _pump_thread(self) -> None:
         while True:
             stopping = self._stop.wait(self._batch_s)
-            now = time.monotonic()
-            if now - followed > 0.5:  # the node may have entered SCHED_FIFO since
-                followed = now
-                follow_main_priority()
-                rc = self._proc.poll()
-                if rc is not None and self.error is None:  # died with nothing to write
-                    self._fail(McapWriterError(f"writer exited (code {rc})"))
-            n = len(q)
-            if n and self.error is not None:  # no writer any more: count what cannot be logged
-                for _ in range(n):
-                    q.popleft()
-                self.dropped += n
-            elif n:
-                batch = []
-                for _ in range(n):
-                    item = q.popleft()
-                    batch.append(_frame(*item[1:]) if item[0] == "f" else item)
-                data = dumps(batch, protocol=pickle.HIGHEST_PROTOCOL)
-                self._out.append((memoryview(pack(len(data)) + data), n))
-                self._out_items += n
-                self.out_bytes += _LEN.size + len(data)
-                self.max_backlog = max(self.max_backlog, self._out_items)
-                self.max_out_bytes = max(self.max_out_bytes, self.out_bytes)
-            if stopping and not q:
-                os.set_blocking(fd, True)  # the end: hand over everything, however long
-                self._write_out(fd)
+            self._round(time.monotonic(), follow=True)
+            if stopping and not self._q:
+                self._finish()
                 return
-            self._write_out(fd)
+
+    def _round(self, now: float, follow: bool) -> None:
+        """Serialise everything queued, write what the pipe takes."""
+        if now - self._checked > 0.5:
+            self._checked = now
+            if follow:  # the node may have entered SCHED_FIFO since
+                follow_main_priority()
+            rc = self._proc.poll()
+            if rc is not None and self.error is None:  # died with nothing to write
+                self._fail(McapWriterError(f"writer exited (code {rc})"))
+        q = self._q
+        n = len(q)
+        if n and self.error is not None:  # no writer any more: count what cannot be logged
+            for _ in range(n):
+                q.popleft()
+            self.dropped += n
+        elif n:
+            batch = []
+            for _ in range(n):
+                item = q.popleft()
+                batch.append(_frame(*item[1:]) if item[0] == "f" else item)
+            data = pickle.dumps(batch, protocol=pickle.HIGHEST_PROTOCOL)
+            self._out.append((memoryview(_LEN.pack(len(data)) + data), n))
+            self._out_items += n
+            self.out_bytes += _LEN.size + len(data)
+            self.max_backlog = max(self.max_backlog, self._out_items)
+            self.max_out_bytes = max(self.max_out_bytes, self.out_bytes)
+        self._write_out(self._fd)
+
+    def _finish(self) -> None:
+        """The end: hand over everything, however long it takes."""
+        self._round(time.monotonic(), follow=False)
+        os.set_blocking(self._fd, True)
+        self._write_out(self._fd)
 
     def _fail(self, exc: BaseException) -> None:
         """The writer is gone: drop what waits for it (counted) so nothing blocks on it."""
@@ -189,8 +219,9 @@ class ProcessLog:
     def failed(self) -> str | None:
         """Why the writer stopped taking records (died, disk full, pipe broken), else None.
 
-        Set by the pump thread within ``batch_s`` of a failed write, or within 0.5 s of the
-        writer's death while nothing is written: a node polls it and goes safe."""
+        Set by the pump at a failed write, or within 0.5 s of the writer's death while nothing
+        is written (the pump thread's ``batch_s``, or the caller's next :meth:`pump`): a node
+        polls it and goes safe."""
         if self.error is None:
             return None
         rc = self._proc.poll()
@@ -250,12 +281,16 @@ class ProcessLog:
 
         The pipe's back-pressure reaches the loop here. Small bounds keep each wait far below
         the peer's lockstep answer timeout (1,500 records at ~20-40 us is 30-60 ms)."""
-        if self.backlog <= high or not self._thread.is_alive() or self.error is not None:
+        if self.backlog <= high or not self._pumping() or self.error is not None:
             return 0.0
         t0 = time.monotonic()
-        while self.backlog > low and self._thread.is_alive() and self.error is None:
+        while self.backlog > low and self._pumping() and self.error is None:
             time.sleep(0.002)
+            self.pump()
         return time.monotonic() - t0
+
+    def _pumping(self) -> bool:
+        return not self._stop.is_set() if self._thread is None else self._thread.is_alive()
 
     @property
     def backlog(self) -> int:
@@ -276,9 +311,14 @@ class ProcessLog:
         McapWriterError
             If the writer failed: the file misses records (the writer said why on stderr).
         """
-        self._stop.set()
-        if self._thread.is_alive():
-            self._thread.join()
+        if self._thread is None:
+            if not self._stop.is_set():
+                self._stop.set()
+                self._finish()
+        else:
+            self._stop.set()
+            if self._thread.is_alive():
+                self._thread.join()
         with contextlib.suppress(OSError):
             self._pipe.close()
         rc = self._proc.wait()

@@ -153,6 +153,8 @@ class ControllerNode:
         self._throttle = config.clock == "lockstep" and isinstance(log, ProcessLog)
         self.rx_frames = 0  # every frame handed to the node (for the log-completeness check)
         self.gc: GcPacer | None = None  # collections in the slack after an answer
+        # the log handed to its writer in that slack too (ProcessLog(pump="caller"))
+        self._pump_log: Callable[[], None] | None = getattr(log, "pump", None)
 
     # -- sending -----------------------------------------------------------------------------
     def _send_fast(self, name: str, signals: dict[str, float]) -> can.Message:
@@ -399,13 +401,18 @@ class ControllerNode:
         self._sync_phase(**({} if self.cfg.model_in is None else {"model": str(self.cfg.model_in)}))
         self.status()
         self._last_imu = self._last_sample = time.monotonic()
-        next_house = 0.0
+        next_house = pumped = 0.0
+        answered = self.samples
+        pump = self._pump_log
         try:
             while not should_stop():
                 msg = self.bus.recv(self.dt)
                 if msg is not None:
                     self._handle(msg, time.perf_counter())
                 now = time.monotonic()
+                if pump is not None and (self.samples != answered or now - pumped > 0.01):
+                    answered, pumped = self.samples, now  # after an answer, or a quiet 10 ms
+                    pump()
                 if msg is None or now >= next_house:
                     next_house = now + 0.002
                     self._housekeeping()

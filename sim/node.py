@@ -127,6 +127,8 @@ class PlantNode:
         self.miss_ticks: list[tuple[str, int]] = []
         self.rx_frames = 0  # every frame handed to the node (for the log-completeness check)
         self.gc: GcPacer | None = None  # collections after a tick's work, not inside it
+        # the log handed to its writer after a tick's work too (ProcessLog(pump="caller"))
+        self._pump_log: Callable[[], None] | None = getattr(log, "pump", None)
         self.frames = PlantFrames(codec.fd)  # the bus profile (classic or CAN FD)
         self._last_y = np.zeros(6)
         self.lookahead: LookaheadSensor | None = None  # this road test's (sim/lookahead.py)
@@ -377,6 +379,8 @@ class PlantNode:
                 self.tick()
                 self.clock.done()
                 self.watch.end_tick(self.clock.misses != misses)
+                if self._pump_log is not None:
+                    self._pump_log()
                 if self.gc is not None:
                     self.gc.poll()
                 if self._throttle:

@@ -78,13 +78,13 @@ def attach_run_files(log: Any, args: argparse.Namespace, node: str) -> None:
 
 def node_logger(args: argparse.Namespace, node: str = "") -> ProcessLog | None:
     """The node's log for ``--mcap`` / ``--foxglove`` (decoded topics unless
-    ``--no-mcap-decoded``),
-    with the DBC and run configuration attached; None with neither option."""
+    ``--no-mcap-decoded``), with the DBC and run configuration attached; None with neither
+    option. The node's loop pumps it (``pump="caller"``): no thread takes the node's GIL."""
     port = foxglove_port(args)
     if not args.mcap and port is None:
         return None
     log = ProcessLog(args.mcap or os.devnull, decoded=getattr(args, "mcap_decoded", True),
-                     node=node, foxglove_port=port)
+                     node=node, foxglove_port=port, pump="caller")
     attach_run_files(log, args, node)
     return log
 

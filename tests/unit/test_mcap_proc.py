@@ -62,6 +62,48 @@ def test_same_messages_as_the_in_process_logger(tmp_path: Path, name: str) -> No
     assert proc.sent == len(frames) + len(frames) // 50 + (len(frames) % 50 > 0) + 3
 
 
+def test_a_caller_pumped_log_hands_over_as_it_goes(tmp_path: Path) -> None:
+    """pump="caller": no thread; each pump() hands over what is queued, close() the rest, and
+    the file holds what the threaded log writes."""
+    frames = list(can.LogReader(str(FIXTURES / "logfile.asc")))
+    threaded = ProcessLog(tmp_path / "t.mcap")
+    for msg in frames[:10]:
+        threaded.log_tx(msg)
+    threaded.close()
+    log = ProcessLog(tmp_path / "c.mcap", pump="caller")
+    assert log._thread is None
+    log.metadata("node", {"rate_hz": 500})
+    log.pump()
+    assert log.sent == 1 and log.backlog == 0  # handed over at the call, not later
+    for msg in frames[:10]:
+        log.log_tx(msg)
+    time.sleep(0.05)
+    assert log.sent == 1 and log.backlog == 10  # nobody pumps behind the caller's back
+    log.pump()
+    assert log.sent == 11
+    log.close()
+    log.close()  # idempotent
+    caller = [(t, d) for t, _, d in _messages(tmp_path / "c.mcap")]
+    assert len(caller) == 10  # the metadata is a record, not a message
+    assert caller == [(t, d) for t, _, d in _messages(tmp_path / "t.mcap")]
+    with pytest.raises(ValueError, match="pump='both'"):
+        ProcessLog(tmp_path / "x.mcap", pump="both")
+
+
+def test_a_caller_pumped_log_sees_its_writer_die(tmp_path: Path) -> None:
+    log = ProcessLog(tmp_path / "cd.mcap", pump="caller")
+    os.kill(log._proc.pid, signal.SIGKILL)
+    log._proc.wait()
+    msg = can.Message(timestamp=1.0, arbitration_id=0x10, data=b"\x01" * 8)
+    deadline = time.monotonic() + 30.0  # a hang guard, not a timing assertion
+    while log.failed is None and time.monotonic() < deadline:
+        log.log_tx(msg)
+        log.throttle(high=0, low=0)  # pumps while it waits
+    assert log.failed is not None and "killed by signal 9" in log.failed
+    with pytest.raises(McapWriterError):
+        log.close()
+
+
 def test_decoded_topics_come_from_the_writer(tmp_path: Path) -> None:
     from bridge.dbc import load_database
 
