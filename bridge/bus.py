@@ -26,6 +26,7 @@ from typing import Any
 
 import can
 
+from bridge import udp_filter
 from bridge.errors import BusOpenError
 
 UDP_GROUP_IPV4 = "239.74.163.2"
@@ -211,9 +212,10 @@ def subscribe(bus: can.BusABC, ids: Iterable[int]) -> list[dict[str, Any]] | Non
     """Let ``bus`` receive only the frames with these IDs; returns the filters set.
 
     python-can installs them in the kernel on socketcan (``CAN_RAW_FILTER``: other frames never
-    reach the process) and in the adapter or driver where it can; elsewhere (udp_multicast,
-    virtual) its ``recv`` drops the other frames in software. No IDs: nothing is changed
-    (None), the bus receives everything.
+    reach the process) and in the adapter or driver where it can; elsewhere (virtual) its
+    ``recv`` drops the other frames in software. On udp_multicast a socket filter drops them in
+    the kernel too (:func:`bridge.udp_filter.attach`), python-can's software filter after it.
+    No IDs: nothing is changed (None), the bus receives everything.
 
     What the bus queued before the filters were in place is discarded: python-can binds a
     socketcan socket before it filters, and frames queued in between would reach the node
@@ -223,6 +225,7 @@ def subscribe(bus: can.BusABC, ids: Iterable[int]) -> list[dict[str, Any]] | Non
     if not filters:
         return None
     bus.set_filters(filters)  # type: ignore[arg-type]
+    udp_filter.attach(bus, (f["can_id"] for f in filters))
     for _ in range(_DRAIN_MAX):
         if bus.recv(0.0) is None:
             break

@@ -109,8 +109,9 @@ def open_node_bus(args: argparse.Namespace, codec: Codec,
     (:mod:`tools.nodeguard`) inside a seeded :class:`bridge.faults.FaultyBus`.
 
     The bus receives only ``receive_ids`` (default: the DBC messages the node receives,
-    :func:`bridge.bus.node_receive_ids`) through python-can filters: in the kernel on socketcan,
-    in software elsewhere. Injected faults act after the filter (they are the node's view).
+    :func:`bridge.bus.node_receive_ids`) through python-can filters: in the kernel on socketcan
+    (and on udp_multicast, :mod:`bridge.udp_filter`), in software elsewhere. Injected faults act
+    after the filter (they are the node's view).
     """
     spec = check_faults(getattr(args, "faults", None))
     bus_reaches_peers(args)
