@@ -12,7 +12,9 @@ Per rate (500 Hz and 1 kHz), in one call, under SCHED_FIFO where allowed:
 - ``closed_loop``: ``bench sim`` + ``bench control --model`` (an offline-identified model), an
   active ISO-C road test for the whole run, both nodes logging to MCAP (the rig that started
   the test leaves the bus, so two receivers as in the baseline);
-- ``closed_loop_nolog``: the same without MCAP (what logging costs in deadline misses).
+- ``closed_loop_nolog``: the same without MCAP (what logging costs in deadline misses);
+- ``host_floor``: first, the host's own wake-up latency per CPU, nothing of ours running
+  (:mod:`bench_suite.host_floor_bench`): the floor under the misses and the p99s.
 
 Reported: controller compute-and-send and plant round trip p50/p99/max (us), deadline misses,
 and the ratios to both baselines with the goals (``ratios.goals_met``): controller p50 and p99
@@ -36,6 +38,7 @@ from typing import Any
 
 import can
 
+from bench_suite.host_floor_bench import measure
 from bench_suite.rig import command_road_test
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -247,6 +250,7 @@ def run() -> dict[str, Any]:
     out: dict[str, Any] = {"seconds_per_run": seconds, "rates": {},
                            "load_avg_start": os.getloadavg()}
     port = 46000 + os.getpid() % 500
+    out["host_floor"] = measure(min(10.0, seconds))
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
         for rate in _rates():
