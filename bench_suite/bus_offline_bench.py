@@ -7,6 +7,7 @@ with the same seed and rate, offline. Every Table 2 row of both modes, peaks inc
 compared: ``ratio`` = bus / offline and whether it is within 2 %. Each test's integrity record
 (``roads.<road>.<mode>.integrity``) is kept beside its rows: an invalid test is expected to
 differ. The run folders are temporary unless ``BUS_OFFLINE_OUT`` names a folder to keep them in.
+``BUS_OFFLINE_FD=1`` runs the bus with the CAN FD frame profile (``bench run --fd``).
 Must run under ``scripts/hostlocal`` (``make bench`` does).
 """
 
@@ -49,10 +50,11 @@ def compare_rows(bus: dict[str, Any], offline: dict[str, Any]) -> list[dict[str,
     return out
 
 
-def one_rate(rate: float, seed: int, folder: Path) -> dict[str, Any]:
-    """The bus run at ``rate`` and its offline twin, compared."""
+def one_rate(rate: float, seed: int, folder: Path, fd: bool = False) -> dict[str, Any]:
+    """The bus run at ``rate`` (CAN FD profile if ``fd``) and its offline twin, compared."""
     run = _cli("run", "--rate", f"{rate:g}", "--seed", str(seed), "--out", str(folder),
-               "--json", "-", "--allow-invalid", "--start-timeout", "180", timeout=1800)
+               "--json", "-", "--allow-invalid", "--start-timeout", "180",
+               *(["--fd"] if fd else []), timeout=1800)
     try:
         summary = json.loads(run.stdout)
     except ValueError:
@@ -102,11 +104,12 @@ def _print(rate: float, res: dict[str, Any]) -> None:
 
 def run() -> dict[str, Any]:
     seed = int(os.environ.get("BUS_OFFLINE_SEED", "0"))
-    out: dict[str, Any] = {"tolerance": TOLERANCE, "rates": {}}
+    fd = os.environ.get("BUS_OFFLINE_FD", "") not in ("", "0")
+    out: dict[str, Any] = {"tolerance": TOLERANCE, "fd": fd, "rates": {}}
     keep = os.environ.get("BUS_OFFLINE_OUT")
     with tempfile.TemporaryDirectory(prefix="bus_offline_") as tmp:
         for rate in _rates():
-            res = one_rate(rate, seed, Path(keep or tmp) / f"run{rate:g}")
+            res = one_rate(rate, seed, Path(keep or tmp) / f"run{rate:g}", fd=fd)
             if not keep:
                 res["run"] = f"(temporary) run{rate:g}"
             out["rates"][f"{rate:g}"] = res
