@@ -123,8 +123,8 @@ def layout_holds(prog: list[Insn], ids: Iterable[int]) -> bool:
         for ext in (False, True) if i <= 0x7FF else (True,):
             if not passes(i, ext):
                 return False
-    other = next(i for i in (0x7FF, 0x7FE, 0x1FFF_FFFF, 0x1FFF_FFFE) if i not in wanted)
-    return not passes(other, other > 0x7FF)
+    other = next(i for i in range(0x7FF, -1, -1) if i not in wanted)  # < MAX_IDS are wanted
+    return not passes(other, False)
 
 
 def _socket_of(bus: Any) -> socket.socket | None:

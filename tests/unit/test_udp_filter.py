@@ -56,6 +56,8 @@ def test_the_layout_is_checked_against_the_installed_python_can() -> None:
     wrong = [(c, jt, jf, k + 1 if c == 0x30 and k == PAYLOAD + 35 else k)
              for c, jt, jf, k in program(ids)]  # reads the ID one byte off
     assert not layout_holds(wrong, ids)
+    top = [0x7FF, 0x7FE, 0x1FFF_FFFF, 0x1FFF_FFFE]  # an unwanted ID to test is found below
+    assert layout_holds(program(top), top)
 
 
 @pytest.mark.parametrize("ids", [[], list(range(MAX_IDS + 1))])
