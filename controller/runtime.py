@@ -1,7 +1,8 @@
 """The runtime LQG (:class:`Lqg`): one matrix product a tick, the force limit, and the
 road-adaptive gain (:class:`RoadAdaptive`).
 
-Written by hand: the tick's arithmetic, the box projection (4 unknowns: a few 4x4 solves) and
+Written by hand: the tick's arithmetic, the box projection (4 unknowns: an active set in plain
+floats) and
 the roughness detector (two biquads and a moving mean square in plain floats, cheaper per
 sample than any filter call); the band-pass coefficients are scipy's.
 """
@@ -214,36 +215,69 @@ class Lqg:
         return self.kf.output(self.x_post, F)
 
 
+#: The inverses of ``H``'s principal submatrices, per ``H`` (a design has one or two).
+_SUBSET_INVERSES: dict[bytes, tuple[list[list[float]], dict[int, list[list[float]]]]] = {}
+
+
+def _subset_inverses(H: FloatArray) -> tuple[list[list[float]], dict[int, list[list[float]]]]:
+    """``H`` as nested lists and, for every non-empty set of free indices (a bit mask), the
+    inverse of ``H[free][:, free]`` as nested lists (in the order of the free indices)."""
+    key = H.tobytes()
+    hit = _SUBSET_INVERSES.get(key)
+    if hit is not None:
+        return hit
+    n = H.shape[0]
+    inv: dict[int, list[list[float]]] = {}
+    for mask in range(1, 1 << n):
+        idx = [i for i in range(n) if mask >> i & 1]
+        inv[mask] = np.linalg.inv(H[np.ix_(idx, idx)]).tolist()
+    if len(_SUBSET_INVERSES) >= 16:  # designs come and go; a few are live at a time
+        _SUBSET_INVERSES.clear()
+    _SUBSET_INVERSES[key] = hit = (H.tolist(), inv)
+    return hit
+
+
 def box_project(F: FloatArray, H: FloatArray, limit: float,
                 lower: FloatArray | None = None, upper: FloatArray | None = None) -> FloatArray:
     """The point of the box ``|F_i| <= limit`` (and ``lower <= F <= upper`` if given) nearest
     to ``F`` in the metric ``H`` (SPD).
 
-    ``argmin (G - F)' H (G - F)`` over the box, by a primal active-set method (4 unknowns: a
-    few small solves).
+    ``argmin (G - F)' H (G - F)`` over the box, by a primal active-set method in plain floats
+    (4 unknowns: the inverses of ``H``'s principal submatrices are computed once per ``H``).
     """
-    F = np.asarray(F, dtype=float)
-    lo = np.full(F.shape, -limit) if lower is None else np.maximum(lower, -limit)
-    hi = np.full(F.shape, limit) if upper is None else np.minimum(upper, limit)
+    f = np.asarray(F, dtype=float).tolist()
+    n = len(f)
+    lo = [-limit] * n if lower is None else [max(v, -limit) for v in lower.tolist()]
+    hi = [limit] * n if upper is None else [min(v, limit) for v in upper.tolist()]
+    Hl, inv = _subset_inverses(np.ascontiguousarray(H, dtype=float))
     tol = 1e-12 * limit
-    G = np.clip(F, lo, hi)
-    fixed = (lo > F) | (hi < F)
-    for _ in range(2 * F.shape[0] + 2):  # active set: a few 4x4 solves
-        free = ~fixed
-        if free.any():
-            rhs = H[np.ix_(free, fixed)] @ (G[fixed] - F[fixed])
-            G[free] = F[free] - np.linalg.solve(H[np.ix_(free, free)], rhs)
-        excess = np.where(free, np.maximum(G - hi, lo - G), 0.0)
-        if np.max(excess) > tol:
-            i = int(np.argmax(excess))
-            G[i] = min(max(G[i], lo[i]), hi[i])
-            fixed[i] = True
+    g_tol = tol * max(abs(Hl[i][i]) for i in range(n))
+    G = [min(max(v, a), b) for v, a, b in zip(f, lo, hi, strict=True)]
+    fixed = [a > v or b < v for v, a, b in zip(f, lo, hi, strict=True)]
+    for _ in range(2 * n + 2):  # active set: a few small solves
+        free = [i for i in range(n) if not fixed[i]]
+        if free:
+            d = [G[j] - f[j] if fixed[j] else 0.0 for j in range(n)]
+            rhs = [sum(Hl[i][j] * d[j] for j in range(n) if fixed[j]) for i in free]
+            M = inv[sum(1 << i for i in free)]
+            for r, i in enumerate(free):
+                G[i] = f[i] - sum(M[r][c] * rhs[c] for c in range(len(free)))
+        excess = [max(G[i] - hi[i], lo[i] - G[i]) if not fixed[i] else 0.0 for i in range(n)]
+        worst = max(range(n), key=excess.__getitem__)
+        if excess[worst] > tol:
+            G[worst] = min(max(G[worst], lo[worst]), hi[worst])
+            fixed[worst] = True
             continue
-        grad = H @ (G - F)  # KKT at a bound: moving inwards must not lower the cost
-        g_tol = 1e-12 * limit * np.max(np.abs(np.diag(H)))
-        at_hi = fixed & (hi - tol <= G)
-        wrong = (at_hi & (grad > g_tol)) | (fixed & ~at_hi & (grad < -g_tol))
-        if not wrong.any():
+        diff = [G[j] - f[j] for j in range(n)]  # KKT at a bound: moving inwards must not
+        grad = [sum(Hl[i][j] * diff[j] for j in range(n)) for i in range(n)]  # lower the cost
+        wrong = [0.0] * n
+        for i in range(n):
+            if fixed[i]:
+                at_hi = hi[i] - tol <= G[i]
+                if (at_hi and grad[i] > g_tol) or (not at_hi and grad[i] < -g_tol):
+                    wrong[i] = abs(grad[i])
+        release = max(range(n), key=wrong.__getitem__)
+        if wrong[release] == 0.0:
             break
-        fixed[int(np.argmax(np.where(wrong, np.abs(grad), 0.0)))] = False
-    return np.clip(G, lo, hi)
+        fixed[release] = False
+    return np.array([min(max(v, a), b) for v, a, b in zip(G, lo, hi, strict=True)])

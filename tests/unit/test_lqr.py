@@ -88,6 +88,24 @@ def test_box_projection_is_the_nearest_admissible_force_in_the_lqr_metric() -> N
         assert np.allclose(box_project(inside, H, 1.0), inside)
 
 
+def test_box_projection_with_rate_bounds_is_the_nearest_point_of_the_smaller_box() -> None:
+    from controller.design import box_project
+
+    rng = np.random.default_rng(5)
+    for _ in range(50):
+        G = rng.normal(size=(4, 4))
+        H = G @ G.T + 0.05 * np.eye(4)
+        F = rng.normal(0, 2.0, 4)
+        prev, step = rng.uniform(-1, 1, 4), rng.uniform(0.05, 0.5)
+        P = box_project(F, H, 1.0, prev - step, prev + step)
+        lo, hi = np.maximum(prev - step, -1.0), np.minimum(prev + step, 1.0)
+        assert np.all(lo - 1e-12 <= P) and np.all(hi + 1e-12 >= P)
+        cost = float((P - F) @ H @ (P - F))
+        trials = np.clip(P + rng.normal(0, 0.02, (400, 4)), lo, hi)
+        d = trials - F
+        assert cost <= float(np.min(np.einsum("ij,jk,ik->i", d, H, d))) + 1e-9
+
+
 def test_left_right_road_correlation_lowers_the_roll_estimate_error_only_as_modelled() -> None:
     from controller.design import TUNED_WEIGHTS, _weights_vectors, build_lqg
 
