@@ -72,18 +72,18 @@ class LookaheadWeights:
         Longest preview the feed-forward uses, s.
     """
 
-    acc: tuple[float, float, float] = (2.0, 2.0, 16.0)
-    eta: float = 2.0
+    acc: tuple[float, float, float] = (1.44, 1.89, 11.5)
+    eta: float = 3.45
     eta_rear_ratio: float = 1.0
-    eta_corner: tuple[float, float, float, float] = (0.5, 2.0, 2.0, 1.0)
+    eta_corner: tuple[float, float, float, float] = (0.444, 2.68, 2.82, 0.566)
     # a rough road is a tyre-load problem: set on ISO C over the three cars (docs/control.md)
     rough_eta_corner: tuple[float, float, float, float] = (64.0, 64.0, 32.0, 32.0)
-    mu: float = 0.05
+    mu: float = 0.058
     mu_rear_ratio: float = 1.0
-    force: float = 2.5e-3
+    force: float = 2.27e-3
     target_peak_mu: float = 0.9
     force_margin: float = math.inf
-    road_std: float = 0.02
+    road_std: float = 0.038
     rough_road_std: float = 0.08
     horizon_s: float = 1.0
 
