@@ -48,7 +48,6 @@ from controller.kalman import design_kalman
 from controller.lqr import LqrGain, dlqr_gain, output_cost
 from controller.runtime import Lqg, RoadAdaptive, box_project  # noqa: F401  (re-exported)
 from controller.weights import (  # noqa: F401  (re-exported)
-    MINIMAX_START,
     ROAD_VELOCITY_STD,
     TUNED_WEIGHTS,
     DesignWeights,
@@ -305,8 +304,8 @@ def _minimax_design(model: DesignModel, noise_var: FloatArray, q: FloatArray,
         lqg.rate_step = rate_step
         return lqg
 
-    smooth = minimax_weights(model, noise_var, build, (MINIMAX_START, TUNED_WEIGHTS),
-                             design_road=q, iso_margin=None)
+    smooth = minimax_weights(model, noise_var, build, design_road=q,
+                             iso_margin=None)
     rough = minimax_weights(model, noise_var, build, rough_start(smooth.weights),
                             ROUGH_EVALUATIONS, q, iso_margin=None, observer=False,
                             road="iso-C")

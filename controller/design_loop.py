@@ -188,11 +188,6 @@ def passive_rows(model: DesignModel, q: FloatArray, speed: float = ISO_SPEED
     return bumpy, iso
 
 
-#: How far above the bumpy design road's largest roughness the detector starts to blend in the
-#: rough gain (a smooth road rougher than the design road by less stays on the smooth gain).
-SMOOTH_MARGIN = 2.0
-
-
 def roughness_levels(model: DesignModel, smooth: Lqg, rough: Lqg, noise_var: FloatArray,
                      design_road: FloatArray | None = None, speed: float = ISO_SPEED
                      ) -> tuple[float, float] | None:
@@ -200,9 +195,9 @@ def roughness_levels(model: DesignModel, smooth: Lqg, rough: Lqg, noise_var: Flo
     roads (ISO C at ``speed``, m/s), or None when the detector cannot tell them apart.
 
     ``hi``: a quarter of the ISO C design road's band-passed vertical acceleration variance
-    with the rough gain (an ISO B road, a quarter of C's PSD, is already rough); ``lo``:
-    :data:`SMOOTH_MARGIN` times the largest moving mean square on the bumpy design road with
-    the smooth gain (noise included), at least ``hi / 16``.
+    with the rough gain (an ISO B road, a quarter of C's PSD, is already rough); ``lo``: four
+    times the largest moving mean square on the bumpy design road with the smooth gain (noise
+    included), at least ``hi / 16``.
     """
     from controller.runtime import ROUGH_BAND_HZ, ROUGH_TAU_S
 
@@ -222,5 +217,5 @@ def roughness_levels(model: DesignModel, smooth: Lqg, rough: Lqg, noise_var: Flo
     iso = iso_variance(road.A, road.Bq, road.Cr[:1], road.Dr[:1], model.dt, model.wheelbase,
                        weight=np.abs(h) ** 2, speed=speed)
     hi = 0.25 * float(iso[0])
-    lo = max(SMOOTH_MARGIN * (float(np.max(r)) + floor), hi / 16.0)
+    lo = max(4.0 * (float(np.max(r)) + floor), hi / 16.0)
     return (lo, hi) if lo < hi else None

@@ -11,10 +11,9 @@
 
 For each point the deflection weight is fitted (secant steps in its log, warm-started) so that
 the bumpy design road's peak_mu is in :data:`PEAK_MU_BAND` (ISO C objective: at most its top).
-The outer search is scipy's Nelder-Mead over the logs of the three acceleration weights, the
-tyre-load weight and its rear ratio, the rear deflection ratio, the force weight and
-(optionally) the observer's road std, left/right road correlation and rear road std ratio,
-with a fixed budget, from the best scoring of the starts it is given; it uses no random
+The outer search is scipy's Nelder-Mead over the logs of the pitch and roll acceleration
+weights, the tyre-load weight and its rear ratio, the force weight and (optionally) the
+observer's road std and left/right road correlation, with a fixed budget; it uses no random
 number, so a model gives the same weights every time. The default design of
 :func:`controller.design.design_lqg` runs it twice (smooth and rough gain). Written by hand:
 the score and the constraint handling; the optimiser and the Riccati solutions are scipy's and
@@ -23,7 +22,6 @@ python-control's.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING
 
@@ -207,29 +205,26 @@ class MinimaxSearch:
         return s
 
 
-#: The searched weights: heave, pitch and roll acceleration, tyre load and its rear ratio, the
-#: rear deflection ratio, force. Observer: road std (log), left/right road correlation (as
-#: 1 - corr, log) and the rear road std's ratio; the last three are the observer's.
-_FIELDS = ("acc_heave", "acc_pitch", "acc_roll", "eta", "eta_rear_ratio", "mu_rear_ratio",
-           "force", "road_std", "road_lr_uncorr", "road_std_rear_ratio")
-_OBSERVER_FIELDS = 3
+#: The searched weights: pitch and roll acceleration, tyre load, its rear ratio, force.
+#: Observer: road std (log) and left/right road correlation (as 1 - corr, log).
+_FIELDS = ("acc_pitch", "acc_roll", "eta", "eta_rear_ratio", "force", "road_std",
+           "road_lr_uncorr")
 
 
 def _coordinates(w: DesignWeights) -> FloatArray:
-    return np.log([*w.acc, w.eta, w.eta_rear_ratio, w.mu_rear_ratio, w.force, w.road_std,
-                   max(1.0 - w.road_lr_corr, 0.05), w.road_std_rear_ratio])
+    return np.log([w.acc[1], w.acc[2], w.eta, w.eta_rear_ratio, w.force, w.road_std,
+                   max(1.0 - w.road_lr_corr, 0.05)])
 
 
 def _weights_at(base: DesignWeights, u: FloatArray) -> DesignWeights:
     v = np.exp(u)
-    return replace(base, acc=(float(v[0]), float(v[1]), float(v[2])), eta=float(v[3]),
-                   eta_rear_ratio=float(v[4]), mu_rear_ratio=float(v[5]), force=float(v[6]),
-                   road_std=float(v[7]), road_lr_corr=float(np.clip(1.0 - v[8], 0.0, 0.95)),
-                   road_std_rear_ratio=float(v[9]))
+    return replace(base, acc=(base.acc[0], float(v[0]), float(v[1])), eta=float(v[2]),
+                   eta_rear_ratio=float(v[3]), force=float(v[4]), road_std=float(v[5]),
+                   road_lr_corr=float(np.clip(1.0 - v[6], 0.0, 0.95)))
 
 
 def minimax_weights(model: DesignModel, noise_var: FloatArray, build: object,
-                    start: DesignWeights | Sequence[DesignWeights] = TUNED_WEIGHTS,
+                    start: DesignWeights = TUNED_WEIGHTS,
                     max_evaluations: int = MAX_EVALUATIONS,
                     design_road: FloatArray | None = None,
                     iso_margin: float | None = ISO_MARGIN, observer: bool = True,
@@ -245,9 +240,8 @@ def minimax_weights(model: DesignModel, noise_var: FloatArray, build: object,
     build : callable
         ``build(weights) -> Lqg``: one LQG design for a weight set (its force and rate limits
         are the ones the design-road closed loop respects).
-    start : DesignWeights or sequence of DesignWeights
-        The first point (its other fields are kept); of several, the one that scores best
-        (each costs an evaluation).
+    start : DesignWeights
+        The first point (its other fields are kept).
     max_evaluations : int
         Budget of outer points (each costs one to four designs).
     design_road : ndarray (n, 4), optional
@@ -266,23 +260,11 @@ def minimax_weights(model: DesignModel, noise_var: FloatArray, build: object,
     if not model.index("mu") or not model.index("eta"):
         raise ValueError("minimax_weights: expected a grey-box model (eta and mu outputs)")
     search = MinimaxSearch(model, noise_var, build, design_road, iso_margin, road, iso_speed)
-    if not isinstance(start, DesignWeights):  # several: the search goes on from the best
-        scores = [search.evaluate(w) for w in start]
-        start = start[int(np.argmin(scores))]
-    _nelder_mead(search, start, max_evaluations, observer)
-    assert search.best is not None
-    return replace(search.best, evaluations=search.evaluations)
-
-
-def _nelder_mead(search: MinimaxSearch, start: DesignWeights, max_evaluations: int,
-                 observer: bool) -> None:
-    """One Nelder-Mead run of ``search`` from ``start`` (the search keeps the best point)."""
     full = _coordinates(start)
-    dims = len(_FIELDS) if observer else len(_FIELDS) - _OBSERVER_FIELDS
+    dims = len(_FIELDS) if observer else len(_FIELDS) - 2
     u0 = full[:dims]
     step = np.full(len(_FIELDS), np.log(3.0))
-    i = _FIELDS.index("road_lr_uncorr")  # first try: correlation 0.8 more, or less if high
-    step[i] = np.log(0.2) if full[i] > np.log(0.3) else np.log(3.0)
+    step[-1] = np.log(0.2)  # first try: left/right correlation 0.8
     simplex = np.vstack([u0, u0 + np.diag(step[:dims])])
 
     def at(u: FloatArray) -> DesignWeights:
@@ -292,6 +274,8 @@ def _nelder_mead(search: MinimaxSearch, start: DesignWeights, max_evaluations: i
                             method="Nelder-Mead",
                             options={"maxfev": max_evaluations, "initial_simplex": simplex,
                                      "xatol": 0.05, "fatol": 1e-3})
+    assert search.best is not None
+    return replace(search.best, evaluations=search.evaluations)
 
 def rough_start(smooth: DesignWeights) -> DesignWeights:
     """Where the rough-road gain's search starts from the smooth-road weights: ten times the

@@ -25,10 +25,6 @@ FloatArray = NDArray[np.float64]
 #: moving mean square (s).
 ROUGH_BAND_HZ = (5.0, 20.0)
 ROUGH_TAU_S = 0.25
-#: A run starts rough: the detector's mean square starts with a charge of ``hi`` that decays
-#: to ``lo`` in this time (s), about as long as the rough gain's own mean square needs to pass
-#: ``lo`` on a rough road; on a smooth road the smooth gain has taken over by then.
-ROUGH_START_S = 0.1
 
 
 @dataclass
@@ -63,7 +59,6 @@ class RoadAdaptive:
     _sos: list[list[float]] = field(init=False, repr=False)
     _zi: list[list[float]] = field(init=False, repr=False)
     _r: float = field(init=False, default=0.0)
-    _charge: float = field(init=False, default=0.0)
 
     def __post_init__(self) -> None:
         lo, hi = (float(v) for v in self.levels)
@@ -74,16 +69,11 @@ class RoadAdaptive:
         self._sos = scipy.signal.butter(2, ROUGH_BAND_HZ, btype="band", fs=self.rate_hz,
                                         output="sos").tolist()
         self._decay = math.exp(-1.0 / (self.rate_hz * ROUGH_TAU_S))
-        self._charge_decay = (lo / hi) ** (1.0 / (self.rate_hz * ROUGH_START_S))
         self.reset()
 
     def reset(self) -> None:
-        """Start a run on the rough gain: until the detector has seen the road, assume the
-        harder one (the start charge, :data:`ROUGH_START_S`). A smooth-road gain tuned for
-        the bumpy road may keep a rough road's band below ``lo`` for a while and throw the car
-        meanwhile, and the rough gain need not recover from that under the force limits."""
         self._zi = [[0.0, 0.0] for _ in self._sos]
-        self._r, self._charge, self.alpha = 0.0, self.levels[1], 1.0
+        self._r, self.alpha = 0.0, 0.0
 
     def update(self, az: float) -> float:
         """Feed one vertical acceleration sample (m/s^2); return the new blend in [0, 1]."""
@@ -93,17 +83,15 @@ class RoadAdaptive:
             zi[0] = b1 * x - a1 * y + zi[1]
             zi[1] = b2 * x - a2 * y
             x = y
-        self._r = self._decay * self._r + (1.0 - self._decay) * x * x
-        self._charge *= self._charge_decay
-        r = self._r + self._charge
+        self._r = r = self._decay * self._r + (1.0 - self._decay) * x * x
         a = (math.log(r) - self._log_lo) / self._log_span if r > 0.0 else 0.0
         self.alpha = 0.0 if a <= 0.0 else 1.0 if a >= 1.0 else a
         return self.alpha
 
     @property
     def roughness(self) -> float:
-        """The detector's moving mean square now (the start charge included), (m/s^2)^2."""
-        return self._r + self._charge
+        """The detector's moving mean square now, (m/s^2)^2."""
+        return self._r
 
 
 @dataclass

@@ -89,12 +89,6 @@ class DesignWeights:
 #: earlier defaults; what changed is the saturation (the H-metric projection of :class:`Lqg`).
 TUNED_WEIGHTS = DesignWeights()
 
-#: Where the default design's minimax search (:mod:`controller.minimax`) starts: the optimum of
-#: a long search (200 designs) on the identified sedan, bumpy road, realistic IMU, 5 kN: a high
-#: roll weight, an observer whose road is strongly correlated left/right and quiet at the rear.
-MINIMAX_START = DesignWeights(acc=(0.33, 1.8, 36.0), eta=1.59, eta_rear_ratio=0.30,
-                              mu_rear_ratio=1.38, force=2.53e-3, road_std=0.86,
-                              road_lr_corr=0.95, road_std_rear_ratio=0.11)
 
 #: The preview LQG's default (:func:`default_weights` with ``preview=True``): the front road
 #: velocity white in the observer, no road state, no noise of its own on the rear road (the

@@ -152,18 +152,3 @@ def test_the_default_design_is_road_adaptive(model) -> None:
     # both gains stabilise the design model with the shared observer
     for K in (lqg.K, lqg.rough.K):
         assert np.max(np.abs(np.linalg.eigvals(model.A - model.Bf @ K))) < 1
-
-
-def test_of_several_starts_the_search_goes_on_from_the_best_scoring_one(model) -> None:
-    def build(w: DesignWeights):
-        return plain_lqg(model, NOISE_VAR, w)
-
-    good, bad = DesignWeights(), DesignWeights(acc=(1.0, 1.0, 4.0), eta=200.0, force=10.0)
-    probe = MinimaxSearch(model, NOISE_VAR, build, iso_margin=None)
-    assert probe.evaluate(bad) > probe.evaluate(good)
-    both = minimax_weights(model, NOISE_VAR, build, (bad, good), max_evaluations=8,
-                           iso_margin=None)
-    alone = minimax_weights(model, NOISE_VAR, build, good, max_evaluations=8, iso_margin=None)
-    # the starts cost an evaluation each; from the better one the search finds as much
-    assert both.score <= alone.score + 1e-3
-    assert both.weights.eta < 20.0  # it did not search around the bad start

@@ -7,7 +7,7 @@ import pytest
 import scipy.signal
 
 from controller.design import Lqg, RoadAdaptive, physical_design_model, plain_lqg
-from controller.runtime import ROUGH_BAND_HZ, ROUGH_START_S
+from controller.runtime import ROUGH_BAND_HZ
 from controller.weights import DesignWeights
 from fullcar import FullCarParams
 
@@ -30,23 +30,7 @@ def test_the_detector_is_the_band_passed_moving_mean_square() -> None:
     sos = scipy.signal.butter(2, ROUGH_BAND_HZ, btype="band", fs=RATE, output="sos")
     decay = np.exp(-1 / (RATE * 0.25))
     want = scipy.signal.lfilter([1 - decay], [1, -decay], scipy.signal.sosfilt(sos, az) ** 2)
-    # plus the start charge: hi, down to lo in ROUGH_START_S
-    want += 1e-2 * 0.1 ** (np.arange(1, az.size + 1) / (RATE * ROUGH_START_S))
     np.testing.assert_allclose(r, want, rtol=1e-9, atol=1e-15)
-
-
-def test_a_run_starts_rough_and_a_quiet_road_turns_it_smooth_in_the_start_time() -> None:
-    d = detector(1e-3, 1e-2)
-    assert d.alpha == 1.0 and d.roughness == 1e-2
-    ticks = 0
-    while d.update(0.0) > 0.0:
-        ticks += 1
-    assert ticks == pytest.approx(RATE * ROUGH_START_S, abs=1)
-    d.reset()
-    t = np.arange(int(RATE * ROUGH_START_S)) / RATE
-    for a in np.sin(2 * np.pi * 10.0 * t):  # a rough road (wheel-hop band) keeps it rough
-        d.update(float(a))
-    assert d.alpha == 1.0
 
 
 @pytest.mark.parametrize(("freq_hz", "amp", "alpha"), [(1.0, 3.0, 0.0), (10.0, 0.05, 0.0),
@@ -68,7 +52,7 @@ def test_levels_in_between_blend_in_the_log_and_reset_clears() -> None:
     assert 0.3 < d.alpha < 0.7
     assert d.alpha == pytest.approx(np.log(d.roughness / 1e-3) / np.log(100.0))
     d.reset()
-    assert d.alpha == 1.0 and d.roughness == 1e-1
+    assert d.alpha == 0.0 and d.roughness == 0.0
     with pytest.raises(ValueError, match="expected 0 < lo < hi"):
         detector(1e-2, 1e-3)
 
@@ -78,19 +62,14 @@ def test_the_blend_is_the_smooth_gain_at_zero_and_the_rough_gain_at_one() -> Non
     smooth = plain_lqg(model, NOISE_VAR, DesignWeights())
     rough = plain_lqg(model, NOISE_VAR, DesignWeights(eta=20.0))
     rng = np.random.default_rng(1)
-    ys = rng.normal(scale=[0.2, 0.01, 0.01], size=(1000, 3))
+    ys = rng.normal(scale=[0.2, 0.01, 0.01], size=(300, 3))
     for level, want in ((1e9, smooth), (1e-12, rough)):  # never rough / always rough
         ad = Lqg(kf=smooth.kf, K=smooth.K, force_limit=5000.0, H=smooth.H,
                  rough=RoadAdaptive(rough.K, rough.H, (level, 10 * level), RATE))
         want.reset()
         F = np.zeros(4)
-        compared = 0
         for y in ys:
             got, ref = ad.on_measurement(y, F), want.on_measurement(y, F)
-            assert ad.rough is not None
-            if want is rough or ad.rough.alpha == 0.0:  # a run starts rough (the reset)
-                np.testing.assert_allclose(got, ref, rtol=1e-12, atol=1e-9)
-                compared += 1
+            np.testing.assert_allclose(got, ref, rtol=1e-12, atol=1e-9)
             F = ref
-        assert compared > 600
         np.testing.assert_allclose(ad.command(), want.command(), rtol=1e-12, atol=1e-9)
