@@ -77,7 +77,7 @@ class LookaheadWeights:
     eta_rear_ratio: float = 1.0
     eta_corner: tuple[float, float, float, float] = (0.444, 2.68, 2.82, 0.566)
     # a rough road is a tyre-load problem: set on ISO C over the three cars (docs/control.md)
-    rough_eta_corner: tuple[float, float, float, float] = (64.0, 64.0, 32.0, 32.0)
+    rough_eta_corner: tuple[float, float, float, float] = (37.0, 37.0, 18.5, 18.5)
     mu: float = 0.058
     mu_rear_ratio: float = 1.0
     force: float = 2.27e-3
