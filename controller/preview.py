@@ -131,7 +131,10 @@ def build_preview_lqg(model: DesignModel, noise_var: FloatArray, W: FloatArray, 
         std = np.array([weights.preview_std] * 2 + [weights.road_std] * 2)
     else:
         Bw, std = aug.Bq, np.full(2, weights.preview_std)
-    kf = design_kalman(aug.A, aug.Bf, Bw, aug.C, model.Df, np.diag(std**2),
+    cov = np.diag(std**2)
+    c = weights.road_lr_corr  # the front road's left/right correlation (the white sample)
+    cov[0, 1] = cov[1, 0] = c * std[0] * std[1]
+    kf = design_kalman(aug.A, aug.Bf, Bw, aug.C, model.Df, cov,
                        np.asarray(noise_var, dtype=float), state_noise=weights.state_noise)
     H = R + aug.Bf.T @ gain.S @ aug.Bf
     return Lqg(kf=kf, K=gain.K, force_limit=force_limit, H=0.5 * (H + H.T)), gain

@@ -91,12 +91,13 @@ TUNED_WEIGHTS = DesignWeights()
 
 
 #: The preview LQG's default (:func:`default_weights` with ``preview=True``): the front road
-#: velocity white in the observer, no road state, no noise of its own on the rear road (the
-#: delay line carries it), and weights retuned for it (accelerations 1, 1.1, 4; tyre loads
-#: front 1.6, rear 1.44; deflections front 0.0584, rear 0.105; force 2.76e-3 per kN^2).
-PREVIEW_WEIGHTS = DesignWeights(acc=(1.0, 1.1, 4.0), eta=1.6, eta_rear_ratio=0.9, mu=0.0584,
-                                mu_rear_ratio=0.105 / 0.0584, force=2.76e-3, preview_std=0.3,
-                                preview_corr_s=0.0)
+#: velocity white in the observer (left and right correlated 0.93, no road state, no noise of
+#: its own on the rear road: the delay line carries it), and its weights searched on the
+#: identified sedan (bumpy road, realistic IMU, 5 kN, seeds 0-3) for the worst row over the
+#: paper's with no row more than ~10 % above the default LQG's.
+PREVIEW_WEIGHTS = DesignWeights(acc=(1.47, 0.861, 5.19), eta=1.31, eta_rear_ratio=2.03,
+                                mu=0.0584, mu_rear_ratio=2.38, force=2.7e-3, preview_std=0.303,
+                                preview_corr_s=0.0, road_lr_corr=0.93)
 
 
 def default_weights(noise_var: FloatArray, preview: bool = False) -> DesignWeights:

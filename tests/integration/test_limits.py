@@ -92,7 +92,7 @@ def test_the_clairvoyant_program_is_reproducible_for_a_road_seed() -> None:
 
 
 #: The preview LQG may lose at most this fraction of a row to the road-adaptive LQG (whose
-#: front-left tyre load on the bumpy road is ~13 % lower than the preview's).
+#: front-left tyre load on the bumpy road is 3-9 % lower than the preview's, by seed).
 PREVIEW_MARGIN = 0.15
 
 
