@@ -70,35 +70,25 @@ def test_design_meets_its_peak_mu_target() -> None:
     assert report.spectral_radius < 1
 
 
-def test_box_projection_is_the_nearest_admissible_force_in_the_lqr_metric() -> None:
+@pytest.mark.parametrize("rate_bounds", [False, True])
+def test_box_projection_is_the_nearest_admissible_force_in_the_lqr_metric(
+        rate_bounds: bool) -> None:
     from controller.design import box_project
 
-    rng = np.random.default_rng(4)
-    for _ in range(20):
-        G = rng.normal(size=(4, 4))
-        H = G @ G.T + 0.1 * np.eye(4)
-        F = rng.normal(0, 2.0, 4)
-        P = box_project(F, H, 1.0)
-        assert np.all(np.abs(P) <= 1.0 + 1e-12)
-        cost = float((P - F) @ H @ (P - F))
-        trials = np.clip(P + rng.normal(0, 0.05, (400, 4)), -1.0, 1.0)
-        d = trials - F
-        assert cost <= float(np.min(np.einsum("ij,jk,ik->i", d, H, d))) + 1e-9
-        inside = np.clip(F, -0.5, 0.5)
-        assert np.allclose(box_project(inside, H, 1.0), inside)
-
-
-def test_box_projection_with_rate_bounds_is_the_nearest_point_of_the_smaller_box() -> None:
-    from controller.design import box_project
-
-    rng = np.random.default_rng(5)
+    rng = np.random.default_rng(5 if rate_bounds else 4)
     for _ in range(50):
         G = rng.normal(size=(4, 4))
         H = G @ G.T + 0.05 * np.eye(4)
         F = rng.normal(0, 2.0, 4)
-        prev, step = rng.uniform(-1, 1, 4), rng.uniform(0.05, 0.5)
-        P = box_project(F, H, 1.0, prev - step, prev + step)
-        lo, hi = np.maximum(prev - step, -1.0), np.minimum(prev + step, 1.0)
+        lo, hi = np.full(4, -1.0), np.full(4, 1.0)
+        if rate_bounds:  # within a rate step of the last force as well
+            prev, step = rng.uniform(-1, 1, 4), rng.uniform(0.05, 0.5)
+            P = box_project(F, H, 1.0, prev - step, prev + step)
+            lo, hi = np.maximum(prev - step, lo), np.minimum(prev + step, hi)
+        else:
+            P = box_project(F, H, 1.0)
+            inside = np.clip(F, -0.5, 0.5)
+            assert np.allclose(box_project(inside, H, 1.0), inside)
         assert np.all(lo - 1e-12 <= P) and np.all(hi + 1e-12 >= P)
         cost = float((P - F) @ H @ (P - F))
         trials = np.clip(P + rng.normal(0, 0.02, (400, 4)), lo, hi)
