@@ -6,8 +6,8 @@ model (14 warp-free states) is augmented with a delay line ``d_1 .. d_{N+1}`` (2
 front road velocities, ``d_{j+1}+ = d_j``; the rear road input is ``(1 - f) d_N + f d_{N+1}``
 with ``tau / dt = N + f`` (linear interpolation of a fractional delay). The front road velocity
 (FL, FR) is, by default, white noise ``w`` (``DesignWeights.preview_std`` per sample, left and
-right independent): the same sample drives the front tyres and enters the delay line,
-``d_1+ = w``; no noise of its own on the rear road. Optionally
+right correlated by ``DesignWeights.road_lr_corr``): the same sample drives the front tyres and
+enters the delay line, ``d_1+ = w``; no noise of its own on the rear road. Optionally
 (``DesignWeights.preview_corr_s > 0``) it is a first-order Gauss-Markov state ``r`` instead,
 ``r+ = alpha r + w``, ``d_1+ = r``; that makes the regulator extrapolate the front road.
 
@@ -115,10 +115,10 @@ def build_preview_lqg(model: DesignModel, noise_var: FloatArray, W: FloatArray, 
     """The preview LQG for output weights ``W`` and force weights ``Rf`` on ``model``.
 
     Observer process noise: the front road velocity, std ``weights.preview_std`` per sample
-    (left and right independent; no noise of its own on the rear road, which is the delay
-    line's). With a Gauss-Markov front road state (``weights.preview_corr_s > 0``) a white
-    road-velocity noise on the front inputs of the vehicle states (``weights.road_std``) is
-    added for what that model misses.
+    (left and right correlated ``weights.road_lr_corr``; no noise of its own on the rear road,
+    which is the delay line's). With a Gauss-Markov front road state
+    (``weights.preview_corr_s > 0``) a white road-velocity noise on the front inputs of the
+    vehicle states (``weights.road_std``) is added for what that model misses.
     """
     aug = preview_model(model, speed, weights.preview_corr_s)
     n = model.n_states

@@ -2,9 +2,8 @@
 road-adaptive gain (:class:`RoadAdaptive`).
 
 Written by hand: the tick's arithmetic, the box projection (4 unknowns: an active set in plain
-floats) and
-the roughness detector (two biquads and a moving mean square in plain floats, cheaper per
-sample than any filter call); the band-pass coefficients are scipy's.
+floats) and the roughness detector (two biquads and a moving mean square in plain floats,
+cheaper per sample than any filter call); the band-pass coefficients are scipy's.
 """
 
 from __future__ import annotations
