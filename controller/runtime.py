@@ -145,6 +145,11 @@ class Lqg:
         self.x_post = self.x_prior.copy()
         if self.rough is not None:
             self.rough.reset()
+        # the projection's inverses before a run, not on its first saturated tick (here, not
+        # only at construction: an LQG designed in a child process arrives pickled)
+        for H in (self.H, None if self.rough is None else self.rough.H):
+            if H is not None:
+                _subset_inverses(np.ascontiguousarray(H, dtype=float))
 
     def on_measurement(self, y: FloatArray, F: FloatArray) -> FloatArray:
         """Update with ``y_k``, predict with ``F_k``; return ``F_k+1 = clip(-K x_k+1|k)``.

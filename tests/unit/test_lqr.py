@@ -114,3 +114,21 @@ def test_left_right_road_correlation_lowers_the_roll_estimate_error_only_as_mode
     assert correlated[2] / independent[2] < correlated[0] / independent[0]
     with pytest.raises(ValueError, match="road_lr_corr"):
         build_lqg(model, NOISE_VAR, W, Rf, 0.3, 5000.0, road_lr_corr=1.0)
+
+
+def test_the_projection_is_ready_before_the_loop_first_saturates() -> None:
+    import pickle
+
+    from controller import runtime
+    from controller.design import DesignWeights, plain_lqg
+
+    model = physical_design_model(FullCarParams(), DT)
+    runtime._SUBSET_INVERSES.clear()
+    lqg = plain_lqg(model, np.array([0.0093, 1.38e-3, 1.38e-3]) ** 2, DesignWeights(), 5000.0)
+    assert lqg.H is not None
+    key = np.ascontiguousarray(lqg.H).tobytes()
+    assert key in runtime._SUBSET_INVERSES
+    runtime._SUBSET_INVERSES.clear()  # as in a process that got the LQG pickled
+    copy = pickle.loads(pickle.dumps(lqg))
+    copy.reset()  # what engaging it does
+    assert key in runtime._SUBSET_INVERSES
