@@ -29,8 +29,10 @@ Safety: a sample that is incomplete or fails E2E is missing (a gap in ``k``; the
 holds the last force for at most ``hold_ticks`` missing ticks and then zero). With the real-time
 clock, when no sample arrives for ``hold_ticks + 1`` ticks the node itself sends zero force every
 tick and raises CTRL FaultFlags bit 0; after ``plant_timeout_s`` without IMU it stops with
-:class:`PlantGoneError`. A controller that raises ``ValueError`` is answered with zero force for
-that sample and told a new road test (logged ``closed_loop_restart``).
+:class:`PlantGoneError` (before the first IMU frame, after ``plant_start_timeout_s``: a plant
+started beside the controller may take longer to come up than a live one may stay silent). A
+controller that raises ``ValueError`` is answered with zero force for that sample and told a
+new road test (logged ``closed_loop_restart``).
 
 Look-ahead: a valid ``LOOKAHEAD`` frame in an active road test goes to the controller's
 optional ``on_lookahead(k, sample)`` (:mod:`controller.lookahead`), ``k`` unwrapped from its
@@ -87,6 +89,7 @@ class ControllerNodeConfig:
     campaign_periods: int | None = None
     clock: str = "realtime"
     plant_timeout_s: float = 2.0
+    plant_start_timeout_s: float | None = None  # None: plant_timeout_s
     status_hz: float = 10.0
     model_in: Path | None = None
     model_out: Path | None = None
@@ -146,6 +149,7 @@ class ControllerNode:
         self.frames = ControllerFrames(codec)  # the bus profile (classic or CAN FD)
         self._last_sample = time.monotonic()
         self._last_imu = time.monotonic()
+        self._imu_seen = False
         self._last_status = 0.0
         self._last_zero = 0.0
         self.campaign_ticks = 0
@@ -237,6 +241,7 @@ class ControllerNode:
                 self._new_sequence(st.mode)
         if name in self.frames.sample_names:
             self._last_imu = time.monotonic()
+            self._imu_seen = True
             if not d.valid:
                 self._flag(BIT_E2E, "imu_e2e_error", True, frame=name, verdict=d.verdict.value)
             else:
@@ -368,7 +373,10 @@ class ControllerNode:
             self.status()
             if self.on_progress is not None:
                 self.on_progress(self)
-        if now - self._last_imu > self.cfg.plant_timeout_s:
+        silence = self.cfg.plant_timeout_s
+        if not self._imu_seen and self.cfg.plant_start_timeout_s is not None:
+            silence = self.cfg.plant_start_timeout_s
+        if now - self._last_imu > silence:
             for _ in range(64):  # frames queued: this process was starved, the plant lives
                 pending = self.bus.recv(0.0)
                 if pending is None:
@@ -376,7 +384,7 @@ class ControllerNode:
                 self._handle(pending, time.perf_counter())
                 if self._last_imu > now:
                     return
-            raise PlantGoneError(f"no IMU frame for {self.cfg.plant_timeout_s:g} s: the plant "
+            raise PlantGoneError(f"no IMU frame for {silence:g} s: the plant "
                             "stopped or the bus is down")
         hold = self.cfg.session.hold_ticks
         if (self.cfg.clock == "realtime" and self.plant_seen

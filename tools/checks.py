@@ -143,7 +143,8 @@ def node_options(args: object) -> None:
     get = opts.get
     for name, unit in (("duration", "s"), ("force_limit", "N"), ("force_rate_limit", "N/s"),
                        ("force_ramp", "s"), ("lockstep_timeout", "s"),
-                       ("plant_timeout", "s"), ("start_timeout", "s")):
+                       ("plant_timeout", "s"), ("plant_start_timeout", "s"),
+                       ("start_timeout", "s")):
         if get(name) is not None:
             number(get(name), "--" + name.replace("_", "-"), lo=0.0, unit=unit)
     parse_options(get("controller_option"))

@@ -77,6 +77,8 @@ def add_subparser(subparsers: Any) -> None:
                    help="write the identified model here (npz)")
     p.add_argument("--plant-timeout", type=float, default=2.0, metavar="S",
                    help="exit when no IMU frame came for this long (default 2 s)")
+    p.add_argument("--plant-start-timeout", type=float, default=None, metavar="S",
+                   help="the same before the first IMU frame (default: --plant-timeout)")
     p.add_argument("--mcap", default=None, metavar="FILE", help="log to this MCAP file")
     p.add_argument("--stats", default=None, metavar="FILE|-", help="write the run stats JSON")
     p.add_argument("--no-progress", action="store_true", help="no live progress bar")
@@ -170,7 +172,7 @@ def run(args: argparse.Namespace) -> int:
     cfg = ControllerNodeConfig(
         session=session_config(args, rate), plan_seed=args.plan_seed, clock=args.clock,
         campaign_periods=args.campaign_periods,
-        plant_timeout_s=args.plant_timeout,
+        plant_timeout_s=args.plant_timeout, plant_start_timeout_s=args.plant_start_timeout,
         model_in=None if args.model is None else Path(args.model),
         model_out=None if args.save_model is None else Path(args.save_model))
     check_faults(args.faults)  # bad options fail before any signal handler or bus

@@ -166,7 +166,9 @@ def start_nodes(args: argparse.Namespace, folder: Path, key: AuthKey | None = No
         "controller": ["control", *common, *vehicle, "--plan-seed", str(args.seed),
                        "--mcap", str(folder / "controller.mcap"),
                        "--stats", str(folder / "controller.json"), "--no-progress",
-                       "--save-model", str(folder / "model.npz"), "--plant-timeout", "5"],
+                       "--save-model", str(folder / "model.npz"), "--plant-timeout", "5",
+                       # started beside the plant, which may take longer to come up
+                       "--plant-start-timeout", repr(args.start_timeout)],
     }
     if args.lockstep_timeout is not None:
         cmds["plant"] += ["--lockstep-timeout", repr(args.lockstep_timeout)]

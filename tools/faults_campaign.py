@@ -181,7 +181,9 @@ def _argv(ctx: Context, case: Case, name: str, folder: Path, port: int,
     # lockstep: either node may pause for seconds on MCAP back-pressure (ProcessLog.throttle)
     # on a loaded host, so only the plant-killed case relies on this timeout
     timeout = "2" if "plant" in (case.kill, case.writer, case.disk) else "30"
-    return [*argv, "--model", str(ctx.model), "--no-progress", "--plant-timeout", timeout]
+    # started beside the plant, which may take seconds longer to come up
+    return [*argv, "--model", str(ctx.model), "--no-progress", "--plant-timeout", timeout,
+            "--plant-start-timeout", "60"]
 
 
 def run_case(ctx: Context, case: Case, port: int) -> CaseRun:

@@ -47,6 +47,17 @@ def _wait(bus: NodeBus, codec: Codec, pred, timeout: float) -> dict:  # type: ig
     raise AssertionError("timed out")
 
 
+# the plant may take seconds longer than the controller to start (imports, a loaded host)
+SLOW_PLANT = ("--plant-start-timeout", "60")
+
+
+def _both_up(bus: NodeBus, codec: Codec, timeout: float) -> None:
+    """The controller in closed loop (it is at once, from ``--model``) and the plant ticking:
+    a command sent before the plant listens is lost."""
+    _wait(bus, codec, lambda d: d.name == "CTRL_Status" and d.signals["Phase"] == 5, timeout)
+    _wait(bus, codec, lambda d: d.name == "PLANT_Status", timeout)
+
+
 def _events(path: Path) -> list[dict]:
     with path.open("rb") as fh:
         return [json.loads(m.data) for _, _, m in make_reader(fh).iter_messages(
@@ -59,11 +70,11 @@ def test_plant_goes_passive_within_3_cycles_when_controller_killed(tmp_path: Pat
     port = BASE_PORT
     common = ["--port", str(port), "--realtime"]
     plant = _node("sim", *common, "--mcap", str(tmp_path / "plant.mcap"), log=tmp_path / "p.log")
-    ctrl = _node("control", *common, "--model", str(model), "--no-progress",
+    ctrl = _node("control", *common, "--model", str(model), "--no-progress", *SLOW_PLANT,
                  log=tmp_path / "c.log")
     bus, codec = _rig(port)
     try:
-        _wait(bus, codec, lambda d: d.name == "CTRL_Status" and d.signals["Phase"] == 5, 20)
+        _both_up(bus, codec, 20)
         bus.send(codec.encode("BENCH_Command", {"Command": 1, "RoadId": 3, "Speed": 10.0,
                                                 "Duration": 30.0, "Seed": 0,
                                                 "ControllerMode": 1}))
@@ -118,11 +129,12 @@ def test_controller_goes_safe_and_exits_when_plant_stops(tmp_path: Path, model: 
     port = BASE_PORT + 1
     common = ["--port", str(port)]
     plant = _node("sim", *common, log=tmp_path / "p.log")
-    ctrl = _node("control", *common, "--model", str(model), "--no-progress", "--plant-timeout",
-                 "1", "--mcap", str(tmp_path / "c.mcap"), log=tmp_path / "c.log")
+    ctrl = _node("control", *common, "--model", str(model), "--no-progress", *SLOW_PLANT,
+                 "--plant-timeout", "1", "--mcap", str(tmp_path / "c.mcap"),
+                 log=tmp_path / "c.log")
     bus, codec = _rig(port)
     try:
-        _wait(bus, codec, lambda d: d.name == "CTRL_Status" and d.signals["Phase"] == 5, 20)
+        _both_up(bus, codec, 20)
         time.sleep(0.5)
         plant.send_signal(signal.SIGKILL)
         plant.wait(5)
@@ -198,11 +210,11 @@ def test_a_controller_stopped_for_2_s_comes_back_under_the_ramp(tmp_path: Path,
     common = ["--port", str(port), "--realtime"]
     plant = _node("sim", *common, "--mcap", str(tmp_path / "plant.mcap"), "--stats",
                   str(tmp_path / "plant.json"), log=tmp_path / "p.log")
-    ctrl = _node("control", *common, "--model", str(model), "--no-progress",
+    ctrl = _node("control", *common, "--model", str(model), "--no-progress", *SLOW_PLANT,
                  log=tmp_path / "c.log")
     bus, codec = _rig(port)
     try:
-        _wait(bus, codec, lambda d: d.name == "CTRL_Status" and d.signals["Phase"] == 5, 60)
+        _both_up(bus, codec, 60)
         bus.send(codec.encode("BENCH_Command", {"Command": 1, "RoadId": 3, "Speed": 10.0,
                                                 "Duration": 30.0, "Seed": 0,
                                                 "ControllerMode": 1}))

@@ -3,6 +3,8 @@ nodes' safety rules with the CAN FD profile (in process, a list for a bus)."""
 
 from __future__ import annotations
 
+import time
+
 import can
 import numpy as np
 import pytest
@@ -12,7 +14,7 @@ from bridge.clock import LockstepClock
 from bridge.codec import Codec
 from bridge.protocol import ACT, IMU, POST, FrameId
 from controller.frames import ControllerFrames
-from controller.node import ControllerNode, ControllerNodeConfig
+from controller.node import ControllerNode, ControllerNodeConfig, PlantGoneError
 from controller.session import SessionConfig
 from sim.frames import PlantFrames, Status, result_frames
 from sim.node import PlantNode, PlantNodeConfig
@@ -240,3 +242,25 @@ def test_the_node_engages_rate_limits_and_ramps_down() -> None:
 
 def test_a_passive_road_test_applies_zero_whatever_is_commanded() -> None:
     assert all(row == [0.0] * 4 for row in _road_test(0, answer_ticks=30, ticks=30))
+
+
+def test_the_controller_waits_longer_for_a_plant_to_come_up_than_for_one_to_go() -> None:
+    """Before the first IMU frame the silence allowed is ``plant_start_timeout_s`` (a plant
+    started beside the controller may import for seconds); after it, ``plant_timeout_s``."""
+    bus, codec = ListBus(), Codec(node="CONTROLLER")
+    cfg = ControllerNodeConfig(session=SessionConfig(nominal=resolve_vehicle(None).params),
+                               clock="lockstep", plant_timeout_s=0.05, plant_start_timeout_s=10.0)
+    node = ControllerNode(bus, codec, cfg)
+    node._last_imu = time.monotonic() - 1.0  # a second with no plant on the bus
+    node._housekeeping()  # not gone: it has not come yet
+    plant, pf = Codec(node="PLANT"), PlantFrames(False)
+    for m in pf.tick(0, Y, None):
+        node._handle(plant.encode(*m, clip=True), 0.0)
+    node._last_imu = time.monotonic() - 1.0  # then silent for 1 s
+    with pytest.raises(PlantGoneError, match=r"no IMU frame for 0\.05 s"):
+        node._housekeeping()
+    late = ControllerNode(ListBus(), codec, ControllerNodeConfig(
+        session=cfg.session, clock="lockstep", plant_timeout_s=0.05))
+    late._last_imu = time.monotonic() - 1.0  # no start timeout given: plant_timeout_s
+    with pytest.raises(PlantGoneError, match=r"for 0\.05 s"):
+        late._housekeeping()
