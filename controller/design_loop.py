@@ -15,8 +15,8 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
+import scipy  # scipy.signal loads at its first use (~0.7 s): a node's loop needs none of it
 import scipy.linalg
-import scipy.signal
 from numpy.typing import NDArray
 
 from controller.design_road import bumpy_road

@@ -11,7 +11,7 @@ from __future__ import annotations
 from typing import TYPE_CHECKING
 
 import numpy as np
-import scipy.signal
+import scipy  # scipy.signal loads at its first use (~0.7 s): a node's loop needs none of it
 from numpy.typing import NDArray
 
 from fullcar import FullCarParams

@@ -29,7 +29,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.signal
+import scipy  # scipy.signal loads at its first use (~0.7 s): a node's loop needs none of it
 from numpy.typing import NDArray
 
 from controller.campaign_memory import check_campaign_memory

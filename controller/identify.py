@@ -14,9 +14,8 @@ from __future__ import annotations
 
 import importlib
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import control
 import numpy as np
 import scipy.linalg
 from numpy.typing import NDArray
@@ -24,6 +23,9 @@ from numpy.typing import NDArray
 from controller.design import DesignModel, blackbox_design_model, physical_design_model
 from controller.greybox import FIT_NAMES, GreyBoxResult, fit_greybox
 from fullcar import FullCarParams
+
+if TYPE_CHECKING:
+    import control
 
 FloatArray = NDArray[np.float64]
 #: States kept by the black-box route's balanced truncation (the paper's 14, the minimal order of
@@ -57,6 +59,8 @@ class IdentifiedModel:
 
     def imu_state_space(self) -> control.StateSpace:
         """The identified model from ``[q, F]`` to the IMU outputs (python-control, discrete)."""
+        import control  # not at the top: it imports matplotlib.pyplot (~1 s)
+
         m = self.model
         return control.ss(m.A, np.hstack([m.Bq, m.Bf]), m.C, np.hstack([m.Dq, m.Df]), m.dt)
 

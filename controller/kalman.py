@@ -22,7 +22,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import control
 import numpy as np
 from numpy.typing import NDArray
 
@@ -103,6 +102,8 @@ def design_kalman(
     -------
     SteadyStateKalman
     """
+    import control  # here, not at the top: it imports matplotlib.pyplot (~1 s at a node's start)
+
     A = np.asarray(A, dtype=float)
     n = A.shape[0]
     C = np.asarray(C, dtype=float)

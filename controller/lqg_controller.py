@@ -26,8 +26,9 @@ from controller.worker import CHILD_NICE, JobError, JobProcess
 
 _ZERO4 = np.zeros(4)
 _IDLE = ("waiting", "stopped", "fault")
-#: What the job process imports while the rig waits (identification and design).
-_WARM = ("controller.identify", "controller.design")
+#: What the job process imports while the rig waits (identification and design; python-control
+#: and scipy.signal by name: the design modules load them at first use).
+_WARM = ("controller.identify", "controller.design", "control", "scipy.signal")
 
 
 class LqgController:

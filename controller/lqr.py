@@ -17,7 +17,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import control
 import numpy as np
 from numpy.typing import NDArray
 
@@ -78,6 +77,8 @@ def dlqr_gain(A: FloatArray, B: FloatArray, Q: FloatArray, R: FloatArray,
     ValueError
         If the Riccati equation has no stabilising solution.
     """
+    import control  # here, not at the top: it imports matplotlib.pyplot (~1 s at a node's start)
+
     Nm = np.zeros((A.shape[0], B.shape[1])) if N is None else N
     try:
         K, S, _ = control.dlqr(A, B, Q, R, Nm)

@@ -12,7 +12,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-import scipy.signal
+import scipy  # scipy.signal loads at its first use (~0.7 s): a node's loop needs none of it
 from numpy.typing import NDArray
 
 from controller.kalman import SteadyStateKalman

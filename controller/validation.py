@@ -8,7 +8,7 @@ scipy.signal.dlsim on the aligned timeline (``y[k] = C x[k] + D u[k]``, feedthro
 from __future__ import annotations
 
 import numpy as np
-import scipy.signal
+import scipy  # scipy.signal loads at its first use (~0.7 s): a node's loop needs none of it
 from numpy.typing import NDArray
 
 from fullcar import StateSpace
