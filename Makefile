@@ -19,16 +19,12 @@ venv: $(STAMP)
 run: $(STAMP)
 	$(HOSTLOCAL) $(BIN)/bench run
 
-# The whole suite runs in the host-local namespace (unit tests on both cores; fuzz, with its
-# report, and the integration tests one at a time: most of them time real processes); then the SocketCAN suite
-# runs where vcan exists (directly, or under User-Mode Linux: scripts/vcan-run), or says in one
-# line why it cannot.
+# The whole suite (scripts/test-suite): the unit tests and the integration tests that need no
+# real time on both cores; fuzz, with its report; then the tests whose nodes run on the real-time
+# clock one at a time, with the SocketCAN suite beside them (under User-Mode Linux where the
+# kernel has no CAN: scripts/vcan-run, or one line saying why it cannot run).
 test: $(STAMP)
-	$(HOSTLOCAL) $(BIN)/python -m pytest -m "not vcan" -n 2 tests/unit $(PYTEST_ARGS)
-	$(HOSTLOCAL) $(BIN)/python -m pytest -m "not vcan" tests/fuzz tests/integration $(PYTEST_ARGS)
-	@scripts/vcan-run $(BIN)/python -m pytest tests/vcan -m vcan -q -rA; rc=$$?; \
-	if [ $$rc -eq 77 ]; then echo "make test: vcan suite skipped (reason on the vcan-run line above)"; \
-	else exit $$rc; fi
+	scripts/test-suite $(BIN)/python $(PYTEST_ARGS)
 
 lint: $(STAMP)
 	$(BIN)/ruff check .

@@ -1,8 +1,9 @@
 """Fixtures shared by the integration tests.
 
-One lockstep ``bench run`` (short campaign, then the bumpy road) serves two tests: the lockstep
-vs offline comparison and ``bench identify`` on the recorded campaign. It is the slowest thing
-the suite does, so it runs once per session.
+One lockstep ``bench run`` (short campaign, then the bumpy road) serves the lockstep vs offline
+comparison, ``bench identify`` on the recorded campaign and the MCAP checks; one saved model
+serves every test that starts a controller from ``--model``. Both are made once per session
+(per worker under ``-n 2``).
 """
 
 from __future__ import annotations
@@ -26,9 +27,9 @@ def lockstep_run(tmp_path_factory: pytest.TempPathFactory) -> LockstepRun:
                               44100 + os.getpid() % 500)
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope="session")
 def model(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """A saved controller model from a short offline campaign."""
+    """A saved controller model from a short offline campaign (read only: one per session)."""
     vehicle = resolve_vehicle(None)
     session = ControllerSession(SessionConfig(nominal=vehicle.params),
                                 multisine_plan(500.0, n_periods=2))

@@ -55,6 +55,7 @@ def integrity(summary: dict[str, Any], mode: str) -> dict[str, Any]:
     return summary["roads"]["bumpy"][mode]["integrity"]
 
 
+@pytest.mark.realtime
 def test_a_rogue_actuator_sender_moves_nothing_and_the_tests_are_invalid(
         tmp_path: Path, model: Path) -> None:
     r = rogue("act", PORT)
@@ -122,6 +123,7 @@ def test_frames_replayed_from_an_earlier_run_with_the_same_key_fail(
     assert active["rms_zddot_m"] < 0.5 * passive["rms_zddot_m"]
 
 
+@pytest.mark.realtime
 def test_a_restarted_controller_is_admitted_without_restarting_the_plant(
         tmp_path: Path, model: Path) -> None:
     port = PORT + 3
@@ -163,6 +165,7 @@ def test_a_restarted_controller_is_admitted_without_restarting_the_plant(
     assert p["auth"]["verified"]["mac"] <= 600
 
 
+@pytest.mark.realtime
 def test_a_second_talker_is_found_and_the_test_invalid_without_authentication(
         tmp_path: Path, model: Path) -> None:
     r = rogue("act", PORT + 4)

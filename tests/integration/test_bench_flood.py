@@ -28,6 +28,7 @@ from sim.node_config import PlantNodeConfig
 from sim.truth import FORCE_FIELDS
 from tools.run_integrity import EXIT_INVALID
 
+pytestmark = pytest.mark.realtime  # real-time nodes: run alone (make test)
 ROOT = Path(__file__).resolve().parents[2]
 PORT = 45900 + os.getpid() % 300
 RATE_HZ = 8000.0

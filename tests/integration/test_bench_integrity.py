@@ -32,6 +32,7 @@ from sim.vehicle import resolve_vehicle
 from tools.offline import run_campaign
 from tools.run_integrity import EXIT_INVALID, final_exit_code
 
+pytestmark = pytest.mark.realtime  # real-time nodes: run alone (make test)
 ROOT = Path(__file__).resolve().parents[2]
 PORT = 45600 + os.getpid() % 300
 PLANT_STALL_S, CTRL_STALL_S = 0.02, 0.3

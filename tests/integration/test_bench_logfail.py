@@ -80,6 +80,7 @@ def test_disk_full_under_lockstep_fails_the_run_with_a_summary(small_disk: Path,
     assert not list(out.glob(".*.tmp"))  # no half-written file left
 
 
+@pytest.mark.realtime
 @pytest.mark.bus
 def test_killed_writer_stops_the_plant_and_fails_the_run(tmp_path: Path, model: Path) -> None:
     out = tmp_path / "run"
@@ -110,6 +111,7 @@ def test_killed_writer_stops_the_plant_and_fails_the_run(tmp_path: Path, model: 
     assert json.loads((out / "plant.json").read_text())["mcap"]["error"]
 
 
+@pytest.mark.realtime
 @pytest.mark.bus
 def test_lost_result_frames_reach_the_rig_on_a_repeat(tmp_path: Path, model: Path) -> None:
     """60 % of the plant's PLANT_Result frames dropped (seeded): with the result sent 3 times a

@@ -18,6 +18,7 @@ from typing import Any
 import pytest
 from mcap.reader import make_reader
 
+pytestmark = pytest.mark.realtime  # real-time nodes: run alone (make test)
 ROOT = Path(__file__).resolve().parents[2]
 PORT = 44900 + os.getpid() % 300
 

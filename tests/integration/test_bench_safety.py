@@ -20,6 +20,7 @@ from bridge.bus import NodeBus, open_bus
 from bridge.codec import Codec
 from sim.truth import FORCE_FIELDS
 
+pytestmark = pytest.mark.realtime  # real-time nodes: run alone (make test)
 ROOT = Path(__file__).resolve().parents[2]
 BASE_PORT = 45200 + os.getpid() % 300
 

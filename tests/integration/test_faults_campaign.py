@@ -18,6 +18,7 @@ from pathlib import Path
 
 import pytest
 
+pytestmark = pytest.mark.realtime  # real-time nodes: run alone (make test)
 ROOT = Path(__file__).resolve().parents[2]
 PORT = 43500 + os.getpid() % 400 * 4
 

@@ -19,6 +19,7 @@ from _foxglove_checks import read_mcap, receive_live
 
 from bridge.dbc import load_database
 
+pytestmark = pytest.mark.realtime  # real-time nodes: run alone (make test)
 ROOT = Path(__file__).resolve().parents[2]
 
 

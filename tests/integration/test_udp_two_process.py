@@ -18,6 +18,7 @@ import pytest
 from bridge.bus import NodeBus, open_bus
 from bridge.codec import Codec, Verdict
 
+pytestmark = pytest.mark.realtime  # real-time nodes: run alone (make test)
 N_FRAMES = 2000
 PORT = 43000 + os.getpid() % 1000
 
