@@ -26,7 +26,17 @@ def in_hostlocal_namespace() -> bool:
     )
 
 
+#: Session fixtures whose users run on one xdist worker (each worker would make its own).
+SHARED_RUNS = ("lockstep_run",)
+
+
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    # under `-n 2 --dist loadgroup` (make test) a group runs on one worker: a module's tests
+    # (its module fixtures made once), and every user of a shared run, whatever its module
+    for item in items:
+        shared = [f for f in SHARED_RUNS if f in getattr(item, "fixturenames", ())]
+        item.add_marker(pytest.mark.xdist_group(shared[0] if shared
+                                                else item.nodeid.split("::")[0]))
     if in_hostlocal_namespace():
         return
     skip = pytest.mark.skip(
