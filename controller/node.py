@@ -77,7 +77,7 @@ _IDLE_MODES = frozenset({"waiting", "idle", "identifying", "designing", "stopped
 
 
 class PlantGoneError(BenchError):
-    """No IMU frame for ``plant_timeout_s``: the plant stopped or the bus is down."""
+    """No IMU frame for ``plant_timeout_s`` (``plant_start_timeout_s`` before the first one)."""
 
 
 @dataclass(frozen=True)
@@ -384,8 +384,9 @@ class ControllerNode:
                 self._handle(pending, time.perf_counter())
                 if self._last_imu > now:
                     return
-            raise PlantGoneError(f"no IMU frame for {silence:g} s: the plant "
-                            "stopped or the bus is down")
+            why = (": the plant stopped" if self._imu_seen
+                   else " since the start: no plant came up,") + " or the bus is down"
+            raise PlantGoneError(f"no IMU frame for {silence:g} s{why}")
         hold = self.cfg.session.hold_ticks
         if (self.cfg.clock == "realtime" and self.plant_seen
                 and now - self._last_sample > (hold + 1) * self.dt

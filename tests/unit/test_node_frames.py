@@ -257,10 +257,10 @@ def test_the_controller_waits_longer_for_a_plant_to_come_up_than_for_one_to_go()
     for m in pf.tick(0, Y, None):
         node._handle(plant.encode(*m, clip=True), 0.0)
     node._last_imu = time.monotonic() - 1.0  # then silent for 1 s
-    with pytest.raises(PlantGoneError, match=r"no IMU frame for 0\.05 s"):
+    with pytest.raises(PlantGoneError, match=r"no IMU frame for 0\.05 s: the plant stopped"):
         node._housekeeping()
     late = ControllerNode(ListBus(), codec, ControllerNodeConfig(
         session=cfg.session, clock="lockstep", plant_timeout_s=0.05))
     late._last_imu = time.monotonic() - 1.0  # no start timeout given: plant_timeout_s
-    with pytest.raises(PlantGoneError, match=r"for 0\.05 s"):
+    with pytest.raises(PlantGoneError, match=r"for 0\.05 s since the start: no plant"):
         late._housekeeping()
